@@ -1,0 +1,331 @@
+"""Validated configuration value objects for the model, plant, estimator and controller.
+
+Every check raises :class:`ConfigError` with a one-line message ``"<parameter>: <reason>"``.
+The ROS nodes turn their parameters into plain mappings and call the ``*_from_params``
+builders; a live change builds a *candidate* from current + new values, and only a candidate
+that validates is swapped in.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from invpend_ros.model import CartPendulum, default_model
+
+MODELS = {"single": 1, "double": 2, "triple": 3}
+TIME_MODES = ("realtime", "lockstep")
+FILTERS = ("kf", "ekf")
+INTEGRAL_MODES = ("none", "seed", "lqi")
+DESIGNS = ("discrete", "continuous")
+_CHANNEL = re.compile(r"^(cart|pole([1-9]\d*))_(position|angle|velocity)$")
+
+
+class ConfigError(ValueError):
+    """A parameter value is invalid; the message names the parameter and the reason."""
+
+
+# ---------------------------------------------------------------- matrices
+def as_matrix(name: str, values: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
+    """Read an n×n matrix given as a diagonal (n numbers) or row-major (n² numbers)."""
+    a = np.asarray(values, dtype=float)
+    if a.ndim == 2:
+        a = a.ravel()
+    if a.ndim != 1:
+        raise ConfigError(f"{name}: expected a list of numbers")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f"{name}: contains NaN or inf")
+    if a.size == n:
+        return np.diag(a)
+    if a.size == n * n:
+        return a.reshape(n, n).copy()
+    raise ConfigError(f"{name}: expected {n} numbers (diagonal) or {n * n} (full {n}x{n} "
+                      f"row-major matrix), got {a.size}")
+
+
+def check_symmetric(name: str, M: np.ndarray) -> None:
+    """Symmetric to a relative tolerance of 1e-9."""
+    if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(M).max()))):
+        raise ConfigError(f"{name}: must be symmetric")
+
+
+def check_psd(name: str, M: np.ndarray) -> None:
+    """Symmetric positive semidefinite."""
+    check_symmetric(name, M)
+    lam = np.linalg.eigvalsh(M)
+    if lam.min() < -1e-10 * max(1.0, float(np.abs(lam).max())):
+        raise ConfigError(f"{name}: must be positive semidefinite "
+                          f"(smallest eigenvalue {lam.min():.3g})")
+
+
+def check_pd(name: str, M: np.ndarray) -> None:
+    """Symmetric positive definite."""
+    check_symmetric(name, M)
+    lam = np.linalg.eigvalsh(M)
+    if lam.min() <= 1e-12 * max(1.0, float(np.abs(lam).max())):
+        raise ConfigError(f"{name}: must be positive definite (smallest eigenvalue "
+                          f"{lam.min():.3g})")
+
+
+def _finite(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{name}: must be finite, got {v}")
+    return v
+
+
+def positive(name: str, value: Any) -> float:
+    """A finite number > 0."""
+    v = _finite(name, value)
+    if v <= 0:
+        raise ConfigError(f"{name}: must be positive, got {v:g}")
+    return v
+
+
+def non_negative(name: str, value: Any) -> float:
+    """A finite number >= 0."""
+    v = _finite(name, value)
+    if v < 0:
+        raise ConfigError(f"{name}: must be non-negative, got {v:g}")
+    return v
+
+
+def _vector(name: str, values: Any, n: int, check: Any) -> tuple[float, ...]:
+    seq = list(np.atleast_1d(np.asarray(values, dtype=object)))
+    if len(seq) != n:
+        raise ConfigError(f"{name}: expected {n} values (one per link), got {len(seq)}")
+    return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(seq))
+
+
+def _choice(name: str, value: Any, options: Sequence[str]) -> str:
+    if value not in options:
+        raise ConfigError(f"{name}: must be one of {', '.join(options)}; got {value!r}")
+    return str(value)
+
+
+def _given(params: Mapping[str, Any], key: str) -> bool:
+    v = params.get(key)
+    return v is not None and not (isinstance(v, (list, tuple, np.ndarray)) and len(v) == 0)
+
+
+# ------------------------------------------------------------------ model
+def model_from_params(params: Mapping[str, Any]) -> CartPendulum:
+    """Build the plant model from ``model`` and the physical parameters (defaults per model).
+
+    Link parameters that are not given fall back to the model's defaults; ``link_com`` and
+    ``link_inertias`` not given fall back to uniform rods (l = L/2, I = mL²/12) of the
+    given masses and lengths.
+    """
+    n = MODELS.get(params.get("model", "single"))
+    if n is None:
+        raise ConfigError(f"model: must be one of {', '.join(MODELS)}; "
+                          f"got {params.get('model')!r}")
+    base = default_model(n)
+    get = {k: (params[k] if _given(params, k) else None) for k in (
+        "cart_mass", "link_masses", "link_lengths", "link_com", "link_inertias",
+        "cart_friction", "joint_friction", "gravity")}
+    m0 = positive("cart_mass", base.cart_mass if get["cart_mass"] is None else get["cart_mass"])
+    m = _vector("link_masses", get["link_masses"] or base.link_masses, n, positive)
+    L = _vector("link_lengths", get["link_lengths"] or base.link_lengths, n, positive)
+    lc = (_vector("link_com", get["link_com"], n, positive) if get["link_com"] is not None
+          else tuple(x / 2 for x in L))
+    inertia = (_vector("link_inertias", get["link_inertias"], n, non_negative)
+               if get["link_inertias"] is not None
+               else tuple(mi * Li ** 2 / 12 for mi, Li in zip(m, L)))
+    for i in range(n - 1):
+        if lc[i] > L[i]:
+            raise ConfigError(f"link_com[{i}]: centre of mass {lc[i]:g} m lies beyond the next "
+                              f"joint (link_lengths[{i}] = {L[i]:g} m)")
+    b0 = non_negative("cart_friction",
+                      base.cart_friction if get["cart_friction"] is None else get["cart_friction"])
+    c = (_vector("joint_friction", get["joint_friction"], n, non_negative)
+         if get["joint_friction"] is not None else (0.0,) * n)
+    g = non_negative("gravity", base.gravity if get["gravity"] is None else get["gravity"])
+    return CartPendulum(m0, m, L, lc, inertia, b0, c, g)
+
+
+# ---------------------------------------------------------------- channels
+def channel_index(name: str, n_links: int) -> int:
+    """State index of a measured channel such as ``cart_position`` or ``pole2_velocity``."""
+    match = _CHANNEL.match(str(name))
+    if not match:
+        raise ConfigError(f"measured: unknown channel {name!r} (use cart_position, "
+                          f"poleK_angle, cart_velocity, poleK_velocity)")
+    body, k, kind = match.group(1), match.group(2), match.group(3)
+    j = 0 if body == "cart" else int(k)
+    if (body == "cart") != (kind in ("position", "velocity")) or j > n_links:
+        raise ConfigError(f"measured: unknown channel {name!r} for a {n_links}-link model")
+    n_q = n_links + 1
+    return j + (n_q if kind == "velocity" else 0)
+
+
+def measurement_matrix(channels: Sequence[str], n_links: int) -> np.ndarray:
+    """C with one row per measured channel (seed 002 eq 16: ``[cart_position]``)."""
+    if len(channels) == 0:
+        raise ConfigError("measured: at least one channel must be measured")
+    idx = [channel_index(c, n_links) for c in channels]
+    if len(set(idx)) != len(idx):
+        raise ConfigError("measured: a channel is listed twice")
+    C = np.zeros((len(idx), 2 * (n_links + 1)))
+    C[np.arange(len(idx)), idx] = 1.0
+    return C
+
+
+# ----------------------------------------------------------------- timing
+@dataclass(frozen=True)
+class Timing:
+    """Control period T = 1/control_rate and physics substeps per period."""
+
+    control_rate: float
+    physics_rate: float
+    time_mode: str = "realtime"
+
+    def __post_init__(self) -> None:
+        """Validate the rates and the time mode."""
+        positive("control_rate", self.control_rate)
+        positive("physics_rate", self.physics_rate)
+        _choice("time_mode", self.time_mode, TIME_MODES)
+        ratio = self.physics_rate / self.control_rate
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise ConfigError(f"physics_rate: {self.physics_rate:g} Hz must be a whole multiple "
+                              f"of control_rate {self.control_rate:g} Hz")
+
+    @property
+    def period(self) -> float:
+        """Control period T in s."""
+        return 1.0 / self.control_rate
+
+    @property
+    def substeps(self) -> int:
+        """RK4 steps per control period."""
+        return int(round(self.physics_rate / self.control_rate))
+
+
+# ------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class ControllerSettings:
+    """LQR weights, integral action and limits (seed 002 §4)."""
+
+    Q: np.ndarray
+    R: np.ndarray
+    integral: str = "none"
+    K_I: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    Qi: float = 1.0
+    setpoint: float = 0.0
+    force_limit: float = 0.0
+    design: str = "discrete"
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Assumed noise (seed 002 eq 23) and the measured channels."""
+
+    Vd: np.ndarray
+    Vn: np.ndarray
+    channels: tuple[str, ...]
+    C: np.ndarray
+    filter: str = "kf"
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """True noise, initial state, limits and fall detection of the simulated plant."""
+
+    initial_state: np.ndarray
+    Vd: np.ndarray
+    Vn: np.ndarray
+    channels: tuple[str, ...]
+    C: np.ndarray
+    seed: int = 0
+    force_limit: float = 0.0
+    track_limit: float = 0.0
+    fall_angle: float = 0.0
+
+
+DEFAULT_Q = {1: [1.0, 10.0, 10.0, 100.0],
+             2: [10.0, 100.0, 100.0, 1.0, 1.0, 1.0],
+             3: [10.0, 100.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1.0]}
+
+
+def _channels(params: Mapping[str, Any], n_links: int) -> tuple[tuple[str, ...], np.ndarray]:
+    channels = tuple(params.get("measured") or ["cart_position"])
+    return channels, measurement_matrix(channels, n_links)
+
+
+def controller_from_params(model: CartPendulum, params: Mapping[str, Any]) -> ControllerSettings:
+    """Validate Q (PSD), R (PD), integral mode and gains, setpoint and force limit."""
+    n = model.n_x
+    Q = as_matrix("Q", params["Q"] if _given(params, "Q") else DEFAULT_Q[model.n_links], n)
+    check_psd("Q", Q)
+    R = as_matrix("R", params["R"] if _given(params, "R") else [1.0], 1)
+    check_pd("R", R)
+    integral = _choice("integral", params.get("integral", "none"), INTEGRAL_MODES)
+    K_I = np.zeros(n)
+    if _given(params, "K_I"):
+        K_I = np.asarray(params["K_I"], dtype=float).ravel()
+        if K_I.size != n:
+            raise ConfigError(f"K_I: expected {n} gains (one per state), got {K_I.size}")
+        if not np.all(np.isfinite(K_I)):
+            raise ConfigError("K_I: contains NaN or inf")
+    elif integral == "seed":
+        K_I = np.full(n, np.nan)  # design.py fills in seed magnitudes with the LQR gain's signs
+    Qi = positive("Qi", params.get("Qi", 1.0))
+    return ControllerSettings(
+        Q=Q, R=R, integral=integral, K_I=K_I, Qi=Qi,
+        setpoint=_finite("setpoint", params.get("setpoint", 0.0)),
+        force_limit=non_negative("force_limit", params.get("force_limit", 0.0)),
+        design=_choice("design", params.get("design", "discrete"), DESIGNS))
+
+
+def estimator_from_params(model: CartPendulum, params: Mapping[str, Any]) -> EstimatorSettings:
+    """Validate Vd (PSD), Vn (PD) against the measured channels, and the filter kind."""
+    channels, C = _channels(params, model.n_links)
+    Vd = as_matrix("Vd", params["Vd"] if _given(params, "Vd") else [1e-4] * model.n_x, model.n_x)
+    check_psd("Vd", Vd)
+    Vn = as_matrix("Vn", params["Vn"] if _given(params, "Vn") else [1e-4] * len(channels),
+                   len(channels))
+    check_pd("Vn", Vn)
+    return EstimatorSettings(Vd=Vd, Vn=Vn, channels=channels, C=C,
+                             filter=_choice("filter", params.get("filter", "kf"), FILTERS))
+
+
+def plant_from_params(model: CartPendulum, params: Mapping[str, Any]) -> PlantSettings:
+    """Validate the initial state, true noise levels (zero allowed) and limits."""
+    channels, C = _channels(params, model.n_links)
+    n = model.n_x
+    x0 = np.asarray(params["initial_state"] if _given(params, "initial_state") else np.zeros(n),
+                    dtype=float).ravel()
+    if x0.size != n:
+        raise ConfigError(f"initial_state: expected {n} values "
+                          f"[x, θ1..θ{model.n_links}, ẋ, θ̇1..], got {x0.size}")
+    if not np.all(np.isfinite(x0)):
+        raise ConfigError("initial_state: contains NaN or inf")
+    Vd = as_matrix("Vd", params["Vd"] if _given(params, "Vd") else [0.0] * n, n)
+    check_psd("Vd", Vd)
+    Vn = as_matrix("Vn", params["Vn"] if _given(params, "Vn") else [0.0] * len(channels),
+                   len(channels))
+    check_psd("Vn", Vn)
+    seed = int(_finite("seed", params.get("seed", 0)))
+    if seed < 0:
+        raise ConfigError(f"seed: must be non-negative, got {seed}")
+    fall = non_negative("fall_angle", params.get("fall_angle", 0.0))
+    return PlantSettings(
+        initial_state=x0, Vd=Vd, Vn=Vn, channels=channels, C=C, seed=seed,
+        force_limit=non_negative("force_limit", params.get("force_limit", 0.0)),
+        track_limit=non_negative("track_limit", params.get("track_limit", 0.0)),
+        fall_angle=fall)
+
+
+def timing_from_params(params: Mapping[str, Any]) -> Timing:
+    """Control and physics rates (physics defaults to the control rate) and the time mode."""
+    control = positive("control_rate", params.get("control_rate", 100.0))
+    physics = params.get("physics_rate") or control
+    return Timing(control, positive("physics_rate", physics),
+                  _choice("time_mode", params.get("time_mode", "realtime"), TIME_MODES))

@@ -1,0 +1,242 @@
+"""State estimation: discrete Kalman filter, EKF, and the seed's continuous gain (seed 002 §5).
+
+Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
+
+* ``Vd`` is the continuous-time intensity of w_d (state units²/s).  Over a control period T
+  it becomes ``Q_d = ∫₀ᵀ e^{Aτ} Vd e^{Aᵀτ} dτ`` (Van Loan), see :func:`discrete_process_noise`.
+* ``Vn`` is the covariance of one measurement sample.  The continuous-time measurement
+  intensity equivalent to sampling at period T is ``Vn·T``, which is what the seed's
+  ``Kf = lqr(A', C', Vd, Vn)'`` (:func:`continuous_gain`) must be given to compare.
+
+:class:`KalmanEstimator` runs the discrete filter on the ZOH model with the known force as
+input.  ``backend="filterpy"`` delegates each step to filterpy's ``KalmanFilter`` (the
+reference); the default ``backend="fast"`` runs the same equations (Joseph-form update) on
+preallocated 1-D arrays, because filterpy's column-vector handling and per-update
+``deepcopy`` cost several times more than the maths (see ``bench``); a test checks that the
+two agree to rounding.  :class:`ExtendedKalmanEstimator` wraps filterpy's
+``ExtendedKalmanFilter`` with the nonlinear RK4 prediction.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import control
+import numpy as np
+import scipy.linalg
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+
+from invpend_ros.config import EstimatorSettings
+from invpend_ros.design import discretize
+from invpend_ros.integrate import zoh_step
+from invpend_ros.model import CartPendulum
+
+
+def discrete_process_noise(A: np.ndarray, Vd: np.ndarray, period: float) -> np.ndarray:
+    """Q_d = ∫₀ᵀ e^{Aτ} Vd e^{Aᵀτ} dτ by Van Loan's matrix exponential."""
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -A
+    M[:n, n:] = Vd
+    M[n:, n:] = A.T
+    E = scipy.linalg.expm(M * period)
+    Ad_T = E[n:, n:]
+    Qd = Ad_T.T @ E[:n, n:]
+    return 0.5 * (Qd + Qd.T)
+
+
+def continuous_gain(A: np.ndarray, C: np.ndarray, Vd: np.ndarray,
+                    Vn_continuous: np.ndarray) -> np.ndarray:
+    """Seed eq 24, Kf = lqr(A', C', Vd, Vn)' — identical to ``control.lqe(A, I, C, Vd, Vn)``."""
+    K, _, _ = control.lqr(A.T, C.T, Vd, Vn_continuous)
+    return np.asarray(K).T
+
+
+def steady_state_gain(Ad: np.ndarray, C: np.ndarray, Qd: np.ndarray,
+                      Vn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state discrete Kalman gain and prior covariance (``control.dlqe``)."""
+    L, P, _ = control.dlqe(Ad, np.eye(Ad.shape[0]), C, Qd, Vn)
+    return np.asarray(L), np.asarray(P)
+
+
+def initial_covariance(C: np.ndarray, Vn: np.ndarray, unmeasured: float) -> np.ndarray:
+    """P₀: Vn on the measured channels, ``unmeasured`` on the others."""
+    P0 = np.eye(C.shape[1]) * unmeasured
+    idx = np.argmax(C, axis=1)
+    P0[np.ix_(idx, idx)] = Vn
+    return P0
+
+
+class KalmanEstimator:
+    """Discrete Kalman filter x̂⁺ = A_d x̂ + B_d u, Joseph-form update on y = C x + v."""
+
+    def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
+                 backend: str = "fast", unmeasured_variance: float = 0.1) -> None:
+        """Discretise the upright linearisation at the control period."""
+        if backend not in ("fast", "filterpy"):
+            raise ValueError(f"backend: must be fast or filterpy, got {backend!r}")
+        self.model = model
+        self.period = period
+        self.backend = backend
+        self.unmeasured_variance = unmeasured_variance
+        A, B = model.linearize()
+        self.A = A
+        self.Ad, Bd = discretize(A, B, period)
+        self.Bd = Bd[:, 0].copy()
+        self.retune(settings)
+        self.reset()
+
+    # ---------------------------------------------------------------- set-up
+    def retune(self, settings: EstimatorSettings) -> None:
+        """Swap in new Vd, Vn (same channels keep the current estimate and covariance)."""
+        self.settings = settings
+        self.C = settings.C
+        self.Vn = settings.Vn
+        self.Qd = discrete_process_noise(self.A, settings.Vd, self.period)
+        self._I = np.eye(self.model.n_x)
+        self._measured = np.argmax(self.C, axis=1)
+        if self.backend == "filterpy":
+            kf = getattr(self, "_kf", None)
+            new = KalmanFilter(dim_x=self.model.n_x, dim_z=self.C.shape[0], dim_u=1)
+            new.F, new.B, new.H = self.Ad, self.Bd.reshape(-1, 1), self.C
+            new.Q, new.R = self.Qd, self.Vn
+            if kf is not None:
+                new.x, new.P = kf.x, kf.P
+            self._kf = new
+
+    def reset(self, y: np.ndarray | None = None) -> None:
+        """Start afresh: x̂ from the measured channels (zero elsewhere), P = P₀."""
+        x = np.zeros(self.model.n_x)
+        if y is not None and np.all(np.isfinite(y)):
+            x[self._measured] = y
+        P = initial_covariance(self.C, self.Vn, self.unmeasured_variance)
+        self.initialised = y is not None
+        if self.backend == "filterpy":
+            self._kf.x, self._kf.P = x.reshape(-1, 1), P
+        else:
+            self._x, self._P = x, P
+        self.innovation = np.zeros(self.C.shape[0])
+        self.nis = 0.0
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current estimate x̂ (1-D)."""
+        return self._kf.x[:, 0] if self.backend == "filterpy" else self._x
+
+    @property
+    def P(self) -> np.ndarray:
+        """Current covariance."""
+        return self._kf.P if self.backend == "filterpy" else self._P
+
+    # ------------------------------------------------------------------ step
+    def predict(self, u: float) -> None:
+        """Time update over one control period with the force u held (ZOH)."""
+        if self.backend == "filterpy":
+            self._kf.predict(u=np.array([[u]]))
+            return
+        self._x = self.Ad @ self._x + self.Bd * u
+        self._P = self.Ad @ self._P @ self.Ad.T + self.Qd
+
+    def update(self, y: np.ndarray) -> bool:
+        """Measurement update; a non-finite y is skipped (predict only) and returns False."""
+        y = np.asarray(y, dtype=float)
+        if not np.all(np.isfinite(y)):
+            return False
+        if self.backend == "filterpy":
+            self._kf.update(y.reshape(-1, 1))
+            self.innovation = self._kf.y[:, 0]
+            self.nis = float(self.innovation @ self._kf.SI @ self.innovation)
+            return True
+        C, P = self.C, self._P
+        PCt = P[:, self._measured]                 # P Cᵀ for a selection matrix C
+        S = PCt[self._measured] + self.Vn         # C P Cᵀ + Vn
+        Sinv = np.linalg.inv(S)
+        K = PCt @ Sinv
+        r = y - self._x[self._measured]
+        self._x = self._x + K @ r
+        IKC = self._I - K @ C
+        self._P = IKC @ P @ IKC.T + K @ self.Vn @ K.T
+        self.innovation = r
+        self.nis = float(r @ Sinv @ r)
+        return True
+
+    def step(self, y: np.ndarray, u_prev: float) -> np.ndarray:
+        """Predict with the force applied since the last sample, then update with y."""
+        if not self.initialised:
+            self.reset(y)
+        else:
+            self.predict(u_prev)
+            self.update(y)
+        return self.x
+
+
+class _NonlinearEKF(ExtendedKalmanFilter):
+    """filterpy EKF whose prediction integrates the nonlinear model (RK4, ZOH)."""
+
+    def __init__(self, model: CartPendulum, period: float, substeps: int, dim_z: int) -> None:
+        super().__init__(dim_x=model.n_x, dim_z=dim_z, dim_u=1)
+        self.model = model
+        self.period = period
+        self.substeps = substeps
+        self._eps = 1e-6 * np.eye(model.n_x)
+
+    def predict_x(self, u: float = 0) -> None:
+        """x⁺ = φ(x, u); F = ∂φ/∂x by central differences, all 2n+1 states in one batch."""
+        x = self.x[:, 0]
+        batch = np.concatenate([x[None], x + self._eps, x - self._eps])
+        out = zoh_step(self.model.dynamics, batch, float(u), self.period, self.substeps)
+        n = self.model.n_x
+        self.F = ((out[1:n + 1] - out[n + 1:]) / 2e-6).T
+        self.x = out[0].reshape(-1, 1)
+
+
+class ExtendedKalmanEstimator(KalmanEstimator):
+    """EKF on the nonlinear model: same interface as :class:`KalmanEstimator`."""
+
+    def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
+                 substeps: int = 1, unmeasured_variance: float = 0.1) -> None:
+        """Build the filterpy EKF; Q_d comes from the upright linearisation."""
+        self.substeps = substeps
+        super().__init__(model, settings, period, "filterpy", unmeasured_variance)
+
+    def retune(self, settings: EstimatorSettings) -> None:
+        """Swap in new Vd, Vn, keeping the estimate and covariance."""
+        self.settings = settings
+        self.C = settings.C
+        self.Vn = settings.Vn
+        self.Qd = discrete_process_noise(self.A, settings.Vd, self.period)
+        self._measured = np.argmax(self.C, axis=1)
+        old = getattr(self, "_kf", None)
+        kf = _NonlinearEKF(self.model, self.period, self.substeps, self.C.shape[0])
+        kf.Q, kf.R = self.Qd, self.Vn
+        if old is not None:
+            kf.x, kf.P = old.x, old.P
+        self._kf = kf
+
+    def predict(self, u: float) -> None:
+        """Nonlinear time update."""
+        self._kf.predict(u=u)
+
+    def update(self, y: np.ndarray) -> bool:
+        """Linear measurement update y = C x + v (skipped for non-finite y)."""
+        y = np.asarray(y, dtype=float)
+        if not np.all(np.isfinite(y)):
+            return False
+        C = self.C
+        self._kf.update(y.reshape(-1, 1), HJacobian=lambda _x: C, Hx=lambda x: C @ x)
+        self.innovation = self._kf.y[:, 0]
+        self.nis = float(self.innovation @ self._kf.SI @ self.innovation)
+        return True
+
+
+def make_estimator(model: CartPendulum, settings: EstimatorSettings, period: float,
+                   substeps: int = 1) -> KalmanEstimator:
+    """The filter named by ``settings.filter`` (``kf`` or ``ekf``)."""
+    if settings.filter == "ekf":
+        return ExtendedKalmanEstimator(model, settings, period, substeps)
+    return KalmanEstimator(model, settings, period)
+
+
+def channel_names(channels: Sequence[str]) -> list[str]:
+    """Joint names carried by a measurement with these channels (``cart``, ``pole1``…)."""
+    return [c.split("_")[0] for c in channels]
