@@ -160,7 +160,8 @@ def channel_index(name: str, n_links: int) -> int:
                           f"poleK_angle, cart_velocity, poleK_velocity)")
     body, k, kind = match.group(1), match.group(2), match.group(3)
     j = 0 if body == "cart" else int(k)
-    if (body == "cart") != (kind in ("position", "velocity")) or j > n_links:
+    valid_kinds = ("position", "velocity") if body == "cart" else ("angle", "velocity")
+    if kind not in valid_kinds or j > n_links:
         raise ConfigError(f"measured: unknown channel {name!r} for a {n_links}-link model")
     n_q = n_links + 1
     return j + (n_q if kind == "velocity" else 0)

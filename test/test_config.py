@@ -1,0 +1,152 @@
+"""Every validation path of the configuration builders: one line naming parameter and reason."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from invpend_ros.config import (ConfigError, as_matrix, channel_index, controller_from_params,
+                                estimator_from_params, measurement_matrix, model_from_params,
+                                plant_from_params, timing_from_params)
+from invpend_ros.model import default_double, default_single
+
+SINGLE = default_single()
+
+
+def rejects(match, builder, *args):
+    with pytest.raises(ConfigError, match=match) as info:
+        builder(*args)
+    message = str(info.value)
+    assert "\n" not in message
+    return message
+
+
+def test_matrix_diagonal_or_full():
+    np.testing.assert_array_equal(as_matrix("Q", [1.0, 2.0], 2), np.diag([1.0, 2.0]))
+    np.testing.assert_array_equal(as_matrix("Q", [1.0, 2.0, 3.0, 4.0], 2),
+                                  [[1.0, 2.0], [3.0, 4.0]])
+
+
+@pytest.mark.parametrize("Q, match", [
+    ([1.0, 2.0, 3.0], r"^Q: expected 4 numbers \(diagonal\) or 16 .* got 3$"),
+    ([1.0, np.nan, 1.0, 1.0], r"^Q: contains NaN or inf$"),
+    ([1.0, np.inf, 1.0, 1.0], r"^Q: contains NaN or inf$"),
+    ([1.0, -1.0, 1.0, 1.0], r"^Q: must be positive semidefinite"),
+    ([1, 2, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], r"^Q: must be symmetric$"),
+])
+def test_bad_Q(Q, match):
+    rejects(match, controller_from_params, SINGLE, {"Q": Q})
+
+
+@pytest.mark.parametrize("R, match", [
+    ([0.0], r"^R: must be positive definite"),
+    ([-1.0], r"^R: must be positive definite"),
+    ([1.0, 2.0], r"^R: expected 1 numbers"),
+])
+def test_bad_R(R, match):
+    rejects(match, controller_from_params, SINGLE, {"R": R})
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"integral": "pid"}, r"^integral: must be one of none, seed, lqi; got 'pid'$"),
+    ({"design": "fast"}, r"^design: must be one of discrete, continuous"),
+    ({"K_I": [0.1, 0.1]}, r"^K_I: expected 4 gains"),
+    ({"K_I": [0.1, 0.1, np.nan, 0.1]}, r"^K_I: contains NaN"),
+    ({"Qi": 0.0}, r"^Qi: must be positive"),
+    ({"force_limit": -1.0}, r"^force_limit: must be non-negative"),
+    ({"setpoint": float("nan")}, r"^setpoint: must be finite"),
+])
+def test_bad_controller_settings(params, match):
+    rejects(match, controller_from_params, SINGLE, params)
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"Vd": [1.0, 1.0, -1.0, 1.0]}, r"^Vd: must be positive semidefinite"),
+    ({"Vn": [0.0]}, r"^Vn: must be positive definite"),
+    ({"Vn": [1.0, 1.0]}, r"^Vn: expected 1 numbers"),
+    ({"filter": "ukf"}, r"^filter: must be one of kf, ekf"),
+    ({"measured": ["cart_accel"]}, r"^measured: unknown channel 'cart_accel'"),
+    ({"measured": ["pole2_angle"]}, r"^measured: unknown channel 'pole2_angle' for a 1-link"),
+    ({"measured": ["cart_angle"]}, r"^measured: unknown channel 'cart_angle'"),
+    ({"measured": ["cart_position", "cart_position"]}, r"^measured: a channel is listed twice"),
+])
+def test_bad_estimator_settings(params, match):
+    rejects(match, estimator_from_params, SINGLE, params)
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"initial_state": [0.0, 0.1]}, r"^initial_state: expected 4 values"),
+    ({"initial_state": [0.0, np.nan, 0.0, 0.0]}, r"^initial_state: contains NaN"),
+    ({"Vn": [-1e-6]}, r"^Vn: must be positive semidefinite"),
+    ({"seed": -3}, r"^seed: must be non-negative"),
+    ({"fall_angle": -0.1}, r"^fall_angle: must be non-negative"),
+    ({"track_limit": float("inf")}, r"^track_limit: must be finite"),
+])
+def test_bad_plant_settings(params, match):
+    rejects(match, plant_from_params, SINGLE, params)
+
+
+def test_zero_true_noise_allowed():
+    s = plant_from_params(SINGLE, {"Vd": [0.0] * 4, "Vn": [0.0]})
+    assert not s.Vd.any() and not s.Vn.any()
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"model": "quadruple"}, r"^model: must be one of single, double, triple"),
+    ({"cart_mass": -1.0}, r"^cart_mass: must be positive, got -1$"),
+    ({"cart_mass": "heavy"}, r"^cart_mass: expected a number"),
+    ({"link_masses": [0.0]}, r"^link_masses\[0\]: must be positive"),
+    ({"link_lengths": [1.0, 2.0]}, r"^link_lengths: expected 1 values"),
+    ({"link_inertias": [-0.1]}, r"^link_inertias\[0\]: must be non-negative"),
+    ({"link_com": [0.0]}, r"^link_com\[0\]: must be positive"),
+    ({"cart_friction": -1.0}, r"^cart_friction: must be non-negative"),
+    ({"joint_friction": [-0.1]}, r"^joint_friction\[0\]: must be non-negative"),
+    ({"gravity": float("nan")}, r"^gravity: must be finite"),
+])
+def test_bad_model(params, match):
+    rejects(match, model_from_params, params)
+
+
+def test_centre_of_mass_beyond_next_joint_rejected():
+    rejects(r"^link_com\[0\]: centre of mass 0.6 m lies beyond", model_from_params,
+            {"model": "double", "link_com": [0.6, 0.3]})
+
+
+def test_model_defaults_and_overrides():
+    assert model_from_params({"model": "double"}) == default_double()
+    m = model_from_params({"model": "single", "link_lengths": [1.0], "link_masses": [2.0]})
+    assert m.link_com == (0.5,) and m.link_inertias == pytest.approx((2.0 / 12,))
+    bob = model_from_params({"link_com": [2.0], "link_inertias": [0.0]})
+    assert bob.link_inertias == (0.0,)                     # a point mass has no inertia
+
+
+@pytest.mark.parametrize("params, match", [
+    ({"control_rate": 0.0}, r"^control_rate: must be positive"),
+    ({"control_rate": 100.0, "physics_rate": 250.0}, r"^physics_rate: 250 Hz must be a whole"),
+    ({"control_rate": 100.0, "physics_rate": 50.0}, r"^physics_rate: 50 Hz must be a whole"),
+    ({"time_mode": "fast"}, r"^time_mode: must be one of realtime, lockstep"),
+])
+def test_bad_timing(params, match):
+    rejects(match, timing_from_params, params)
+
+
+def test_timing():
+    t = timing_from_params({"control_rate": 200.0, "physics_rate": 1000.0})
+    assert t.period == 0.005 and t.substeps == 5 and t.time_mode == "realtime"
+
+
+def test_channels():
+    assert channel_index("pole2_velocity", 2) == 5
+    C = measurement_matrix(["cart_position", "pole1_angle", "pole2_angle"], 2)
+    np.testing.assert_array_equal(C, np.eye(6)[:3])
+    rejects(r"^measured: at least one channel", measurement_matrix, [], 1)
+
+
+def test_core_imports_no_rclpy():
+    code = ("import sys; import invpend_ros.model, invpend_ros.integrate, invpend_ros.config, "
+            "invpend_ros.design, invpend_ros.feedback, invpend_ros.estimation; "
+            "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs'))]; "
+            "print(bad); sys.exit(1 if bad else 0)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr

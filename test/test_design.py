@@ -1,0 +1,142 @@
+"""LQR/LQI design and the runtime controller: stability, integral action, anti-windup."""
+
+import control
+import numpy as np
+import pytest
+
+from invpend_ros.config import ConfigError, controller_from_params
+from invpend_ros.design import (check_controllable, check_observable, design_controller,
+                                discretize, seed_integral_gain)
+from invpend_ros.feedback import Controller
+from invpend_ros.integrate import zoh_step
+from invpend_ros.model import default_double, default_single, default_triple
+
+MODELS = {"single": default_single, "double": default_double, "triple": default_triple}
+T = 0.01
+
+
+@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("kind", ["discrete", "continuous"])
+@pytest.mark.parametrize("integral", ["none", "seed", "lqi"])
+def test_default_designs_are_stable(name, kind, integral):
+    model = MODELS[name]()
+    d = design_controller(model, controller_from_params(model, {"design": kind,
+                                                                 "integral": integral}), T)
+    assert d.stable, d.eigenvalues
+    if kind == "discrete" and integral != "seed":
+        assert np.abs(d.eigenvalues).max() < 1.0
+
+
+def test_seed_gains_literally_destabilise_in_this_convention():
+    """K_I = [.1, .1, .1, .1] as written, with θ = 0 upright and u = −K_I w: unstable."""
+    model = default_single()
+    literal = design_controller(model, controller_from_params(
+        model, {"integral": "seed", "K_I": [0.1] * 4}), T)
+    assert not literal.stable
+    assert np.abs(literal.eigenvalues).max() > 1.0
+    carried = design_controller(model, controller_from_params(model, {"integral": "seed"}), T)
+    assert carried.stable
+    np.testing.assert_array_equal(carried.K_I, seed_integral_gain(carried.K))
+
+
+def test_discrete_design_approaches_continuous_as_period_shrinks():
+    model = default_single()
+    s = controller_from_params(model, {"design": "continuous"})
+    Kc = design_controller(model, s, T).K
+    sd = controller_from_params(model, {"design": "discrete"})
+    errors = [np.abs(design_controller(model, sd, p).K - Kc).max() for p in (0.02, 0.005,
+                                                                              0.00125)]
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 0.01 * np.abs(Kc).max()
+
+
+def test_discretize_matches_matrix_exponential():
+    A, B = default_double().linearize()
+    Ad, Bd = discretize(A, B, T)
+    import scipy.linalg
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, 7))]]) * T)
+    np.testing.assert_allclose(Ad, M[:6, :6], rtol=1e-10)
+    np.testing.assert_allclose(Bd, M[:6, 6:], rtol=1e-10, atol=1e-14)
+
+
+def test_uncontrollable_and_unobservable_are_named():
+    A = np.diag([1.0, 2.0])
+    with pytest.raises(ConfigError, match=r"^model: .*not controllable.*rank 1 of 2"):
+        check_controllable(A, np.array([[1.0], [0.0]]))
+    A, _ = default_single().linearize()
+    C = np.array([[0.0, 1.0, 0.0, 0.0]])
+    with pytest.raises(ConfigError, match=r"^measured: \['pole1_angle'\] .*not enough"):
+        check_observable(A, C, ["pole1_angle"])
+    check_observable(A, np.array([[1.0, 0.0, 0.0, 0.0]]), ["cart_position"])  # seed 002 eq 17
+    assert np.linalg.matrix_rank(control.ctrb(*default_triple().linearize())) == 8
+
+
+def run_with_bias(model, integral, bias=1.0, seconds=60.0, setpoint=0.5):
+    d = design_controller(model, controller_from_params(model, {"integral": integral}), T)
+    ctl = Controller(d, setpoint=setpoint)
+    x = np.zeros(model.n_x)
+    x[1] = 0.05
+    for _ in range(int(seconds / T)):
+        x = zoh_step(model.dynamics, x, ctl.step(x) + bias, T, 2)
+    return x
+
+
+@pytest.mark.parametrize("name", ["single", "double"])
+def test_integral_action_removes_steady_cart_error_under_force_bias(name):
+    model = MODELS[name]()
+    plain = run_with_bias(model, "none")
+    lqi = run_with_bias(model, "lqi")
+    assert abs(plain[0] - 0.5) > 0.2          # plain LQR settles off the setpoint
+    assert abs(lqi[0] - 0.5) < 1e-3           # LQI removes it
+    assert np.abs(lqi[1:model.n_q]).max() < 1e-4
+
+
+def test_seed_integral_form_removes_cart_error_for_double():
+    x = run_with_bias(default_double(), "seed", seconds=120.0)
+    assert abs(x[0] - 0.5) < 0.05
+
+
+def test_saturation_and_anti_windup():
+    model = default_single()
+    d = design_controller(model, controller_from_params(model, {"integral": "lqi"}), T)
+    ctl = Controller(d, setpoint=5.0, force_limit=2.0)
+    x = np.zeros(4)
+    for _ in range(200):
+        u = ctl.step(x)
+        assert abs(u) <= 2.0
+    assert ctl.saturated
+    assert ctl.z == 0.0                       # the integrator did not wind up while saturated
+    free = Controller(d, setpoint=5.0, force_limit=0.0)
+    for _ in range(200):
+        free.step(x)
+    assert abs(free.z) > 1.0
+
+
+def test_large_step_with_saturation_recovers():
+    model = default_single()
+    d = design_controller(model, controller_from_params(model, {"integral": "lqi"}), T)
+    ctl = Controller(d, setpoint=1.0, force_limit=20.0)
+    x = np.zeros(4)
+    x[1] = 0.2
+    peak = 0.0
+    for _ in range(3000):
+        u = ctl.step(x)
+        peak = max(peak, abs(u))
+        x = zoh_step(model.dynamics, x, u, T, 2)
+    assert peak == pytest.approx(20.0)
+    assert abs(x[0] - 1.0) < 1e-3 and abs(x[1]) < 1e-4
+
+
+def test_retune_and_reset():
+    model = default_single()
+    d1 = design_controller(model, controller_from_params(model, {"integral": "lqi"}), T)
+    d2 = design_controller(model, controller_from_params(
+        model, {"integral": "lqi", "Q": [10.0, 10.0, 10.0, 100.0]}), T)
+    ctl = Controller(d1, setpoint=1.0)
+    for _ in range(10):
+        ctl.step(np.zeros(4))
+    z = ctl.z
+    ctl.retune(d2, setpoint=1.0, force_limit=0.0)
+    assert ctl.z == z and ctl.design is d2
+    ctl.reset()
+    assert ctl.z == 0.0
