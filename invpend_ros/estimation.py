@@ -9,12 +9,11 @@ Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
   ``Kf = lqr(A', C', Vd, Vn)'`` (:func:`continuous_gain`) must be given to compare.
 
 :class:`KalmanEstimator` runs the discrete filter on the ZOH model with the known force as
-input.  ``backend="filterpy"`` delegates each step to filterpy's ``KalmanFilter`` (the
-reference); the default ``backend="fast"`` runs the same equations (Joseph-form update) on
-preallocated 1-D arrays, because filterpy's column-vector handling and per-update
-``deepcopy`` cost several times more than the maths (see ``bench``); a test checks that the
-two agree to rounding.  :class:`ExtendedKalmanEstimator` wraps filterpy's
-``ExtendedKalmanFilter`` with the nonlinear RK4 prediction.
+input, through filterpy's ``KalmanFilter``.  A leaner hand-written numpy filter was tried and
+measured: it saved only ~10 % per step (numpy's per-call floor dominates at these sizes),
+so filterpy is used as is; ``bench.core`` keeps measuring our wrapper against bare filterpy
+calls.  :class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the
+nonlinear RK4 prediction.
 """
 
 from __future__ import annotations
@@ -68,16 +67,18 @@ def initial_covariance(C: np.ndarray, Vn: np.ndarray, unmeasured: float) -> np.n
 
 
 class KalmanEstimator:
-    """Discrete Kalman filter x̂⁺ = A_d x̂ + B_d u, Joseph-form update on y = C x + v."""
+    """Discrete Kalman filter x̂⁺ = A_d x̂ + B_d u, Joseph-form update on y = C x + v.
+
+    A thin wrapper of filterpy's ``KalmanFilter``: the matrices are built here with fixed,
+    checked shapes (filterpy accepts wrongly shaped ones silently, its issue #179), and the
+    estimate is exposed as a 1-D vector.
+    """
 
     def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
-                 backend: str = "fast", unmeasured_variance: float = 0.1) -> None:
+                 unmeasured_variance: float = 0.1) -> None:
         """Discretise the upright linearisation at the control period."""
-        if backend not in ("fast", "filterpy"):
-            raise ValueError(f"backend: must be fast or filterpy, got {backend!r}")
         self.model = model
         self.period = period
-        self.backend = backend
         self.unmeasured_variance = unmeasured_variance
         A, B = model.linearize()
         self.A = A
@@ -87,77 +88,64 @@ class KalmanEstimator:
         self.reset()
 
     # ---------------------------------------------------------------- set-up
+    def _filter(self) -> KalmanFilter:
+        kf = KalmanFilter(dim_x=self.model.n_x, dim_z=self.C.shape[0], dim_u=1)
+        kf.F, kf.B, kf.H = self.Ad, self.Bd.reshape(-1, 1), self.C
+        return kf
+
     def retune(self, settings: EstimatorSettings) -> None:
-        """Swap in new Vd, Vn (same channels keep the current estimate and covariance)."""
+        """Swap in new Vd, Vn (the current estimate and covariance are kept)."""
+        n, m = self.model.n_x, settings.C.shape[0]
+        if settings.C.shape != (m, n) or settings.Vd.shape != (n, n) or \
+                settings.Vn.shape != (m, m):
+            raise ValueError(f"estimator settings: C {settings.C.shape}, Vd {settings.Vd.shape}"
+                             f", Vn {settings.Vn.shape} do not fit a {n}-state model")
         self.settings = settings
         self.C = settings.C
         self.Vn = settings.Vn
         self.Qd = discrete_process_noise(self.A, settings.Vd, self.period)
-        self._I = np.eye(self.model.n_x)
         self._measured = np.argmax(self.C, axis=1)
-        if self.backend == "filterpy":
-            kf = getattr(self, "_kf", None)
-            new = KalmanFilter(dim_x=self.model.n_x, dim_z=self.C.shape[0], dim_u=1)
-            new.F, new.B, new.H = self.Ad, self.Bd.reshape(-1, 1), self.C
-            new.Q, new.R = self.Qd, self.Vn
-            if kf is not None:
-                new.x, new.P = kf.x, kf.P
-            self._kf = new
+        old = getattr(self, "_kf", None)
+        kf = self._filter()
+        kf.Q, kf.R = self.Qd, self.Vn
+        if old is not None:
+            kf.x, kf.P = old.x, old.P
+        self._kf = kf
 
     def reset(self, y: np.ndarray | None = None) -> None:
         """Start afresh: x̂ from the measured channels (zero elsewhere), P = P₀."""
         x = np.zeros(self.model.n_x)
         if y is not None and np.all(np.isfinite(y)):
             x[self._measured] = y
-        P = initial_covariance(self.C, self.Vn, self.unmeasured_variance)
+        self._kf.x = x.reshape(-1, 1)
+        self._kf.P = initial_covariance(self.C, self.Vn, self.unmeasured_variance)
         self.initialised = y is not None
-        if self.backend == "filterpy":
-            self._kf.x, self._kf.P = x.reshape(-1, 1), P
-        else:
-            self._x, self._P = x, P
         self.innovation = np.zeros(self.C.shape[0])
         self.nis = 0.0
 
     @property
     def x(self) -> np.ndarray:
-        """Current estimate x̂ (1-D)."""
-        return self._kf.x[:, 0] if self.backend == "filterpy" else self._x
+        """Current estimate x̂ (1-D view)."""
+        return self._kf.x[:, 0]
 
     @property
     def P(self) -> np.ndarray:
         """Current covariance."""
-        return self._kf.P if self.backend == "filterpy" else self._P
+        return self._kf.P
 
     # ------------------------------------------------------------------ step
     def predict(self, u: float) -> None:
         """Time update over one control period with the force u held (ZOH)."""
-        if self.backend == "filterpy":
-            self._kf.predict(u=np.array([[u]]))
-            return
-        self._x = self.Ad @ self._x + self.Bd * u
-        self._P = self.Ad @ self._P @ self.Ad.T + self.Qd
+        self._kf.predict(u=np.array([[u]]))
 
     def update(self, y: np.ndarray) -> bool:
         """Measurement update; a non-finite y is skipped (predict only) and returns False."""
         y = np.asarray(y, dtype=float)
         if not np.all(np.isfinite(y)):
             return False
-        if self.backend == "filterpy":
-            self._kf.update(y.reshape(-1, 1))
-            self.innovation = self._kf.y[:, 0]
-            self.nis = float(self.innovation @ self._kf.SI @ self.innovation)
-            return True
-        C, P = self.C, self._P
-        PCt = P[:, self._measured]                 # P Cᵀ for a selection matrix C
-        S = PCt[self._measured] + self.Vn         # C P Cᵀ + Vn
-        Sinv = np.linalg.inv(S)
-        K = PCt @ Sinv
-        r = y - self._x[self._measured]
-        self._x = self._x + K @ r
-        IKC = self._I - K @ C
-        self._P = IKC @ P @ IKC.T + K @ self.Vn @ K.T
-        self.innovation = r
-        self.nis = float(r @ Sinv @ r)
+        self._kf.update(y.reshape(-1, 1))
+        self.innovation = self._kf.y[:, 0]
+        self.nis = float(self.innovation @ self._kf.SI @ self.innovation)
         return True
 
     def step(self, y: np.ndarray, u_prev: float) -> np.ndarray:
@@ -197,21 +185,10 @@ class ExtendedKalmanEstimator(KalmanEstimator):
                  substeps: int = 1, unmeasured_variance: float = 0.1) -> None:
         """Build the filterpy EKF; Q_d comes from the upright linearisation."""
         self.substeps = substeps
-        super().__init__(model, settings, period, "filterpy", unmeasured_variance)
+        super().__init__(model, settings, period, unmeasured_variance)
 
-    def retune(self, settings: EstimatorSettings) -> None:
-        """Swap in new Vd, Vn, keeping the estimate and covariance."""
-        self.settings = settings
-        self.C = settings.C
-        self.Vn = settings.Vn
-        self.Qd = discrete_process_noise(self.A, settings.Vd, self.period)
-        self._measured = np.argmax(self.C, axis=1)
-        old = getattr(self, "_kf", None)
-        kf = _NonlinearEKF(self.model, self.period, self.substeps, self.C.shape[0])
-        kf.Q, kf.R = self.Qd, self.Vn
-        if old is not None:
-            kf.x, kf.P = old.x, old.P
-        self._kf = kf
+    def _filter(self) -> ExtendedKalmanFilter:
+        return _NonlinearEKF(self.model, self.period, self.substeps, self.C.shape[0])
 
     def predict(self, u: float) -> None:
         """Nonlinear time update."""

@@ -59,17 +59,35 @@ def test_discrete_gain_over_period_tends_to_continuous_gain():
     assert errors[2] < 1e-2
 
 
-def test_fast_backend_equals_filterpy():
+def test_wrapper_equals_textbook_equations():
+    """The filterpy-backed estimator against the Kalman equations written out in numpy."""
     model = default_double()
     s = settings(model, ("cart_position", "pole1_angle", "pole2_angle"))
-    fast = KalmanEstimator(model, s, T, backend="fast")
-    ref = KalmanEstimator(model, s, T, backend="filterpy")
+    kf = KalmanEstimator(model, s, T)
     rng = np.random.default_rng(0)
+    y0 = rng.normal(scale=0.01, size=3)
+    kf.step(y0, 0.0)
+    x, P = kf.x.copy(), kf.P.copy()
+    C, R = s.C, s.Vn
     for k in range(200):
         y, u = rng.normal(scale=0.01, size=3), rng.normal()
-        np.testing.assert_allclose(fast.step(y, u), ref.step(y, u), rtol=1e-10, atol=1e-13)
-        np.testing.assert_allclose(fast.P, ref.P, rtol=1e-10, atol=1e-15)
-        assert fast.nis == pytest.approx(ref.nis, rel=1e-8, abs=1e-12)
+        x = kf.Ad @ x + kf.Bd * u
+        P = kf.Ad @ P @ kf.Ad.T + kf.Qd
+        S = C @ P @ C.T + R
+        K = P @ C.T @ np.linalg.inv(S)
+        nis = (y - C @ x) @ np.linalg.solve(S, y - C @ x)
+        x = x + K @ (y - C @ x)
+        P = (np.eye(6) - K @ C) @ P @ (np.eye(6) - K @ C).T + K @ R @ K.T
+        np.testing.assert_allclose(kf.step(y, u), x, rtol=1e-9, atol=1e-13)
+        np.testing.assert_allclose(kf.P, P, rtol=1e-9, atol=1e-15)
+        assert kf.nis == pytest.approx(nis, rel=1e-7)
+
+
+def test_wrongly_shaped_settings_rejected():
+    model = default_single()
+    kf = KalmanEstimator(model, settings(model), T)
+    with pytest.raises(ValueError, match="do not fit a 4-state model"):
+        kf.retune(settings(default_double()))
 
 
 def test_filter_converges_to_steady_state_gain():
