@@ -1,0 +1,37 @@
+"""Setup script for the invpend_ros ament_python package."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'invpend_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='invpend_ros maintainers',
+    maintainer_email='maintainers@invpend-ros.dev',
+    description='Inverted pendulum on a cart balanced by LQR + Kalman filter (ROS 2).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'plant = invpend_ros.nodes.plant:main',
+            'estimator = invpend_ros.nodes.estimator:main',
+            'controller = invpend_ros.nodes.controller:main',
+            'monitor = invpend_ros.nodes.monitor:main',
+            'harness = invpend_ros.tools.harness:main',
+            'plot = invpend_ros.tools.plot:main',
+            'roa = invpend_ros.tools.roa:main',
+            'bench = invpend_ros.bench.run:main',
+        ],
+    },
+)
