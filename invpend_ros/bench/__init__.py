@@ -1,0 +1,1 @@
+"""Benchmarks: DDS latency floor and loop timing."""

@@ -1,0 +1,228 @@
+"""Bare DDS latency floor: a JointState -> WrenchStamped ping-pong between two processes.
+
+The *pinger* (this process) publishes ``sensor_msgs/JointState`` from a wall timer at each
+requested rate; the *echo* (a child process) answers every message with a
+``geometry_msgs/WrenchStamped`` carrying the same header stamp.  The pinger measures the round
+trip against its own clock; the one-hop latency reported is half the round trip.  The QoS is
+the one the loop nodes use in realtime mode: best effort, keep last 1, volatile.
+
+Usage::
+
+    python -m invpend_ros.bench.floor --rates 200 500 1000 --duration 5
+
+prints a JSON object keyed by rate (Hz).  Both processes exit 0 on SIGINT / SIGTERM.
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional, Sequence
+
+PING_TOPIC = 'invpend_bench/floor/ping'
+PONG_TOPIC = 'invpend_bench/floor/pong'
+
+_stop = False
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    """Ask the spin loops to finish (checked at least every 100 ms)."""
+    global _stop
+    _stop = True
+
+
+def _install_signal_handlers() -> None:
+    """Route SIGINT and SIGTERM to a stop flag so both processes exit cleanly."""
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+
+def _init_rclpy(argv: Optional[List[str]] = None):
+    """Initialise rclpy without its own signal handlers; return the rclpy module."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    return rclpy
+
+
+def loop_qos():
+    """Return the realtime-mode loop QoS: best effort, keep last 1, volatile."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def percentiles(values_us: Sequence[float]) -> Dict[str, float]:
+    """Return p50 / p99 / max of a sample (µs), or NaNs for an empty sample."""
+    if not values_us:
+        nan = float('nan')
+        return {'p50': nan, 'p99': nan, 'max': nan}
+    s = sorted(values_us)
+    n = len(s)
+
+    def pick(q: float) -> float:
+        return round(s[min(n - 1, int(q * (n - 1) + 0.5))], 1)
+
+    return {'p50': pick(0.50), 'p99': pick(0.99), 'max': round(s[-1], 1)}
+
+
+def run_echo() -> int:
+    """Answer each ping JointState with a WrenchStamped (same stamp) until signalled."""
+    _install_signal_handlers()
+    rclpy = _init_rclpy()
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    node = rclpy.create_node('invpend_floor_echo')
+    qos = loop_qos()
+    pub = node.create_publisher(WrenchStamped, PONG_TOPIC, qos)
+    reply = WrenchStamped()
+
+    def on_ping(msg: JointState) -> None:
+        reply.header.stamp = msg.header.stamp
+        reply.header.frame_id = msg.header.frame_id
+        pub.publish(reply)
+
+    node.create_subscription(JointState, PING_TOPIC, on_ping, qos)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not _stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _ping_rate(rclpy, rate_hz: float, duration_s: float, warmup_s: float,
+               match_timeout_s: float) -> Dict[str, object]:
+    """Ping at one rate and return the latency statistics of that run."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    node = rclpy.create_node('invpend_floor_pinger')
+    qos = loop_qos()
+    pub = node.create_publisher(JointState, PING_TOPIC, qos)
+    clock = node.get_clock()
+    rtts_us: List[float] = []
+    state = {'sent': 0, 'recording': False}
+    msg = JointState()
+    msg.name = ['cart', 'pole']
+    msg.position = [0.0, 0.0]
+    msg.velocity = [0.0, 0.0]
+
+    def on_pong(reply: WrenchStamped) -> None:
+        if not state['recording']:
+            return
+        now = clock.now().nanoseconds
+        stamp = reply.header.stamp.sec * 1_000_000_000 + reply.header.stamp.nanosec
+        rtts_us.append((now - stamp) / 1000.0)
+
+    def on_timer() -> None:
+        msg.header.stamp = clock.now().to_msg()
+        pub.publish(msg)
+        if state['recording']:
+            state['sent'] += 1
+
+    sub = node.create_subscription(WrenchStamped, PONG_TOPIC, on_pong, qos)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + match_timeout_s
+        while not _stop and (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1):
+            if time.monotonic() > deadline:
+                raise RuntimeError('echo process did not match within %.0f s' % match_timeout_s)
+            executor.spin_once(timeout_sec=0.05)
+        timer = node.create_timer(1.0 / rate_hz, on_timer)
+        t_rec = time.monotonic() + warmup_s
+        t_end = t_rec + duration_s
+        while not _stop:
+            now = time.monotonic()
+            if now >= t_end:
+                break
+            if not state['recording'] and now >= t_rec:
+                state['recording'] = True
+            executor.spin_once(timeout_sec=0.1)
+        # Let the last replies arrive, without sending more.
+        timer.cancel()
+        t_drain = time.monotonic() + 0.05
+        while not _stop and time.monotonic() < t_drain:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    one_hop = [r / 2.0 for r in rtts_us]
+    return {
+        'rate_hz': rate_hz,
+        'duration_s': duration_s,
+        'sent': state['sent'],
+        'received': len(rtts_us),
+        'lost': max(0, state['sent'] - len(rtts_us)),
+        'one_hop_us': percentiles(one_hop),
+        'rtt_us': percentiles(rtts_us),
+    }
+
+
+def measure(rates: Sequence[float], duration_s: float = 5.0, warmup_s: float = 0.5,
+            match_timeout_s: float = 15.0) -> Dict[str, Dict[str, object]]:
+    """Run the ping-pong at each rate against a child echo process.
+
+    Returns ``{str(rate): {'one_hop_us': {'p50', 'p99', 'max'}, 'rtt_us': {...}, 'sent',
+    'received', 'lost', ...}}``; latencies in microseconds.  Stops early (returning what was
+    measured) on SIGINT / SIGTERM.
+    """
+    _install_signal_handlers()
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    echo = subprocess.Popen([sys.executable, '-m', 'invpend_ros.bench.floor', '--role', 'echo'],
+                            env=env, stdin=subprocess.DEVNULL)
+    results: Dict[str, Dict[str, object]] = {}
+    rclpy = _init_rclpy()
+    try:
+        for rate in rates:
+            if _stop:
+                break
+            results[str(int(rate)) if float(rate).is_integer() else str(rate)] = _ping_rate(
+                rclpy, float(rate), duration_s, warmup_s, match_timeout_s)
+    finally:
+        rclpy.try_shutdown()
+        if echo.poll() is None:
+            echo.send_signal(signal.SIGTERM)
+        try:
+            echo.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            echo.kill()
+            echo.wait()
+    return results
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Command-line entry point; prints the results as JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--rates', type=float, nargs='+', default=[200.0, 500.0, 1000.0],
+                        help='ping rates in Hz (default: 200 500 1000)')
+    parser.add_argument('--duration', type=float, default=5.0,
+                        help='measured seconds per rate (default: 5)')
+    parser.add_argument('--warmup', type=float, default=0.5,
+                        help='unrecorded seconds before each measurement (default: 0.5)')
+    parser.add_argument('--role', choices=['pinger', 'echo'], default='pinger',
+                        help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.role == 'echo':
+        return run_echo()
+    results = measure(args.rates, args.duration, args.warmup)
+    print(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
