@@ -219,8 +219,18 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     if args.role == 'echo':
         return run_echo()
-    results = measure(args.rates, args.duration, args.warmup)
-    print(json.dumps(results, indent=2))
+    # FastDDS logs (e.g. shared-memory port warnings) go to the C-level stdout: send them to
+    # stderr so that stdout carries only the JSON result.
+    sys.stdout.flush()
+    json_fd = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        results = measure(args.rates, args.duration, args.warmup)
+    finally:
+        sys.stdout.flush()
+        os.dup2(json_fd, 1)
+        os.close(json_fd)
+    print(json.dumps(results, indent=2), flush=True)
     return 0
 
 
