@@ -80,8 +80,8 @@ def test_table_joins_by_stamp():
     assert np.allclose(table["force"], -2.0 * np.arange(20))
     assert np.allclose(table["applied_force"], np.arange(20))
     var = table["var_pole1_velocity"]
-    assert np.isnan(var[5]) and np.allclose(np.delete(var, 5), 4.0 * np.delete(np.arange(20) + 1,
-                                                                              5))
+    assert np.isnan(var[5])
+    assert np.allclose(np.delete(var, 5), 4.0 * np.delete(np.arange(20) + 1, 5))
     assert np.allclose(table["latency_ms"], 0.89)  # force recv − measurement publish
     assert np.allclose(table["setpoint"][:10], 0.0) and np.allclose(table["setpoint"][10:], 0.5)
     assert np.allclose(table["wall_t"], np.arange(20) * 0.01)

@@ -72,8 +72,9 @@ def test_fall_detection_and_summary_reason():
     out = s.summarize(t, true, true, np.zeros_like(t), thresholds=s.Thresholds(fall_angle=5.0))
     assert not out["fell"]
     out = s.summarize(*_run(lambda t: 0 * t), _run(lambda t: 0 * t)[1], np.zeros(501),
-                      plant_fell=True)
-    assert out["fell"] and out["stabilised_reason"] == "the plant reported a fall"
+                      plant_failure="track limit")
+    assert out["fell"] and out["stabilised_reason"] == \
+        "the plant reported a failure: track limit"
 
 
 def test_rms_error_joins_and_wraps():

@@ -1,4 +1,5 @@
-"""Run, record, summarise and plot invpend_ros simulations.
+"""
+Run, record, summarise and plot invpend_ros simulations.
 
 * :mod:`invpend_ros.tools.harness` starts the ``plant``, ``estimator`` and ``controller``
   nodes as separate processes, records a run and writes its artefacts (``harness`` CLI).

@@ -1,4 +1,5 @@
-"""Record a run: the in-process recorder node, the per-step table, and the CSV / MCAP files.
+"""
+Record a run: the in-process recorder node, the per-step table, and the CSV / MCAP files.
 
 The :class:`Recorder` node keeps every received message with its DDS source (publish) and
 receive timestamps.  :func:`build_table` joins them into one row per control step, keyed by the
@@ -38,26 +39,26 @@ class Sample:
 
 
 def stamp_ns(stamp: Any) -> int:
-    """A ``builtin_interfaces/Time`` as integer nanoseconds."""
+    """Convert a ``builtin_interfaces/Time`` to integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def loop_qos(time_mode: str) -> Any:
-    """QoS of the loop topics (contract §QoS); the recorder keeps a deeper reader queue.
+def loop_qos(time_mode: str, depth: int = 100) -> Any:
+    """
+    Return the recorder's QoS for the loop topics (reliability per contract §QoS).
 
-    realtime: BEST_EFFORT, KEEP_LAST 1, VOLATILE; lockstep: RELIABLE, VOLATILE, KEEP_LAST (10
-    in the contract; the reader-side depth does not affect matching, so 100 here, which makes
-    the recorder robust to a burst without changing what the nodes see).
+    realtime: BEST_EFFORT, VOLATILE; lockstep: RELIABLE, VOLATILE.  The contract's KEEP_LAST
+    depth (1 realtime, 10 lockstep) is the nodes' choice; a reader's depth does not take part
+    in QoS matching, so the recorder keeps a deeper queue (``depth``) and loses nothing in a
+    burst without changing what the nodes see.
     """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    if time_mode == "lockstep":
-        return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                          depth=100, durability=DurabilityPolicy.VOLATILE)
-    if time_mode == "realtime":
-        return QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
-                          history=HistoryPolicy.KEEP_LAST, depth=1,
-                          durability=DurabilityPolicy.VOLATILE)
-    raise ValueError(f"time_mode: must be realtime or lockstep, got {time_mode!r}")
+    if time_mode not in ("realtime", "lockstep"):
+        raise ValueError(f"time_mode: must be realtime or lockstep, got {time_mode!r}")
+    reliability = (ReliabilityPolicy.RELIABLE if time_mode == "lockstep"
+                   else ReliabilityPolicy.BEST_EFFORT)
+    return QoSProfile(reliability=reliability, history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      durability=DurabilityPolicy.VOLATILE)
 
 
 def message_types() -> dict[str, type]:
@@ -133,7 +134,8 @@ def _joint_vector(msg: Any, joints: Sequence[str]) -> np.ndarray:
 
 
 def _pair_covariances(estimates: Sequence[Sample], covs: Sequence[Sample]) -> dict[int, Any]:
-    """Stamp → covariance message: each covariance goes with the estimate published before it.
+    """
+    Stamp → covariance message: each covariance goes with the estimate published before it.
 
     Uses the DDS source timestamps (same publisher process) when present, else receive order.
     """
@@ -160,7 +162,8 @@ def _cov_diag(msg: Any, n: int) -> np.ndarray:
 
 def build_table(samples: Mapping[str, Sequence[Sample]], setpoint: float = 0.0,
                 origin_ns: int | None = None) -> dict[str, np.ndarray]:
-    """One row per ``true_state`` step (ordered by stamp), columns as in :func:`write_csv`.
+    """
+    One row per ``true_state`` step (ordered by stamp), columns as in :func:`write_csv`.
 
     ``t`` is the stamp in s from ``origin_ns``: by default 0 when the stamps are simulated
     time (they start near zero, lockstep) and the first ``true_state`` stamp otherwise.
@@ -231,19 +234,20 @@ def _setpoint_column(msgs: Sequence[Sample], recv_ns: Sequence[int], initial: fl
 
 
 def table_state_names(table: Mapping[str, np.ndarray]) -> list[str]:
-    """The state names of a table (from its ``true_*`` columns, in order)."""
+    """Return the state names of a table (from its ``true_*`` columns, in order)."""
     return [k[5:] for k in table if k.startswith("true_")]
 
 
 def state_block(table: Mapping[str, np.ndarray], prefix: str) -> np.ndarray:
-    """The ``(steps, n_x)`` array of the ``<prefix>_<state>`` columns."""
+    """Return the ``(steps, n_x)`` array of the ``<prefix>_<state>`` columns."""
     names = table_state_names(table)
     return np.column_stack([table[f"{prefix}_{n}"] for n in names]) if names else np.zeros((0, 0))
 
 
 # ------------------------------------------------------------------------ CSV
 def write_csv(path: str | os.PathLike, table: Mapping[str, np.ndarray]) -> Path:
-    """Write the table: a header row of column names, one row per control step.
+    """
+    Write the table: a header row of column names, one row per control step.
 
     Columns: ``t`` (s), ``stamp_ns`` (integer ROS stamp), ``wall_t`` (s since the first step's
     arrival at the recorder), ``true_<state>``, ``est_<state>``, ``var_<state>`` (covariance
@@ -332,7 +336,8 @@ def _msg_file(pkg: str, name: str) -> str | None:
 
 
 def msgdef_text(msg_type: type, use_files: bool = True) -> tuple[str, str]:
-    """(schema name ``pkg/msg/Name``, concatenated ROS 2 message definition) for MCAP.
+    """
+    Return (schema name ``pkg/msg/Name``, concatenated ROS 2 message definition) for MCAP.
 
     The definitions come from the installed ``.msg`` files when found (as rosbag2 writes
     them), else are generated from the class introspection; dependencies follow, each after
@@ -361,7 +366,8 @@ def msgdef_text(msg_type: type, use_files: bool = True) -> tuple[str, str]:
 
 
 def to_plain(msg: Any) -> Any:
-    """A generated ROS message as nested dicts/lists the mcap-ros2 encoder accepts.
+    """
+    Convert a generated ROS message to the nested dicts the mcap-ros2 encoder accepts.
 
     rclpy keeps ``byte`` fields as 1-byte ``bytes`` and ``byte[]`` as a list of them, which the
     encoder does not take; they become ``int`` and ``bytes``.
@@ -386,7 +392,8 @@ def to_plain(msg: Any) -> Any:
 def write_mcap(path: str | os.PathLike, samples: Mapping[str, Sequence[Sample]],
                topic_names: Mapping[str, str] | None = None,
                metadata: Mapping[str, str] | None = None) -> Path:
-    """Write every sample as a CDR message (log time = receive, publish time = DDS source).
+    """
+    Write every sample as a CDR message (log time = receive, publish time = DDS source).
 
     ``topic_names`` maps the table keys to resolved names (``/ns/true_state``); by default a
     relative topic is stored as ``/<topic>``.

@@ -1,4 +1,5 @@
-"""Run metrics computed from plain numpy arrays (no ROS).
+"""
+Run metrics computed from plain numpy arrays (no ROS).
 
 Conventions: ``t`` is simulated time in s from the first recorded step, one entry per control
 step; a state array has one row per step and the columns ``[x, θ1..θN, ẋ, θ̇1..θ̇N]`` (the
@@ -7,7 +8,8 @@ model's state order); missing samples are NaN.
 Definitions (the defaults are the fields of :class:`Thresholds`):
 
 * **fell** — some ``|θi|`` reached ``fall_angle`` (the plant's ``fall_angle`` when it is set,
-  else π/2) at any recorded step, or the plant reported a fall.
+  else π/2) at any recorded step, or the plant reported a failure (fall, track limit,
+  non-finite state) in its diagnostics.
 * **stabilised** — did not fall, the recorded run covers at least ``final_window`` (2 s) and,
   over the final ``final_window`` seconds, every ``|θi| < final_angle`` (0.05 rad) and
   ``|x − setpoint| < final_position`` (0.1 m).
@@ -42,14 +44,14 @@ class Thresholds:
 
 
 def n_links_of(n_x: int) -> int:
-    """Number of links N for a state of dimension 2(N + 1)."""
+    """Return the number of links N for a state of dimension 2(N + 1)."""
     if n_x < 4 or n_x % 2:
         raise ValueError(f"state dimension {n_x} is not 2(N + 1) with N >= 1")
     return n_x // 2 - 1
 
 
 def angles(states: np.ndarray) -> np.ndarray:
-    """The link angle columns θ1..θN of a state array, shape ``(steps, N)``."""
+    """Return the link angle columns θ1..θN of a state array, shape ``(steps, N)``."""
     states = np.atleast_2d(np.asarray(states, dtype=float))
     n = n_links_of(states.shape[1])
     return states[:, 1:n + 1]
@@ -119,7 +121,8 @@ def peak_abs(values: np.ndarray) -> float | None:
 
 
 def rms_error(estimate: np.ndarray, true: np.ndarray) -> np.ndarray:
-    """Per-state RMS of ``estimate − true`` over the rows where both are finite.
+    """
+    Per-state RMS of ``estimate − true`` over the rows where both are finite.
 
     Angle errors are wrapped to (−π, π]; a state with no such row gives NaN.
     """
@@ -147,7 +150,7 @@ def percentiles(values: np.ndarray, qs: Sequence[float] = (50.0, 99.0)) -> list[
 
 
 def real_time_factor(sim_t: np.ndarray, wall_t: np.ndarray) -> float | None:
-    """Simulated seconds per wall second between the first and last step (``None`` if < 2)."""
+    """Return simulated s per wall s between the first and last step (``None`` if < 2)."""
     sim_t = np.asarray(sim_t, dtype=float)
     wall_t = np.asarray(wall_t, dtype=float)
     ok = np.isfinite(sim_t) & np.isfinite(wall_t)
@@ -175,7 +178,7 @@ def _clean(value: Any) -> Any:
 def summarize(t: np.ndarray, true: np.ndarray, estimate: np.ndarray, force: np.ndarray,
               setpoint: np.ndarray | float = 0.0, latency_ms: np.ndarray | None = None,
               wall_t: np.ndarray | None = None, state_names: Sequence[str] | None = None,
-              thresholds: Thresholds = Thresholds(), plant_fell: bool = False) -> dict:
+              thresholds: Thresholds = Thresholds(), plant_failure: str = "") -> dict:
     """All metrics of a run as a JSON-ready dict (see the module docstring)."""
     t = np.asarray(t, dtype=float)
     true = np.atleast_2d(np.asarray(true, dtype=float))
@@ -185,13 +188,13 @@ def summarize(t: np.ndarray, true: np.ndarray, estimate: np.ndarray, force: np.n
     names = list(state_names) if state_names is not None else [f"x{i}" for i in range(n_x)]
     theta = angles(true) if t.size else np.zeros((0, n_links_of(n_x)))
     first_fall = fall_step(theta, thresholds.fall_angle)
-    fell = plant_fell or first_fall is not None
+    fell = bool(plant_failure) or first_fall is not None
     ok, reason = stabilised(t, theta, true[:, 0], setpoint, thresholds, fell)
     if first_fall is not None:
         reason = (f"the pendulum fell: |θ| reached {thresholds.fall_angle:.3g} rad "
                   f"at t = {t[first_fall] - t[0]:.3f} s")
-    elif plant_fell:
-        reason = "the plant reported a fall"
+    elif plant_failure:
+        reason = f"the plant reported a failure: {plant_failure}"
     rms = rms_error(np.asarray(estimate, dtype=float).reshape(true.shape), true)
     p50, p99 = (percentiles(latency_ms) if latency_ms is not None else [None, None])
     return _clean({
