@@ -21,18 +21,13 @@ class Controller:
         self.design = design
         self.setpoint = float(setpoint)
         self.force_limit = float(force_limit)
-        n = design.K.shape[1]
-        self._k = np.ascontiguousarray(design.K[0])
-        self._xbar = np.zeros(n)
-        self._err = np.zeros(n)
-        self.w = np.zeros(n)
+        self.w = np.zeros(design.K.shape[1])
         self.z = 0.0
         self.saturated = False
 
     def retune(self, design: Design, setpoint: float, force_limit: float) -> None:
         """Swap in a new design and limits, keeping the integrator state."""
         self.design = design
-        self._k = np.ascontiguousarray(design.K[0])
         self.setpoint = float(setpoint)
         self.force_limit = float(force_limit)
         if design.integral != "seed":
@@ -48,29 +43,53 @@ class Controller:
 
     def step(self, x_hat: np.ndarray) -> float:
         """Force for this period from the state estimate; advances the integrator."""
-        d = self.design
-        self._xbar[0] = self.setpoint
-        np.subtract(x_hat, self._xbar, out=self._err)
-        u = -float(self._k @ self._err)
-        if d.integral == "seed":
-            u -= float(d.K_I @ self.w)
-        elif d.integral == "lqi":
-            u -= d.k_z * self.z
-        u_sat = self.saturate(u)
-        self.saturated = u_sat != u
-        if d.integral == "seed":
-            dw = d.period * self._err
-            # integrate only where doing so does not push u further into saturation
-            if not self.saturated or np.sign(-float(d.K_I @ dw)) != np.sign(u):
-                self.w += dw
-        elif d.integral == "lqi":
-            dz = d.period * float(self._err[0])
-            if not self.saturated or np.sign(-d.k_z * dz) != np.sign(u):
-                self.z += dz
-        return u_sat
+        u, sat, self.w, z = step_batch(self.design, x_hat, self.w, self.z, self.setpoint,
+                                       self.force_limit)
+        self.z = float(z)
+        self.saturated = bool(sat)
+        return float(u)
 
     def saturate(self, u: float) -> float:
         """Clip to ±force_limit (0 disables the limit)."""
         if self.force_limit > 0.0:
             return min(max(u, -self.force_limit), self.force_limit)
         return u
+
+
+def saturate_batch(u: np.ndarray, force_limit: float) -> np.ndarray:
+    """Clip each force to ±force_limit (0 disables the limit)."""
+    if force_limit > 0.0:
+        return np.minimum(np.maximum(u, -force_limit), force_limit)
+    return u
+
+
+def step_batch(design: Design, x_hat: np.ndarray, w: np.ndarray, z: np.ndarray | float,
+               setpoint: float = 0.0, force_limit: float = 0.0
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One period of the law above for a batch of estimates ``x_hat`` of shape ``(..., n)``.
+
+    ``u = −K e − K_I w`` (seed) or ``u = −K e − k_z z`` (LQI), ``e = x̂ − x̄``, clipped to
+    ±force_limit; the integrator advances by ``T e`` (seed) or ``T e_0`` (LQI) except where
+    the force is saturated and advancing would push it further into saturation.  ``w`` has
+    shape ``(..., n)`` and ``z`` shape ``(...)``.  Pure: returns
+    ``(u_sat, saturated, w_next, z_next)``.  :meth:`Controller.step` is this on one state.
+    """
+    err = np.array(x_hat, dtype=float)
+    err[..., 0] -= setpoint
+    u = -(err @ design.K[0])
+    if design.integral == "seed":
+        u = u - w @ design.K_I
+    elif design.integral == "lqi":
+        u = u - design.k_z * z
+    u_sat = saturate_batch(u, force_limit)
+    saturated = u_sat != u
+    # advance unless saturated and the increment's effect on u has the sign of u (deepens it)
+    if design.integral == "seed":
+        dw = design.period * err
+        keep = ~saturated | ((dw @ design.K_I) * u >= 0.0)
+        w = w + dw * keep[..., None]
+    elif design.integral == "lqi":
+        dz = design.period * err[..., 0]
+        keep = ~saturated | ((design.k_z * dz) * u >= 0.0)
+        z = z + dz * keep
+    return u_sat, saturated, w, z

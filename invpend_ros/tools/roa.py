@@ -1,0 +1,203 @@
+r"""Region-of-attraction sweep of the balancing loop: JSON summary and a heat-map PNG.
+
+::
+
+    python -m invpend_ros.tools.roa --model single --grid 101 --horizon 5 --force-limit 20 \
+        [--params-file config/single.yaml] [--estimator [--noise-seed 1]] --out roa.png
+
+Without ``--params-file`` the core defaults are used (:func:`config.model_from_params` etc.
+on an empty mapping).  With one, the ``/**`` section is merged with the node's section
+(``controller``, and ``estimator`` for ``--estimator``; ``/**/controller`` and
+``/ns/controller`` match too); the plant section supplies ``physics_rate`` (RK4 substeps),
+``track_limit`` and ``fall_angle``.  Command-line values override the file.  No rclpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any, Mapping, TextIO
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
+from invpend_ros.config import (controller_from_params, estimator_from_params,  # noqa: E402
+                                model_from_params, timing_from_params)
+from invpend_ros.design import design_controller  # noqa: E402
+from invpend_ros.roa import (BatchKalman, ClosedLoop, Criteria, RoaGrid,  # noqa: E402
+                             default_ranges, region_of_attraction)
+
+_LABELS = {"theta1": "θ1 [rad]", "theta2": "θ2 [rad]", "theta1_dot": "θ̇1 [rad/s]"}
+
+
+# ------------------------------------------------------------------ params
+def _node_of(key: str) -> str:
+    """Node name a top-level YAML key addresses: ``/**/controller`` → ``controller``."""
+    return str(key).rstrip("/").rsplit("/", 1)[-1]
+
+
+def load_sections(path: str | None) -> dict[str, dict[str, Any]]:
+    """``ros__parameters`` of each section of a ROS 2 params file, keyed by node name.
+
+    The wildcard section ``/**`` is keyed ``**``; a missing file name gives ``{}``.
+    """
+    if not path:
+        return {}
+    import yaml
+
+    with open(path, encoding="utf-8") as fh:
+        data = yaml.safe_load(fh) or {}
+    out: dict[str, dict[str, Any]] = {}
+    for key, body in data.items():
+        params = (body or {}).get("ros__parameters") or {}
+        out.setdefault(_node_of(key), {}).update(params)
+    return out
+
+
+def node_params(sections: Mapping[str, Mapping[str, Any]], node: str) -> dict[str, Any]:
+    """Overlay the ``/**`` parameters with those of ``node``."""
+    return {**sections.get("**", {}), **sections.get(node, {})}
+
+
+def build_loop(args: argparse.Namespace) -> tuple[ClosedLoop, Criteria, dict[str, Any]]:
+    """Model, design, optional estimator and criteria from the file and the command line."""
+    sections = load_sections(args.params_file)
+    ctl = node_params(sections, "controller")
+    plant = node_params(sections, "plant")
+    if args.model:
+        ctl["model"] = plant["model"] = args.model
+    if args.force_limit is not None:
+        ctl["force_limit"] = args.force_limit
+    model = model_from_params(ctl)
+    settings = controller_from_params(model, ctl)
+    timing = timing_from_params(plant)
+    design = design_controller(model, settings, timing.period)
+    estimator, channels = None, None
+    if args.estimator:
+        est_settings = estimator_from_params(model, node_params(sections, "estimator"))
+        estimator = BatchKalman(model, est_settings, timing.period, args.noise_seed)
+        channels = list(est_settings.channels)
+    track = args.track_limit if args.track_limit is not None else \
+        float(plant.get("track_limit", 0.0) or 0.0)
+    fall = args.fall_angle if args.fall_angle is not None else \
+        float(plant.get("fall_angle", 0.0) or 0.0) or 0.5 * math.pi
+    loop = ClosedLoop(model, design, settings.force_limit, settings.setpoint, timing.substeps,
+                      estimator)
+    criteria = Criteria(args.horizon, args.settle_angle, fall, track)
+    info = {"model": ctl.get("model", "single"), "n_links": model.n_links,
+            "integral": settings.integral, "force_limit": settings.force_limit,
+            "period": timing.period, "substeps": timing.substeps, "horizon": args.horizon,
+            "settle_angle": args.settle_angle, "fall_angle": fall, "track_limit": track,
+            "estimator": None if channels is None else
+            {"measured": channels, "noise": "seeded" if args.noise_seed is not None
+             else "none", "noise_seed": args.noise_seed}}
+    return loop, criteria, info
+
+
+# ---------------------------------------------------------------- progress
+class ProgressBar:
+    """``progress(done, total)``: a redrawn bar on a TTY, else a line per 10 %."""
+
+    def __init__(self, stream: TextIO = sys.stderr, width: int = 40) -> None:
+        """Write to ``stream`` (a bar only if it is a terminal)."""
+        self.stream, self.width = stream, width
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self._last = -1
+        self._t0 = time.monotonic()
+
+    def __call__(self, done: int, total: int) -> None:
+        """Report ``done`` of ``total`` initial states simulated."""
+        pct = int(100 * done / max(total, 1))
+        if self.tty:
+            fill = int(self.width * done / max(total, 1))
+            self.stream.write(f"\rroa [{'#' * fill}{'.' * (self.width - fill)}] {pct:3d}% "
+                              f"{time.monotonic() - self._t0:5.1f} s")
+            if done >= total:
+                self.stream.write("\n")
+        elif pct // 10 > self._last // 10 or done >= total:
+            self.stream.write(f"roa: {pct}% ({done}/{total})\n")
+        self._last = pct
+        self.stream.flush()
+
+
+# --------------------------------------------------------------------- plot
+def draw(grid: RoaGrid, info: Mapping[str, Any], path: str) -> None:
+    """Heat map of the stabilised set with the largest-angle marks (Agg PNG)."""
+    fig, ax = plt.subplots(figsize=(7.0, 5.6), dpi=120)
+    a1, a2 = grid.axis1, grid.axis2
+    h1, h2 = 0.5 * (a1[1] - a1[0]), 0.5 * (a2[1] - a2[0])
+    ax.imshow(grid.stabilised.astype(float), origin="lower", aspect="auto",
+              extent=(a1[0] - h1, a1[-1] + h1, a2[0] - h2, a2[-1] + h2),
+              cmap=ListedColormap(["#eeeeee", "#2c7fb8"]), vmin=0.0, vmax=1.0,
+              interpolation="nearest")
+    ax.axhline(0.0, color="0.4", lw=0.6)
+    ax.axvline(0.0, color="0.4", lw=0.6)
+    for name, s in grid.largest.items():
+        sign2 = {"theta1": 0.0, "symmetric": 1.0, "antisymmetric": -1.0}[name]
+        ax.plot([-s, s], [-sign2 * s, sign2 * s], "o--", color="#d95f0e", ms=4, lw=1.0)
+        ax.annotate(f"{name} {s:.3f} rad", (s, sign2 * s), textcoords="offset points",
+                    xytext=(6, 4 if sign2 >= 0 else -12), color="#a63603", fontsize=8,
+                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none",
+                          "alpha": 0.8})
+    ax.set_xlabel(_LABELS.get(grid.labels[0], grid.labels[0]))
+    ax.set_ylabel(_LABELS.get(grid.labels[1], grid.labels[1]))
+    limit = f"|u| ≤ {info['force_limit']:g} N" if info["force_limit"] > 0 else "no force limit"
+    feedback = "full state" if info["estimator"] is None else \
+        "KF on " + ", ".join(info["estimator"]["measured"])
+    ax.set_title(f"Region of attraction: {info['model']} ({info['integral']}), {limit}\n"
+                 f"{feedback}, horizon {info['horizon']:g} s: "
+                 f"{100 * grid.fraction:.1f} % of the grid stabilised", fontsize=10)
+    ax.legend(handles=[Patch(color="#2c7fb8", label="stabilised"),
+                       Patch(color="#eeeeee", label="not stabilised")],
+              loc="upper right", fontsize=8, framealpha=0.9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------- CLI
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """Command-line options (see the module docstring)."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", choices=("single", "double", "triple"))
+    p.add_argument("--params-file", help="ROS 2 params YAML (e.g. config/single.yaml)")
+    p.add_argument("--grid", type=int, default=101, help="points per axis")
+    p.add_argument("--horizon", type=float, default=5.0, help="simulated seconds per run")
+    p.add_argument("--force-limit", type=float, help="N (0: none); overrides the file")
+    p.add_argument("--track-limit", type=float, help="m (0: none); default: plant section")
+    p.add_argument("--fall-angle", type=float, help="rad; default: plant section, else π/2")
+    p.add_argument("--settle-angle", type=float, default=0.01, help="rad at the horizon")
+    p.add_argument("--span", type=float, nargs=2, metavar=("S1", "S2"),
+                   help="half-widths of the two axes (default per model)")
+    p.add_argument("--estimator", action="store_true",
+                   help="close the loop through a steady-state KF on the measured channels")
+    p.add_argument("--noise-seed", type=int, help="seeded measurement noise (Vn) for the KF")
+    p.add_argument("--out", default="roa.png", help="heat-map PNG ('' to skip)")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the sweep, print the JSON summary on stdout and write the PNG."""
+    args = parse_args(argv)
+    loop, criteria, info = build_loop(args)
+    spans = tuple(args.span) if args.span else default_ranges(loop.model)
+    t0 = time.monotonic()
+    grid = region_of_attraction(loop, criteria, args.grid, spans, ProgressBar(), chunk=1024)
+    summary = {**info, **grid.summary(), "seconds": round(time.monotonic() - t0, 2)}
+    if args.out:
+        draw(grid, info, args.out)
+        summary["png"] = args.out
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
