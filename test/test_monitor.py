@@ -33,8 +33,12 @@ def test_render_tty_full_screen():
     text = render(_snapshot(), tty=True)
     assert text.startswith(HOME_CLEAR)
     for needle in ('12.345', '0.1234', '2.8648', 'deg/s', '±σ', '0.1146', '1.500 N',
-                   'at limit: no', 'p99 2100us', 'true_state 100.0', 'watchdog=ok', 'running'):
+                   'at limit: no', 'p99 2100us', 'watchdog=ok', 'running'):
         assert needle in text, needle
+    header, rates = next((a, b) for a, b in zip(text.splitlines(), text.splitlines()[1:])
+                         if a.startswith('rates'))
+    assert header.split()[2:4] == ['true_state', 'state_estimate']
+    assert rates.split()[:2] == ['100.0', '–']
     assert max(len(line) for line in text.splitlines()) <= 99
 
 
@@ -69,8 +73,9 @@ def test_at_limit_sources():
     """Force limit from the controller's diagnostics: flag, force_limit, else unknown."""
     assert at_limit(5.0, Status(0, '', {'force_limit': '5.0'})) is True
     assert at_limit(-4.0, Status(0, '', {'force_limit': '5.0'})) is False
-    assert at_limit(1.0, Status(0, '', {'saturated': 'true'})) is True
-    assert at_limit(1.0, Status(0, '', {'saturation_share': '0.3'})) is None
+    assert at_limit(1.0, Status(0, '', {'force_limit': '0'})) is False  # no limit
+    assert at_limit(1.0, Status(0, '', {'at_limit': 'true'})) is True
+    assert at_limit(1.0, Status(0, '', {'saturated': '1', 'saturation_share': '0.3'})) is None
     assert at_limit(1.0, None) is None
 
 

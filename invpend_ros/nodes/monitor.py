@@ -1,9 +1,15 @@
-"""Live console monitor of the balancing loop (contract: ``docs/interface.md``).
+"""
+Live console monitor of the balancing loop (contract: ``docs/interface.md``).
 
 Only subscribes (never publishes a loop topic), so it coexists with ``ros2 topic echo``. Loop
 topics are read BEST_EFFORT / VOLATILE, which matches both the realtime (best-effort) and the
 lockstep (reliable) publishers, so one monitor works in either time mode. Positions are shown
 in m, angles in degrees (velocities in m/s and deg/s).
+
+On a TTY each refresh redraws the screen (ANSI home + clear); otherwise (or ``--plain`` /
+``plain:=true``) it prints one line ``t=<true_state stamp> x=… θ1=… u=… sat=<at limit>
+err=<position errors per joint> hz=<true_state rate> lat_p50=… lat_p99=… plant=<level>``.
+``--once`` / ``once:=true`` prints one snapshot once the data is complete, then exits.
 """
 
 from __future__ import annotations
@@ -38,7 +44,12 @@ class Status:
 
 @dataclass
 class Snapshot:
-    """Everything one refresh shows; NaN, ``None`` or empty mean *not received (yet)*."""
+    """
+    Everything one refresh shows; NaN or empty mean *not received (yet)*.
+
+    Values as received (m, rad, N); ``sigma`` is √diag(P) in the state order
+    [x, θ1..θN, ẋ, θ̇1..θ̇N]; ``rates`` in Hz per topic; ``diagnostics`` by node name.
+    """
 
     t: float = math.nan
     joints: list[str] = field(default_factory=list)
@@ -73,22 +84,30 @@ def _find(values: dict[str, str], *words: str) -> tuple[str, str] | None:
 def _val(values: dict[str, str], *words: str) -> str:
     """Value of :func:`_find` with a unit guessed from the key suffix (``_us``…), or ``NA``."""
     kv = _find(values, *words)
-    unit = kv[0].rpartition('_')[2] if kv else ''
-    return kv[1] + (unit if unit in ('us', 'ms', 's', 'hz') else '') if kv else NA
+    if kv is None or kv[1].strip().lower() in ('nan', 'inf', '-inf', ''):
+        return NA
+    unit = kv[0].rpartition('_')[2]
+    return kv[1] + (unit if unit in ('us', 'ms', 's', 'hz') else '')
 
 
 def at_limit(force: float, controller: Status | None) -> bool | None:
-    """Whether the force is at the controller's limit; ``None`` if the controller doesn't say."""
-    if controller is None:
-        return None
-    kv = _find(controller.values, 'at_limit') or _find(controller.values, 'saturated')
-    flag = kv[1].strip().lower() if kv else ''
-    if flag in ('true', 'false', '1', '0', 'yes', 'no'):
-        return flag in ('true', '1', 'yes')
+    """
+    Whether the force is at the controller's limit; ``None`` if the controller doesn't say.
+
+    Uses an ``at_limit`` flag (true/false) if reported, else ``|force| >= force_limit`` when
+    the controller reports ``force_limit`` (0: no limit, never at it).
+    """
+    values = controller.values if controller else {}
+    flag = values.get('at_limit', '').strip().lower()
+    if flag in ('true', 'false'):
+        return flag == 'true'
     try:
-        return bool(abs(force) >= float(controller.values['force_limit']) * (1 - 1e-9))
-    except (KeyError, TypeError, ValueError):
+        limit = float(values['force_limit'])
+    except (KeyError, ValueError):
         return None
+    if limit <= 0 or not math.isfinite(limit):
+        return False  # 0: no limit
+    return bool(abs(force) >= limit * (1 - 1e-9)) if math.isfinite(force) else None
 
 
 def _joint_rows(s: Snapshot) -> list[tuple[str, str, list[float]]]:
@@ -109,7 +128,8 @@ def render(s: Snapshot, tty: bool) -> str:
     """Render the full screen (``tty``: ANSI redraw, fixed-width table) or one plain line."""
     plant = s.diagnostics.get('plant')
     pv = plant.values if plant else {}
-    lim = at_limit(s.force, s.diagnostics.get('controller'))
+    ctrl = s.diagnostics.get('controller')
+    lim = at_limit(s.force, ctrl)
     state = LEVELS.get(plant.level, str(plant.level)) if plant else NA
     p50, p99 = _val(pv, 'latency', 'p50'), _val(pv, 'latency', 'p99')
     rows = _joint_rows(s)
@@ -128,9 +148,10 @@ def render(s: Snapshot, tty: bool) -> str:
              f'{"joint":<12}{"unit":<7}{"true":>11}{"estimate":>11}{"error":>11}{"±σ":>11}']
     lines += [f'{name:<12}{u:<7}' + ''.join(f'{_num(v):>11}' for v in vals)
               for name, u, vals in rows]
-    lines += ['', f'force        {_num(s.force, ".3f", " N")}   at limit: {SAT_TTY[lim]}',
-              'rates [Hz]   ' + '  '.join(f'{t} {_num(s.rates.get(t), ".1f")}'
-                                          for t in LOOP_TOPICS),
+    lines += ['', f'force        {_num(s.force, ".3f", " N")}   at limit: {SAT_TTY[lim]}   '
+              f'saturation share {_val(ctrl.values if ctrl else {}, "saturation")}',
+              'rates [Hz]' + ''.join(f'{t:>17}' for t in LOOP_TOPICS),
+              ' ' * 10 + ''.join(f'{_num(s.rates.get(t), ".1f"):>17}' for t in LOOP_TOPICS),
               f'latency      p50 {p50}   p99 {p99}',
               f'plant        {state}  {plant.message if plant else ""}  ' + '  '.join(watch),
               '', 'diagnostics' + ('' if s.diagnostics else f'  {NA}')]
@@ -155,6 +176,7 @@ def _make_node(plain: bool, once: bool, timeout: float) -> Any:
     from std_msgs.msg import Float64MultiArray
 
     from invpend_ros.nodes.common import steady_clock
+    from invpend_ros.nodes.messages import stamp_ns
     from invpend_ros.nodes.qos import loop_qos
 
     qos = loop_qos('realtime')  # BEST_EFFORT: also matches the RELIABLE lockstep publishers
@@ -187,7 +209,7 @@ def _make_node(plain: bool, once: bool, timeout: float) -> Any:
             return cb
 
         def _on_true_state(self, m: Any) -> None:
-            self.snap.t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+            self.snap.t = stamp_ns(m.header.stamp) * 1e-9
             self.snap.joints = list(m.name)
             self.snap.true_pos, self.snap.true_vel = list(m.position), list(m.velocity)
 
@@ -244,7 +266,7 @@ def main(args: list[str] | None = None) -> int:
 
     from invpend_ros.nodes.common import run
 
-    p = argparse.ArgumentParser(prog='monitor', description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog='monitor', description=__doc__.strip().splitlines()[0])
     p.add_argument('--plain', action='store_true', help='one plain line per refresh')
     p.add_argument('--once', action='store_true', help='print one complete snapshot and exit')
     p.add_argument('--timeout', type=float, default=0.0, help='with --once: give up after s')
