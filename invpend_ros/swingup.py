@@ -1,0 +1,286 @@
+"""Energy-based swing-up with a hand-over to the LQR/LQI balance law.
+
+Åström & Furuta, "Swinging up a pendulum by energy control", Automatica 36 (2000) 287-295,
+carried into this package's convention (θ from the upward vertical, positive towards +x).
+
+Energy relative to the pivot.  With the cart acceleration ``a = ẍ`` taken as the input, the
+links' equations of motion (rows 1..N of eq 2.6) do not contain ẋ, so the energy of the
+links seen from the moving pivot
+
+    E_p = ½ θ̇ᵀ D_θθ(θ) θ̇ + g Σ h_i cos θ_i   (:func:`pivot_energy`, = ``model.energy``
+                                                 with ẋ set to 0)
+
+obeys (D_θ0 = [h_i cos θ_i], Ḋ − 2C skew, joint friction F_θθ ⪰ 0)
+
+    dE_p/dt = −a Σ h_i θ̇_i cos θ_i − θ̇ᵀ F_θθ θ̇                        (eq S1)
+
+whereas the total energy of ``model.energy`` changes by the cart power u ẋ − b₀ ẋ², which
+says nothing about the links.  E_p = g Σ h_i = ``model.upright_energy()`` at the upright
+rest state.  Choosing (eq S2, the Åström-Furuta law in this convention)
+
+    a = sat_{a_max}( k (E_p − E_up) sign(Σ h_i θ̇_i cos θ_i) ) − k_x (x − x_sp) − k_v ẋ
+
+gives, with the centring terms small, dE_p/dt = −min(k |E_p − E_up|, a_max) ·
+sign(E_p − E_up) · |Σ h_i θ̇_i cos θ_i| − friction: E_p is driven monotonically towards
+E_up, and for one link the orbit E_p = E_up ends at the upright.  The centring terms (k_x, k_v) keep the cart near the
+setpoint.  The force realising ``a`` exactly is the collocated partial feedback
+linearisation ``u = (a − α(x)) / β(x)`` with ẍ = α(x) + β(x) u from eq 2.7
+(:func:`force_for_acceleration`), then clipped to ±force_limit.
+
+Hand-over.  The balance law (:class:`~invpend_ros.feedback.Controller` on the state with θ
+wrapped to (−π, π], integrator cleared at the switch) takes over inside the catch set
+
+    |θ_i| < θ_c  and  |θ̇_i + λ θ_i| < ω_c   for every link                   (eq S3)
+
+and hands back only outside ``release_factor`` times that set (hysteresis).  λ = ω₀ =
+√(g h₁/D₁₁) aligns the set with the direction θ̇ = −ω₀ θ along which the pumped pendulum
+arrives (the homoclinic orbit near the top); the balance loop's region of attraction under
+a force limit is a narrow band along that same direction, so an axis-aligned box
+(λ = 0) fitting inside it is several times smaller.  :func:`catch_box` picks the
+largest-area θ_c, ω_c free of unstabilised points of a region-of-attraction grid of the
+balance loop under the same force limit (:mod:`invpend_ros.roa`), shrunk by a margin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from invpend_ros.config import ConfigError, non_negative, positive
+from invpend_ros.design import Design
+from invpend_ros.feedback import Controller
+from invpend_ros.model import CartPendulum
+from invpend_ros.roa import ClosedLoop, Criteria, RoaGrid, sweep_plane
+
+MODES = ("swingup", "balance")
+
+
+def wrap_angle(theta: np.ndarray | float) -> np.ndarray | float:
+    """Wrap to (−π, π]: π − ((π − θ) mod 2π)."""
+    return math.pi - np.mod(math.pi - np.asarray(theta, dtype=float), 2.0 * math.pi)
+
+
+def pivot_energy(model: CartPendulum, x: np.ndarray) -> np.ndarray:
+    """E_p of the module docstring: the links' energy seen from the pivot, in J."""
+    y = np.array(x, dtype=float)
+    y[..., model.n_q] = 0.0
+    return model.energy(y)
+
+
+def pumping_direction(model: CartPendulum, x: np.ndarray) -> np.ndarray:
+    """θ̇ᵀ D_θ0(θ) = Σ h_i θ̇_i cos θ_i, so that dE_p/dt = −ẍ · this − friction (eq S1)."""
+    x = np.asarray(x, dtype=float)
+    n = model.n_q
+    coupling = model.mass_matrix(x[..., :n])[..., 0, 1:]   # D_0i = h_i cos θ_i
+    return np.sum(coupling * x[..., n + 1:], axis=-1)
+
+
+def force_for_acceleration(model: CartPendulum, x: np.ndarray, accel: float) -> float:
+    """Force u with ẍ = accel: ẍ = α(x) + β(x) u is affine in u (eq 2.7), β > 0."""
+    q, qd = x[:model.n_q], x[model.n_q:]
+    alpha = float(model.accelerations(q, qd, 0.0)[0])
+    beta = float(model.accelerations(q, qd, 1.0)[0]) - alpha
+    return (accel - alpha) / beta
+
+
+@dataclass(frozen=True)
+class SwingUpSettings:
+    """Gains of eq S2 and the catch set of eq S3.
+
+    energy_gain k in (m/s²)/J, accel_limit a_max in m/s², centring_gain k_x in 1/s²,
+    centring_damping k_v in 1/s; catch_angle θ_c (rad), catch_rate ω_c (rad/s) and
+    catch_slope λ (1/s) of eq S3 — θ_c = ω_c = 0 picks them from the balance loop's region
+    of attraction (:func:`auto_catch_box`), a negative slope means λ = ω₀
+    (:func:`upright_rate`); release_factor (≥ 1) scales the catch set to the set outside
+    which balance hands back to swing-up; track_limit (m, 0: none) enters that region of
+    attraction as a failure bound.
+    """
+
+    energy_gain: float = 5.0
+    accel_limit: float = 2.5
+    centring_gain: float = 0.5
+    centring_damping: float = 1.5
+    catch_angle: float = 0.0
+    catch_rate: float = 0.0
+    catch_slope: float = -1.0
+    release_factor: float = 2.0
+    track_limit: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Validate (ConfigError names the ``swingup_*`` parameter)."""
+        for name in ("energy_gain", "accel_limit"):
+            positive(f"swingup_{name}", getattr(self, name))
+        for name in ("centring_gain", "centring_damping", "catch_angle", "catch_rate",
+                     "track_limit"):
+            non_negative(f"swingup_{name}", getattr(self, name))
+        if (self.catch_angle == 0.0) != (self.catch_rate == 0.0):
+            raise ConfigError("swingup_catch_angle: set both it and swingup_catch_rate, or "
+                              "neither (0: from the region of attraction)")
+        if not self.release_factor >= 1.0:
+            raise ConfigError(f"swingup_release_factor: must be >= 1, got "
+                              f"{self.release_factor:g}")
+
+    @property
+    def auto_catch(self) -> bool:
+        """Whether θ_c, ω_c come from the region of attraction."""
+        return self.catch_angle == 0.0
+
+
+def swingup_from_params(params: Mapping[str, Any]) -> SwingUpSettings:
+    """Settings from ``swingup_energy_gain``, ``swingup_catch_angle``, … (defaults if unset)."""
+    base = SwingUpSettings()
+    values = {name: float(params.get(f"swingup_{name}", getattr(base, name)))
+              for name in base.__dataclass_fields__}
+    return SwingUpSettings(**values)
+
+
+def swingup_acceleration(model: CartPendulum, x: np.ndarray, settings: SwingUpSettings,
+                         setpoint: float = 0.0) -> float:
+    """Cart acceleration of eq S2, clipped to ±accel_limit."""
+    s = settings
+    direction = 1.0 if pumping_direction(model, x) >= 0.0 else -1.0  # sign, with sign(0) = 1
+    error = float(pivot_energy(model, x)) - model.upright_energy()
+    pump = min(max(s.energy_gain * error * direction, -s.accel_limit), s.accel_limit)
+    a = pump - s.centring_gain * (x[0] - setpoint) - s.centring_damping * x[model.n_q]
+    return min(max(a, -s.accel_limit), s.accel_limit)
+
+
+class SwingUpController:
+    """Energy swing-up, then LQR/LQI balance: the interface of :class:`Controller`.
+
+    ``step(x_hat) -> u``, ``reset()``, ``retune(design, setpoint, force_limit)``,
+    ``saturated``, ``design``, ``setpoint``, ``force_limit``, ``z``, ``w``, plus ``mode``
+    (``"swingup"`` or ``"balance"``) and ``switches`` (number of mode changes).
+    """
+
+    def __init__(self, model: CartPendulum, design: Design, setpoint: float = 0.0,
+                 force_limit: float = 0.0, settings: SwingUpSettings | None = None) -> None:
+        """Start in swing-up mode with a cleared balance integrator."""
+        self.model = model
+        self.settings = settings or SwingUpSettings()
+        self.balance = Controller(design, setpoint, force_limit)
+        s = self.settings
+        self.slope = upright_rate(model) if s.catch_slope < 0 else s.catch_slope
+        self.catch = (s.catch_angle, s.catch_rate)
+        if s.auto_catch:
+            self.catch = auto_catch_box(model, design, force_limit, self.slope, s.track_limit)
+        self.mode = "swingup"
+        self.switches = 0
+        self._swing_saturated = False
+
+    # ---------------------------------------------------- Controller interface
+    design = property(lambda self: self.balance.design, doc="Balance design (K, k_z, …).")
+    setpoint = property(lambda self: self.balance.setpoint, doc="Cart setpoint in m.")
+    force_limit = property(lambda self: self.balance.force_limit, doc="Force limit in N.")
+    z = property(lambda self: self.balance.z, doc="LQI integrator state.")
+    w = property(lambda self: self.balance.w, doc="Seed-form integrator state.")
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the last force was clipped to the limit."""
+        return self.balance.saturated if self.mode == "balance" else self._swing_saturated
+
+    def retune(self, design: Design, setpoint: float, force_limit: float) -> None:
+        """Swap in a new balance design and limits (mode and integrator kept).
+
+        With an automatic catch set and a new design or force limit, the region of
+        attraction is swept again (about a second).
+        """
+        changed = design is not self.design or force_limit != self.force_limit
+        self.balance.retune(design, setpoint, force_limit)
+        if changed and self.settings.auto_catch:
+            self.catch = auto_catch_box(self.model, design, force_limit, self.slope,
+                                        self.settings.track_limit)
+
+    def reset(self) -> None:
+        """Back to swing-up with a cleared integrator."""
+        self.balance.reset()
+        self.mode = "swingup"
+        self._swing_saturated = False
+
+    # ------------------------------------------------------------------ step
+    def in_box(self, x_hat: np.ndarray, scale: float = 1.0) -> bool:
+        """Whether x̂ is in the catch set of eq S3 scaled by ``scale``, for every link."""
+        n = self.model.n_q
+        theta = wrap_angle(x_hat[1:n])
+        nu = x_hat[n + 1:] + self.slope * theta
+        return bool(np.all(np.abs(theta) < scale * self.catch[0])
+                    and np.all(np.abs(nu) < scale * self.catch[1]))
+
+    def step(self, x_hat: np.ndarray) -> float:
+        """Force for this period: switch mode with hysteresis, then apply that mode's law."""
+        x_hat = np.asarray(x_hat, dtype=float)
+        if self.mode == "swingup" and self.in_box(x_hat):
+            self.mode = "balance"
+            self.balance.reset()
+            self.switches += 1
+        elif self.mode == "balance" and not self.in_box(x_hat, self.settings.release_factor):
+            self.mode = "swingup"
+            self.switches += 1
+        if self.mode == "balance":
+            x = x_hat.copy()
+            x[1:self.model.n_q] = wrap_angle(x[1:self.model.n_q])
+            return self.balance.step(x)
+        a = swingup_acceleration(self.model, x_hat, self.settings, self.setpoint)
+        u = force_for_acceleration(self.model, x_hat, a)
+        u_sat = self.balance.saturate(u)
+        self._swing_saturated = u_sat != u
+        return u_sat
+
+
+def upright_rate(model: CartPendulum) -> float:
+    """ω₀ = √(g h₁ / D₁₁): the free bottom link's divergence rate at the upright (1/s).
+
+    Near the top the homoclinic orbit E_p = E_up of a single link is θ̇ = −ω₀ θ, the
+    direction along which a pumped pendulum arrives, and along which the region of
+    attraction of the balance loop is elongated (eq S3 uses it as the catch-box slope).
+    """
+    D = model.mass_matrix(np.zeros(model.n_q))
+    return math.sqrt(model.gravity * D[0, 1] / D[1, 1])
+
+
+def catch_box(grid: RoaGrid, slope: float, margin: float = 0.8) -> tuple[float, float]:
+    """Largest-area catch set (eq S3) |θ| ≤ θ_c, |θ̇ + slope·θ| ≤ ω_c free of unstabilised points.
+
+    ``grid`` is a single-link θ1–θ̇1 sweep (:func:`invpend_ros.roa.sweep_plane`).  For each
+    θ_c on the grid, ω_c is the distance in ν = θ̇ + slope·θ to the nearest unstabilised grid
+    point with |θ| ≤ θ_c (and the set must stay inside the swept θ̇ range); the pair with
+    the largest θ_c·ω_c is returned, both scaled by ``margin`` (grid resolution, cart not
+    at rest at the catch).  Returns (0, 0) if the origin is not stabilised.
+    """
+    if grid.labels != ("theta1", "theta1_dot"):
+        raise ValueError("catch_box: needs a theta1-theta1_dot grid (single link)")
+    th, om = np.meshgrid(grid.axis1, grid.axis2)
+    nu = np.abs(om + slope * th)
+    bad_th, bad_nu = np.abs(th[~grid.stabilised]), nu[~grid.stabilised]
+    span = float(np.max(np.abs(grid.axis2)))
+    best, box = 0.0, (0.0, 0.0)
+    for theta_c in np.unique(np.abs(grid.axis1)):
+        inside = bad_th <= theta_c
+        omega_c = min(float(bad_nu[inside].min()) if inside.any() else np.inf,
+                      span - abs(slope) * theta_c)
+        if omega_c > 0.0 and theta_c * omega_c > best:
+            best, box = theta_c * omega_c, (float(theta_c), omega_c)
+    return margin * box[0], margin * box[1]
+
+
+def auto_catch_box(model: CartPendulum, design: Design, force_limit: float, slope: float,
+                   track_limit: float = 0.0, grid: int = 61,
+                   margin: float = 0.8) -> tuple[float, float]:
+    """:func:`catch_box` of the balance loop's θ1–θ̇1 region of attraction.
+
+    The sweep: full-state feedback, the force limit, fall bound π/2, the track limit; a
+    run counts if |θ1| < 0.05 rad after 8 s (attraction, not the settling time: with the
+    ROA tool's default 5 s / 0.01 rad a slow cart mode makes the set look half as wide,
+    and 20 s / 0.01 rad gives the same set as 8 s / 0.05 rad); θ1 ∈ ±1 rad and
+    θ̇1 ∈ ±(slope + 1 rad/s), ``grid`` points per axis.
+    """
+    if model.n_links != 1:
+        raise ValueError("auto_catch_box: single link only; give catch_angle and catch_rate")
+    loop = ClosedLoop(model, design, force_limit)
+    criteria = Criteria(horizon=8.0, settle_angle=0.05, track_limit=track_limit)
+    result = sweep_plane(loop, criteria, grid, (1.0, slope + 1.0))
+    return catch_box(result, slope, margin)

@@ -1,0 +1,183 @@
+"""Energy swing-up: eq S1 energy rate, catch set from the ROA, nonlinear loops to upright."""
+
+import math
+
+import numpy as np
+import pytest
+
+from invpend_ros.config import ConfigError, controller_from_params, estimator_from_params
+from invpend_ros.design import design_controller
+from invpend_ros.estimation import make_estimator
+from invpend_ros.integrate import zoh_step
+from invpend_ros.model import default_double, default_single
+from invpend_ros.roa import ClosedLoop, Criteria, simulate_batch, sweep_plane
+from invpend_ros.swingup import (SwingUpController, SwingUpSettings, catch_box,
+                                 force_for_acceleration, pivot_energy, pumping_direction,
+                                 swingup_from_params, upright_rate, wrap_angle)
+
+T, SUBSTEPS, FORCE, TRACK = 0.01, 4, 20.0, 1.5
+BALANCE = {"Q": [10.0, 100.0, 10.0, 10.0], "integral": "lqi", "Qi": 1.0}
+
+
+@pytest.fixture(scope="module")
+def pic():
+    model = default_single()
+    return model, design_controller(model, controller_from_params(model, BALANCE), T)
+
+
+def test_wrap_angle():
+    th = np.array([0.0, math.pi, -math.pi, 2 * math.pi + 0.1, -3 * math.pi / 2, 7.0])
+    w = wrap_angle(th)
+    assert np.all(w > -math.pi) and np.all(w <= math.pi)
+    np.testing.assert_allclose(w, [0.0, math.pi, math.pi, 0.1, math.pi / 2, 7.0 - 2 * math.pi],
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("make", [default_single, default_double])
+def test_pivot_energy_rate_is_eq_s1(make):
+    """dE_p/dt = −ẍ Σ h_i θ̇_i cos θ_i − θ̇ᵀF_θθθ̇; the total energy's rate is not that."""
+    model = make().with_parameters(cart_friction=0.7,
+                                   joint_friction=(0.05,) * make().n_links)
+    rng = np.random.default_rng(4)
+    x = rng.normal(scale=2.0, size=(20, model.n_x))
+    u = rng.normal(scale=10.0, size=20)
+    f = model.dynamics(x, u)
+    eps = 1e-6
+    rate = (pivot_energy(model, x + eps * f) - pivot_energy(model, x - eps * f)) / (2 * eps)
+    n = model.n_q
+    Fjj = model.friction_matrix[1:, 1:]
+    joint = np.einsum("bi,ij,bj->b", x[:, n + 1:], Fjj, x[:, n + 1:])
+    np.testing.assert_allclose(rate, -f[:, n] * pumping_direction(model, x) - joint,
+                               rtol=1e-6, atol=1e-6)
+    total = (model.energy(x + eps * f) - model.energy(x - eps * f)) / (2 * eps)
+    np.testing.assert_allclose(total, u * x[:, n] - 0.7 * x[:, n] ** 2 - joint, rtol=1e-6,
+                               atol=1e-6)              # cart power, not the links' energy
+    up, down = np.zeros(model.n_x), np.zeros(model.n_x)
+    down[1:n] = math.pi
+    assert pivot_energy(model, up) == pytest.approx(model.upright_energy())
+    assert pivot_energy(model, down) == pytest.approx(-model.upright_energy())
+
+
+def test_force_for_acceleration_realises_it():
+    model = default_double()
+    x = np.array([0.3, 2.0, -1.0, 0.5, 3.0, -2.0])
+    u = force_for_acceleration(model, x, 1.7)
+    assert model.dynamics(x, u)[model.n_q] == pytest.approx(1.7)
+
+
+def test_catch_set_lies_in_the_region_of_attraction_and_beats_a_box(pic):
+    model, design = pic
+    loop = ClosedLoop(model, design, FORCE)
+    crit = Criteria(horizon=8.0, settle_angle=0.05, track_limit=TRACK)
+    grid = sweep_plane(loop, crit, 41, (1.0, 3.7))
+    lam = upright_rate(model)
+    assert lam == pytest.approx(math.sqrt(9.81 * 1.0 / (1.0 + 4.0 / 12.0)))
+    th_c, om_c = catch_box(grid, lam)
+    box_th, box_om = catch_box(grid, 0.0)
+    assert th_c * om_c > 3 * box_th * box_om        # aligned with the band: far larger
+    # an independent finer check: states of the catch set (edges and corners) are caught
+    th = np.linspace(-th_c, th_c, 9)
+    corners = np.concatenate([np.stack([th, -lam * th + s * om_c], 1) for s in (-1, 0, 1)])
+    x0 = np.zeros((len(corners), 4))
+    x0[:, 1], x0[:, 3] = corners[:, 0], corners[:, 1]
+    assert simulate_batch(loop, x0, crit).stabilised.all()
+
+
+def simulate(model, ctl, x0, seconds=30.0, measured=None, sigma=1e-3, hanging_prior=False,
+             seed=0):
+    """Closed loop, RK4 at 4× the control rate; stops once balanced and centred for 3 s."""
+    est, C = None, None
+    if measured:
+        s = estimator_from_params(model, {"measured": measured, "filter": "ekf",
+                                          "Vd": [1e-4] * model.n_x,
+                                          "Vn": [sigma ** 2] * len(measured)})
+        est, C = make_estimator(model, s, T, SUBSTEPS), s.C
+    rng = np.random.default_rng(seed)
+    x, u, good, log = np.array(x0, dtype=float), 0.0, 0, {"u": [], "x": [], "t_up": None}
+    for k in range(int(round(seconds / T))):
+        x_hat = x
+        if est is not None:
+            y = C @ x + sigma * rng.standard_normal(C.shape[0])
+            first = not est.initialised
+            x_hat = est.step(y, u)
+            if first and hanging_prior:   # prior knowledge: it starts hanging (no public setter)
+                est._kf.x[1, 0] = math.pi
+                x_hat = est.x
+        u = ctl.step(x_hat)
+        if ctl.mode == "balance" and log["t_up"] is None:
+            log["t_up"] = k * T
+        x = zoh_step(model.dynamics, x, u, T, SUBSTEPS)
+        log["u"].append(u)
+        log["x"].append(x)
+        good = good + 1 if abs(wrap_angle(x[1])) < 0.01 and abs(x[0]) < 0.1 else 0
+        if good * T >= 3.0:
+            break
+    log["t_end"] = (k + 1) * T
+    log["u"], log["x"] = np.array(log["u"]), np.array(log["x"])
+    return log
+
+
+def check_swung_up(ctl, log):
+    assert ctl.mode == "balance" and ctl.switches == 1   # one hand-over, no chattering
+    assert log["t_end"] < 30.0                           # balanced and centred for 3 s by then
+    x = log["x"][-1]
+    assert abs(wrap_angle(x[1])) < 0.01 and abs(x[0]) < 0.1
+    assert np.abs(log["u"]).max() <= FORCE
+    assert np.abs(log["x"][:, 0]).max() < TRACK
+
+
+def test_swingup_from_hanging_full_state(pic):
+    model, design = pic
+    ctl = SwingUpController(model, design, 0.0, FORCE, SwingUpSettings(track_limit=TRACK))
+    log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0])
+    check_swung_up(ctl, log)
+    assert 5.0 < log["t_up"] < 15.0                      # measured: 9.0 s
+    assert np.abs(log["u"]).max() == pytest.approx(FORCE)  # the limit is used, not exceeded
+
+
+def test_swingup_with_ekf_on_cart_and_angle(pic):
+    model, design = pic
+    ctl = SwingUpController(model, design, 0.0, FORCE, SwingUpSettings(track_limit=TRACK))
+    log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0],
+                   measured=["cart_position", "pole1_angle"], seed=1)
+    check_swung_up(ctl, log)
+
+
+def test_swingup_with_ekf_on_cart_only_needs_the_hanging_prior(pic):
+    model, design = pic
+    settings = SwingUpSettings(track_limit=TRACK)
+    ctl = SwingUpController(model, design, 0.0, FORCE, settings)
+    log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0], measured=["cart_position"],
+                   sigma=1e-4, hanging_prior=True)
+    check_swung_up(ctl, log)
+    blind = SwingUpController(model, design, 0.0, FORCE, settings)
+    log = simulate(model, blind, [0.0, math.pi - 0.05, 0.0, 0.0], seconds=10.0,
+                   measured=["cart_position"], sigma=1e-4)
+    assert blind.switches > 1          # believes it is upright from the start: it is not
+
+
+def test_hysteresis_reset_retune_and_settings(pic):
+    model, design = pic
+    ctl = SwingUpController(model, design, 0.0, FORCE, SwingUpSettings(
+        catch_angle=0.2, catch_rate=0.3, catch_slope=2.0, release_factor=2.0))
+    assert ctl.catch == (0.2, 0.3) and ctl.slope == 2.0 and ctl.mode == "swingup"
+    ctl.step(np.array([0.0, 0.1 + 2 * math.pi, 0.0, -0.1]))  # ν = −0.1 + 0.2: inside
+    assert ctl.mode == "balance" and ctl.switches == 1
+    ctl.step(np.array([0.0, 0.3, 0.0, -0.5]))                # outside catch, inside release
+    assert ctl.mode == "balance"
+    ctl.step(np.array([0.0, 0.5, 0.0, 0.0]))                 # outside release
+    assert ctl.mode == "swingup" and ctl.switches == 2
+    ctl.retune(design, 0.5, 10.0)
+    assert ctl.setpoint == 0.5 and ctl.force_limit == 10.0 and ctl.design is design
+    assert abs(ctl.step(np.array([0.0, math.pi, 0.0, 1.0]))) <= 10.0
+    ctl.reset()
+    assert ctl.mode == "swingup" and ctl.z == 0.0 and not ctl.saturated
+    s = swingup_from_params({"swingup_energy_gain": 2.0, "swingup_catch_angle": 0.1,
+                             "swingup_catch_rate": 0.2})
+    assert s.energy_gain == 2.0 and not s.auto_catch
+    with pytest.raises(ConfigError, match="^swingup_catch_angle: set both"):
+        SwingUpSettings(catch_angle=0.1)
+    with pytest.raises(ConfigError, match="^swingup_release_factor"):
+        SwingUpSettings(release_factor=0.5)
+    with pytest.raises(ConfigError, match="^swingup_energy_gain"):
+        swingup_from_params({"swingup_energy_gain": 0.0})
