@@ -85,7 +85,7 @@ def test_catch_set_lies_in_the_region_of_attraction_and_beats_a_box(pic):
 
 def simulate(model, ctl, x0, seconds=30.0, measured=None, sigma=1e-3, hanging_prior=False,
              seed=0):
-    """Closed loop, RK4 at 4× the control rate; stops once balanced and centred for 3 s."""
+    """Run the closed loop (RK4 at 4× the control rate) until balanced and centred for 3 s."""
     est, C = None, None
     if measured:
         s = estimator_from_params(model, {"measured": measured, "filter": "ekf",
