@@ -23,9 +23,10 @@ rest state.  Choosing (eq S2, the Åström-Furuta law in this convention)
 gives, with the centring terms small, dE_p/dt = −min(k |E_p − E_up|, a_max) ·
 sign(E_p − E_up) · |Σ h_i θ̇_i cos θ_i| − friction: E_p is driven monotonically towards
 E_up, and for one link the orbit E_p = E_up ends at the upright.  The centring terms
-(k_x, k_v) keep the cart near the setpoint.  The force realising ``a`` exactly is the collocated partial feedback
-linearisation ``u = (a − α(x)) / β(x)`` with ẍ = α(x) + β(x) u from eq 2.7
-(:func:`force_for_acceleration`), then clipped to ±force_limit.
+(k_x, k_v) keep the cart near the setpoint.  The force realising ``a`` exactly is the
+collocated partial feedback linearisation ``u = (a − α(x)) / β(x)`` with
+ẍ = α(x) + β(x) u from eq 2.7 (:func:`force_for_acceleration`), then clipped to
+±force_limit.
 
 Hand-over.  The balance law (:class:`~invpend_ros.feedback.Controller` on the state with θ
 wrapped to (−π, π], integrator cleared at the switch) takes over inside the catch set
@@ -130,7 +131,7 @@ class SwingUpSettings:
 
 
 def swingup_from_params(params: Mapping[str, Any]) -> SwingUpSettings:
-    """Build the settings from ``swingup_energy_gain``, ``swingup_catch_angle``, … (defaults if unset)."""
+    """Build the settings from ``swingup_energy_gain``, ``swingup_catch_angle``, … ."""
     base = SwingUpSettings()
     values = {name: float(params.get(f"swingup_{name}", getattr(base, name)))
               for name in base.__dataclass_fields__}
