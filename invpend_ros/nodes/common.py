@@ -1,0 +1,244 @@
+"""Plumbing shared by the nodes: ``run`` (main), parameter tables, live changes, diagnostics.
+
+Parameters
+----------
+Each node declares its parameters from one table of :class:`Param` rows.  A row whose default
+is a :class:`rclpy.parameter.Parameter.Type` declares a *statically typed parameter without a
+value* (rclpy 7: ``declare_parameter(name, Parameter.Type.DOUBLE_ARRAY)``): a YAML or
+command-line override gives it a value of that type, and while it has none it reads back as
+``None``, which the core builders treat as "use the core default".  (An empty list cannot be
+the default: rclpy infers ``BYTE_ARRAY`` from ``[]`` and would then refuse double overrides.)
+An empty array set later also means "core default".
+
+Live changes
+------------
+:class:`LiveConfig` registers an ``on_set_parameters`` callback that builds a *candidate*
+configuration from the current values plus the new ones through the core builders.  An
+invalid candidate is refused with the :class:`~invpend_ros.config.ConfigError` message as the
+reason (the node keeps its old values); a valid one is stashed and the node swaps it in whole
+at its next control-step boundary (:meth:`LiveConfig.take`).  Read-only rows are declared
+``read_only=True``, so rclpy refuses them with its own reason before the callback runs.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Generic, Iterable, Mapping, Sequence, TypeVar
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from invpend_ros.config import ConfigError
+from invpend_ros.nodes.qos import DEFAULT_QOS
+
+T = TypeVar("T")
+DOUBLE = Parameter.Type.DOUBLE
+DOUBLE_ARRAY = Parameter.Type.DOUBLE_ARRAY
+
+
+@dataclass(frozen=True)
+class Param:
+    """One row of a node's parameter table."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+
+
+SHARED_PARAMS: tuple[Param, ...] = (
+    Param("model", "single", "pendulum: single, double or triple", True),
+    Param("cart_mass", DOUBLE, "cart mass m0 in kg (unset: model default)", True),
+    Param("link_masses", DOUBLE_ARRAY, "link masses in kg, bottom first", True),
+    Param("link_lengths", DOUBLE_ARRAY, "link lengths pivot to pivot in m", True),
+    Param("link_com", DOUBLE_ARRAY, "pivot to centre of mass in m (unset: L/2)", True),
+    Param("link_inertias", DOUBLE_ARRAY, "inertia about the CoM in kg m^2 (unset: mL^2/12)",
+          True),
+    Param("cart_friction", DOUBLE, "viscous cart friction in N s/m", True),
+    Param("joint_friction", DOUBLE_ARRAY, "viscous joint friction in N m s/rad", True),
+    Param("gravity", DOUBLE, "gravity in m/s^2", True),
+    Param("measured", ["cart_position"], "measured channels, e.g. cart_position, pole1_angle",
+          True),
+    Param("control_rate", 100.0, "control (sampling) rate in Hz", True),
+    Param("time_mode", "realtime", "realtime or lockstep", True),
+)
+
+
+def declare_table(node: Node, table: Iterable[Param]) -> None:
+    """Declare every row with a ParameterDescriptor; a wrongly typed override is a ConfigError."""
+    for p in table:
+        descriptor = ParameterDescriptor(description=p.description, read_only=p.read_only)
+        try:
+            node.declare_parameter(p.name, p.default, descriptor)
+        except InvalidParameterTypeException as exc:
+            expected = (p.default if isinstance(p.default, Parameter.Type)
+                        else Parameter.Type.from_parameter_value(p.default))
+            raise ConfigError(f"{p.name}: expected {_type_name(expected)} "
+                              f"(write floats as 1.0, not 1); {exc}") from None
+        except (InvalidParameterValueException, ParameterException) as exc:
+            raise ConfigError(f"{p.name}: {exc}") from None
+
+
+def _type_name(t: Parameter.Type) -> str:
+    return t.name.lower().replace("_", " ")
+
+
+def plain(value: Any) -> Any:
+    """A parameter value as a plain Python value (arrays → list; unset → None)."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return list(value)
+
+
+def read_table(node: Node, table: Iterable[Param]) -> dict[str, Any]:
+    """Current values as a plain dict for the core builders (unset → None)."""
+    return {p.name: plain(node.get_parameter_or(p.name).value) for p in table}
+
+
+def choice(name: str, value: Any, options: Sequence[str]) -> str:
+    """Check that value is one of options (ConfigError otherwise)."""
+    if value not in options:
+        raise ConfigError(f"{name}: must be one of {', '.join(options)}; got {value!r}")
+    return str(value)
+
+
+class LiveConfig(Generic[T]):
+    """Validated configuration built from parameters, with candidate-then-swap live changes."""
+
+    def __init__(self, node: Node, table: Sequence[Param],
+                 build: Callable[[Mapping[str, Any]], T]) -> None:
+        """Declare ``table``, build the initial configuration (ConfigError propagates)."""
+        declare_table(node, table)
+        self._names = {p.name for p in table}
+        self._build = build
+        self.values = read_table(node, table)
+        self.active: T = build(self.values)
+        self._pending: T | None = None
+        self.changes = 0
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
+        candidate = dict(self.values)
+        for p in parameters:
+            if p.name in self._names:
+                candidate[p.name] = plain(p.value)
+        if candidate == self.values:
+            return SetParametersResult(successful=True)
+        try:
+            built = self._build(candidate)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.values = candidate
+        self._pending = built
+        return SetParametersResult(successful=True)
+
+    def take(self) -> T | None:
+        """At a step boundary: the accepted candidate to swap in (and make active), or None."""
+        built, self._pending = self._pending, None
+        if built is not None:
+            self.active = built
+            self.changes += 1
+        return built
+
+
+class RecentStats:
+    """Ring buffer of recent samples for cheap percentiles in diagnostics."""
+
+    def __init__(self, size: int = 1000) -> None:
+        """Empty buffer of ``size`` samples."""
+        self._buf = np.zeros(size)
+        self._n = 0
+
+    def add(self, value: float) -> None:
+        """Record one sample."""
+        self._buf[self._n % self._buf.size] = value
+        self._n += 1
+
+    def percentiles(self, *q: float) -> list[float]:
+        """Percentiles of the samples held (NaN when empty)."""
+        if self._n == 0:
+            return [float("nan")] * len(q)
+        return [float(v) for v in np.percentile(self._buf[:min(self._n, self._buf.size)], q)]
+
+
+def steady_clock() -> Clock:
+    """A wall (steady) clock for timeouts and diagnostics, independent of use_sim_time."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+class Diagnostics:
+    """Publishes one ``<node>: loop`` DiagnosticStatus on ``/diagnostics`` at 1 Hz wall time."""
+
+    def __init__(self, node: Node,
+                 report: Callable[[float], tuple[int, str, Mapping[str, Any]]]) -> None:
+        """``report(dt)`` returns (level, message, key/values) for the last ``dt`` wall seconds."""
+        self._node = node
+        self._report = report
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
+        self._last = time.perf_counter()
+        self._timer = node.create_timer(1.0, self._tick, clock=steady_clock())
+
+    def _tick(self) -> None:
+        now = time.perf_counter()
+        level, message, values = self._report(now - self._last)
+        self._last = now
+        status = DiagnosticStatus(level=bytes([level]), name=f"{self._node.get_name()}: loop",
+                                  message=message, hardware_id=self._node.get_fully_qualified_name())
+        status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(msg)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, np.ndarray):
+        return " ".join(f"{x:.6g}" for x in v.ravel())
+    return str(v)
+
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Init rclpy, build the node, spin until SIGINT/SIGTERM; return the exit code.
+
+    A :class:`ConfigError` while building prints ``[<node>] <param>: <reason>`` on stderr and
+    returns 2.  rclpy's signal handlers are installed for both SIGINT and SIGTERM: either shuts
+    the context down, which wakes the executor and ends the spin with
+    ``ExternalShutdownException`` (or ``KeyboardInterrupt``), and the node exits with 0.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    name = getattr(node_factory, "NODE_NAME", getattr(node_factory, "__name__", "node"))
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except ConfigError as exc:
+        print(f"[{name}] {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # noqa: B902 - an RCLError raised because a signal shut the context down
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,183 @@
+"""Estimator node: Kalman filter (kf) or EKF from ``measurement`` and ``force`` to the estimate.
+
+Each measurement is predicted over the periods elapsed since the last one with the last force
+heard on ``force`` (ZOH), then incorporated; the first one initialises the filter (measured
+channels from y, zero elsewhere).  A non-finite measurement means predict only (counted).
+``state_estimate`` carries the measurement's stamp; ``state_covariance`` follows it.
+
+In ``lockstep`` the force for the previous sample must be known before the next measurement
+is used (determinism): a measurement that overtakes it on the wire is held until that force
+arrives (or until the next measurement, then counted as ``force_missing``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from invpend_ros.config import (EstimatorSettings, Timing, estimator_from_params,
+                                model_from_params, timing_from_params)
+from invpend_ros.design import check_observable
+from invpend_ros.estimation import make_estimator
+from invpend_ros.model import CartPendulum
+from invpend_ros.nodes.common import (DOUBLE_ARRAY, OK, SHARED_PARAMS, WARN, Diagnostics,
+                                      LiveConfig, Param, RecentStats, run)
+from invpend_ros.nodes.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
+                                        StateWriter, read_force, stamp_ns)
+from invpend_ros.nodes.qos import loop_qos
+
+PARAMS = SHARED_PARAMS + (
+    Param("Vd", DOUBLE_ARRAY, "assumed process noise intensity (diag n or full n^2)"),
+    Param("Vn", DOUBLE_ARRAY, "assumed measurement noise covariance per sample"),
+    Param("filter", "kf", "kf (linear, upright model) or ekf (nonlinear)", True),
+)
+#: A gap of more than this many periods between measurements re-initialises the filter.
+REINIT_PERIODS = 10
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Model, timing and validated noise settings."""
+
+    model: CartPendulum
+    timing: Timing
+    settings: EstimatorSettings
+
+
+def build(values: Mapping[str, Any]) -> EstimatorConfig:
+    """Validate the estimator's parameters, including observability of ``measured``."""
+    model = model_from_params(values)
+    timing = timing_from_params(values)
+    settings = estimator_from_params(model, values)
+    A, _ = model.linearize()
+    check_observable(A, settings.C, settings.channels)
+    return EstimatorConfig(model, timing, settings)
+
+
+class EstimatorNode(Node):
+    """Runs the core filter on every measurement."""
+
+    NODE_NAME = "estimator"
+
+    def __init__(self) -> None:
+        """Declare and validate parameters, build the filter and the interfaces."""
+        super().__init__(self.NODE_NAME)
+        self.live = LiveConfig(self, PARAMS, build)
+        c = self.live.active
+        self.lockstep = c.timing.time_mode == "lockstep"
+        self.period_ns = int(round(1e9 * c.timing.period))
+        self.kf = make_estimator(c.model, c.settings, c.timing.period)
+        self.reader = MeasurementReader(MeasurementLayout(c.settings.channels, c.model.n_links))
+        self._est_out = StateWriter(c.model.joint_names())
+        self._cov_out = CovarianceWriter(c.model.n_x)
+        qos = loop_qos(c.timing.time_mode)
+        self._est_pub = self.create_publisher(JointState, "state_estimate", qos)
+        self._cov_pub = self.create_publisher(Float64MultiArray, "state_covariance", qos)
+        self.create_subscription(JointState, "measurement", self._on_measurement, qos)
+        self.create_subscription(WrenchStamped, "force", self._on_force, qos)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.n = dict.fromkeys(("estimates", "rejected_measurement", "out_of_order",
+                                "non_finite_measurement", "rejected_force", "stale_force",
+                                "force_missing", "reinit"), 0)
+        self.last_ns: int | None = None
+        self.u, self.u_ns = 0.0, -1
+        self._pending: tuple[np.ndarray, int] | None = None
+        self.nis = RecentStats(200)
+        self._diag_count = 0
+        Diagnostics(self, self._report)
+
+    def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        self.kf.reset()
+        self._pending = None
+        resp.success, resp.message = True, "estimator re-initialises from the next measurement"
+        return resp
+
+    def _on_measurement(self, msg: JointState) -> None:
+        y, reason = self.reader.read(msg)
+        if reason is not None:
+            self.n["rejected_measurement"] += 1
+            self.get_logger().warning(f"measurement refused: {reason}", throttle_duration_sec=5.0)
+            return
+        ns = stamp_ns(msg.header.stamp)
+        newest = self._pending[1] if self._pending is not None else self.last_ns
+        if newest is not None and ns <= newest:
+            self.n["out_of_order"] += 1
+            return
+        if self._pending is not None:
+            self.n["force_missing"] += 1
+            self._process(*self._pending)
+            self._pending = None
+        if self.lockstep and self.kf.initialised and self.last_ns is not None \
+                and self.u_ns < self.last_ns:
+            self._pending = (y.copy(), ns)
+            return
+        self._process(y, ns)
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        u, reason = read_force(msg)
+        ns = stamp_ns(msg.header.stamp)
+        if ns < self.u_ns:
+            self.n["stale_force"] += 1
+            return
+        if reason is None:
+            self.u = u
+        else:  # the plant holds its last good force too; the stamp still counts as heard
+            self.n["rejected_force"] += 1
+        self.u_ns = ns
+        if self._pending is not None and self.last_ns is not None and ns >= self.last_ns:
+            pending, self._pending = self._pending, None
+            self._process(*pending)
+
+    def _process(self, y: np.ndarray, ns: int) -> None:
+        """Control-step boundary: swap settings, predict over the gap, update, publish."""
+        new = self.live.take()
+        if new is not None:
+            self.kf.retune(new.settings)
+        kf = self.kf
+        finite = bool(np.all(np.isfinite(y)))
+        if not finite:
+            self.n["non_finite_measurement"] += 1
+        periods = 0 if self.last_ns is None else round((ns - self.last_ns) / self.period_ns)
+        if not kf.initialised or periods > REINIT_PERIODS:
+            if not finite:
+                return
+            self.n["reinit"] += kf.initialised
+            kf.reset(y)
+        else:
+            for _ in range(max(periods, 1)):
+                kf.predict(self.u)
+            if finite and kf.update(y):
+                self.nis.add(kf.nis)
+        self.last_ns = ns
+        self.n["estimates"] += 1
+        self._est_pub.publish(self._est_out.fill(kf.x, ns))
+        self._cov_pub.publish(self._cov_out.fill(kf.P))
+
+    def _report(self, dt: float) -> tuple[int, str, dict[str, Any]]:
+        count = self.n["estimates"] - self._diag_count
+        self._diag_count = self.n["estimates"]
+        nis50, nis99 = self.nis.percentiles(50, 99)
+        bad = self.n["rejected_measurement"] + self.n["non_finite_measurement"]
+        return (WARN if bad or not self.kf.initialised else OK,
+                "running" if self.kf.initialised else "waiting for the first measurement", {
+                    "filter": self.live.active.settings.filter, "rate_hz": count / dt,
+                    "nis_p50": nis50, "nis_p99": nis99,
+                    "nis_expected": len(self.live.active.settings.channels),
+                    "trace_P": float(np.trace(self.kf.P)), **self.n,
+                    "config_changes": self.live.changes})
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console entry point ``estimator``."""
+    raise SystemExit(run(EstimatorNode, args))
+
+
+if __name__ == "__main__":
+    main()
