@@ -16,6 +16,7 @@ when interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -26,8 +27,9 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
+import numpy as np
 import yaml
 
 from invpend_ros.tools import record
@@ -213,8 +215,8 @@ class NodeProcess:
     """One node process, its logs, and a clean stop (SIGINT, then SIGTERM, then SIGKILL)."""
 
     def __init__(self, exe: str, ros_args: Sequence[str], env: Mapping[str, str],
-                 log_dir: Path, verbose: bool = False) -> None:
-        """Start ``exe`` with ``--ros-args ros_args`` in its own session."""
+                 log_dir: Path, verbose: bool = False, nice: int = 0) -> None:
+        """Start ``exe`` with ``--ros-args ros_args`` in its own session, ``nice`` lower."""
         self.name = exe
         cmd, self.installed = node_command(exe)
         self.cmd = cmd + ["--ros-args", *ros_args]
@@ -226,6 +228,11 @@ class NodeProcess:
         self.proc = subprocess.Popen(self.cmd, env=dict(env), stdin=subprocess.DEVNULL,
                                      stdout=None if verbose else self._out, stderr=self._err,
                                      start_new_session=True)
+        if nice:
+            try:  # before the node creates its threads, which inherit the priority
+                os.setpriority(os.PRIO_PROCESS, self.proc.pid, nice)
+            except OSError:
+                pass
 
     def poll(self) -> int | None:
         """Exit code, ``None`` while running."""
@@ -397,18 +404,42 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
     installed = node_command("plant")[1]
     try:
         env = _child_env(sc, installed)
-        for name in ("estimator", "controller", "plant"):
-            procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose))
-        log(f"harness: started {', '.join(f'{p.name} (pid {p.proc.pid})' for p in procs)} "
-            f"[{'installed executables' if installed else 'python -m'}; {mode}; "
-            f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')}]")
+        # A node's first messages are lost to the recorder while DDS discovery catches up
+        # (VOLATILE), and the plant does not wait for the recorder.  lockstep: the plant steps
+        # once it sees an estimator and a controller, so start it with the estimator, let the
+        # recorder match their writers, then start the controller (only its first forces can
+        # race; the applied force is in true_state too).  realtime: the plant steps at once, so
+        # start it last, once the recorder has matched the estimator's and controller's writers.
+        lock = mode == "lockstep"
+        # lockstep runs as fast as the nodes can go and the nodes' writers keep only the last
+        # 10 samples: on a busy machine the recorder would fall behind and lose steps.  Lower
+        # the nodes' CPU priority a little so that the recorder keeps up (results in lockstep
+        # do not depend on speed); realtime nodes keep theirs.
+        nice = 5 if lock else 0
+        first = ("plant", "estimator") if lock else ("estimator", "controller")
+        then = ("controller",) if lock else ("plant",)
+        topics = (("true_state", "measurement", "state_estimate", "state_covariance") if lock
+                  else ("state_estimate", "state_covariance", "force"))
+        for name in first:
+            procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, nice))
+        failure = _await_matched(executor, rec, procs, topics, sc.startup_timeout)
+        if failure is None:
+            for name in then:
+                procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, nice))
+            log(f"harness: started {', '.join(f'{p.name} (pid {p.proc.pid})' for p in procs)} "
+                f"[{'installed executables' if installed else 'python -m'}; {mode}; "
+                f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')}]")
         watch = _Watch(sc, mode, rec, procs)
-        done = False
+        done = failure is not None
         while not done:
             until = time.monotonic() + 0.02
             while time.monotonic() < until:
                 executor.spin_once(timeout_sec=0.005)
             done, failure = watch.check()
+        if failure is None:  # the last step's estimate and force are still on their way
+            until = time.monotonic() + 0.3
+            while time.monotonic() < until:
+                executor.spin_once(timeout_sec=0.01)
     except KeyboardInterrupt:
         interrupted, failure = True, "interrupted"
     finally:
@@ -422,6 +453,25 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
         rclpy.shutdown(context=ctx)
     exits = {n: {"code": codes[n], "stop_signal": signals_sent[n]} for n in codes}
     return Recording(samples, names, exits, failure, interrupted, wall, installed)
+
+
+def _await_matched(executor: Any, rec: Any, procs: Sequence[NodeProcess],
+                   topics: Sequence[str], timeout: float) -> str | None:
+    """Spin until the recorder has matched a publisher on each topic; failure line or None."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for p in procs:
+            if p.poll() is not None:
+                return f"{p.name} exited early with code {p.poll()}: {p.reason()}"
+        missing = [t for t in topics if rec.matched(t) == 0]
+        if not missing:
+            settle = time.monotonic() + 0.2  # let the writers' side of the match complete too
+            while time.monotonic() < settle:
+                executor.spin_once(timeout_sec=0.02)
+            return None
+        executor.spin_once(timeout_sec=0.02)
+    return (f"no publisher of {', '.join(missing)} matched within {timeout:g} s of starting "
+            f"{', '.join(p.name for p in procs)}")
 
 
 def _plant_status(diag: Sequence[record.Sample], ns: str) -> list[dict[str, str]]:
@@ -489,9 +539,10 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
     fall = float(plant.get("fall_angle", 0.0) or 0.0)
     thresholds = metrics.Thresholds(fall_angle=fall if fall > 0 else math.pi / 2)
     names = record.table_state_names(table)
+    force = np.where(np.isnan(table["force"]), table["applied_force"], table["force"])
     out = metrics.summarize(
         table["t"], record.state_block(table, "true"), record.state_block(table, "est"),
-        table["force"], table["setpoint"], table["latency_ms"], table["wall_t"], names,
+        force, table["setpoint"], table["latency_ms"], table["wall_t"], names,
         thresholds, plant_failure=_plant_failure(rec.samples["/diagnostics"], sc.namespace))
     p50, p99 = _plant_latency(rec.samples["/diagnostics"], sc.namespace)
     if p50 is not None:
@@ -508,6 +559,9 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
         "time_mode": mode,
         "duration_requested_s": sc.duration,
         "missing_steps": _missing_steps(table["t"], 1.0 / rate),
+        "first_step_t_s": float(table["t"][0]) if len(table["t"]) else None,
+        "steps_without_estimate": int(np.isnan(table["est_" + names[0]]).sum()) if names else 0,
+        "steps_without_force": int(np.isnan(table["force"]).sum()),
         "wall_s": rec.wall_s,
         "setpoint": setpoint,
         "force_limit": force_limit or None,
@@ -592,6 +646,24 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected numbers, got {text!r}") from None
 
 
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """Send the C-level stdout (Fast DDS log lines) to stderr: stdout carries only results."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no stdout at all
+        yield
+        return
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the ``harness`` argument parser."""
     ap = argparse.ArgumentParser(
@@ -635,7 +707,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   domain_id=args.domain_id, out=args.out, timeout=args.timeout,
                   verbose=args.verbose, plot=args.plot)
     try:
-        result = run(sc, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+        with _stdout_to_stderr():
+            result = run(sc, log=lambda msg: print(msg, file=sys.stderr, flush=True))
     except HarnessError as exc:
         print(f"harness: {exc}", file=sys.stderr)
         return 2

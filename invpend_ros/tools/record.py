@@ -85,11 +85,17 @@ def make_recorder(context: Any, time_mode: str, namespace: str = "",
             super().__init__(name, namespace=namespace or "", context=context)
             self.samples: dict[str, list[Sample]] = {t: [] for t in message_types()}
             self.topic_names: dict[str, str] = {}
+            self.subs: dict[str, Any] = {}
             loop = loop_qos(time_mode)
             for topic, msg_type in message_types().items():
                 qos = loop if topic in LOOP_TOPICS else QoSProfile(depth=100)
                 sub = self.create_subscription(msg_type, topic, self._keeper(topic), qos)
                 self.topic_names[topic] = sub.topic_name
+                self.subs[topic] = sub
+
+        def matched(self, topic: str) -> int:
+            """Count the publishers matched to the recorder's subscription of ``topic``."""
+            return self.subs[topic].get_publisher_count()
 
         def _keeper(self, topic: str) -> Any:
             store = self.samples[topic]
