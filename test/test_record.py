@@ -199,3 +199,18 @@ def test_recorder_node_receives_in_process(monkeypatch):
         pub_node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_plot_cli_redraws_from_csv(tmp_path, capsys):
+    """``plot run.csv -o fig.png`` draws a PNG (force limit and verdict from summary.json)."""
+    from invpend_ros.tools import plot
+    table = r.build_table(_samples(steps=300))
+    csv_path = r.write_csv(tmp_path / "run.csv", table)
+    (tmp_path / "summary.json").write_text(json.dumps({"force_limit": 50.0, "stabilised": True}))
+    assert plot.main([str(csv_path), "-o", str(tmp_path / "fig.png")]) == 0
+    assert (tmp_path / "fig.png").read_bytes()[:4] == b"\x89PNG"
+    assert plot.main([str(csv_path)]) == 0 and (tmp_path / "run.png").is_file()
+    assert plot.main([str(tmp_path / "missing.csv")]) == 1
+    (tmp_path / "other.csv").write_text("a,b\n1,2\n")
+    assert plot.main([str(tmp_path / "other.csv")]) == 1
+    assert "not a run CSV" in capsys.readouterr().err

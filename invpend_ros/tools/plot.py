@@ -94,11 +94,19 @@ def _latency_axis(ax: plt.Axes, table: Mapping[str, np.ndarray]) -> None:
                 transform=ax.transAxes)
     else:
         p50, p99 = np.percentile(lat, [50, 99])
-        ax.hist(lat, bins=min(60, max(10, lat.size // 20)), color="tab:purple", alpha=0.8)
-        for v, ls in ((p50, "-"), (p99, "--")):
-            ax.axvline(v, color="black", ls=ls, lw=0.8)
-        ax.set_title(f"sensor→actuation latency (recorder): p50 {p50:.3g} ms, "
-                     f"p99 {p99:.3g} ms", fontsize=9)
+        top = 1.5 * float(np.percentile(lat, 99.5))  # a stray start-up step must not hide all
+        shown = lat[lat <= top]
+        ax.hist(shown, bins=min(60, max(10, shown.size // 20)), color="tab:purple", alpha=0.8)
+        for v, ls, name in ((p50, "-", "p50"), (p99, "--", "p99")):
+            ax.axvline(v, color="black", ls=ls, lw=0.8, label=f"{name} {v:.3g} ms")
+        hidden = lat.size - shown.size
+        if hidden:
+            ax.text(0.98, 0.95, f"{hidden} step(s) > {top:.3g} ms not shown (max "
+                    f"{lat.max():.3g} ms)", ha="right", va="top", fontsize=8,
+                    transform=ax.transAxes)
+        ax.legend(loc="center right", fontsize=8)
+        ax.set_title("latency per step (recorder: force arrival − measurement publish)",
+                     fontsize=9)
     ax.set_xlabel("latency [ms]")
     ax.set_ylabel("steps")
     ax.grid(True, alpha=0.3)
@@ -131,12 +139,13 @@ def plot_table(table: Mapping[str, np.ndarray], path: str | Path,
     return path
 
 
-def _limit_from_summary(csv_path: Path) -> float | None:
-    summary = csv_path.with_name("summary.json")
+def _summary(csv_path: Path) -> dict:
+    """Read the run's ``summary.json`` next to the CSV (``{}`` when absent or unreadable)."""
     try:
-        return float(json.loads(summary.read_text()).get("force_limit") or 0.0) or None
-    except (OSError, ValueError, TypeError, AttributeError):
-        return None
+        s = json.loads(csv_path.with_name("summary.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return s if isinstance(s, dict) else {}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -147,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="PNG to write (default: run.png next to the CSV)")
     ap.add_argument("--force-limit", type=float,
                     help="draw ±limit on the force plot (default: from summary.json)")
-    ap.add_argument("--title", help="figure title (default: the CSV path)")
+    ap.add_argument("--title", help="figure title (default: the CSV path and the verdict)")
     args = ap.parse_args(argv)
     try:
         table = read_csv(args.csv)
@@ -157,9 +166,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not table_state_names(table):
         print(f"plot: {args.csv}: no true_* columns (not a run CSV?)", file=sys.stderr)
         return 1
-    limit = args.force_limit if args.force_limit is not None else _limit_from_summary(args.csv)
-    out = plot_table(table, args.output or args.csv.with_name("run.png"), limit,
-                     args.title or str(args.csv))
+    summary = _summary(args.csv)
+    limit = args.force_limit
+    if limit is None:
+        try:
+            limit = float(summary.get("force_limit") or 0.0) or None
+        except (TypeError, ValueError):
+            limit = None
+    title = args.title
+    if title is None:
+        title = str(args.csv)
+        if "stabilised" in summary:
+            title += f" — {'stabilised' if summary['stabilised'] else 'not stabilised'}"
+    out = plot_table(table, args.output or args.csv.with_name("run.png"), limit, title)
     print(out)
     return 0
 
