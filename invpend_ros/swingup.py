@@ -40,6 +40,13 @@ a force limit is a narrow band along that same direction, so an axis-aligned box
 (λ = 0) fitting inside it is several times smaller.  :func:`catch_box` picks the
 largest-area θ_c, ω_c free of unstabilised points of a region-of-attraction grid of the
 balance loop under the same force limit (:mod:`invpend_ros.roa`), shrunk by a margin.
+
+More links.  Everything above is written for N links (E_p, eq S1 and S2 hold as they
+stand), but for the double pendulum it is a partial result: E_p reaches about E_up within
+seconds and stays near it, yet the motion on that energy surface is not the single
+link's homoclinic orbit, so the state only rarely passes through a catch set of the DPIC
+LQR (1 of 20 sixty-second runs was caught, see ``test/test_swingup.py``).  There is no
+automatic catch set for N > 1: give ``catch_angle`` and ``catch_rate``.
 """
 
 from __future__ import annotations

@@ -151,7 +151,7 @@ def test_swingup_with_ekf_on_cart_only_needs_the_hanging_prior(pic):
                    sigma=1e-4, hanging_prior=True)
     check_swung_up(ctl, log)
     blind = SwingUpController(model, design, 0.0, FORCE, settings)
-    log = simulate(model, blind, [0.0, math.pi - 0.05, 0.0, 0.0], seconds=10.0,
+    log = simulate(model, blind, [0.0, math.pi - 0.05, 0.0, 0.0], seconds=4.0,
                    measured=["cart_position"], sigma=1e-4)
     assert blind.switches > 1          # believes it is upright from the start: it is not
 
@@ -181,3 +181,33 @@ def test_hysteresis_reset_retune_and_settings(pic):
         SwingUpSettings(release_factor=0.5)
     with pytest.raises(ConfigError, match="^swingup_energy_gain"):
         swingup_from_params({"swingup_energy_gain": 0.0})
+
+
+def test_double_pendulum_partial_result_energy_pumped_not_caught():
+    """DPIC: eq S2 on the total pivot energy pumps E_p to about E_up; no reliable catch.
+
+    Measured (these settings, 20 N, θ1,2 = π + small offsets): E_p first within 10 % of
+    E_up = 7.66 J after 2.2-2.5 s, then median |E_p − E_up| 0.34-0.58 J but 90th percentile
+    2.7-3.4 J over 5-30 s (energy sloshes between the links), cart within 2 m.  Of 20 runs
+    × 60 s one was caught and balanced (after 17 s), one caught and lost again.
+    """
+    model = default_double()
+    design = design_controller(model, controller_from_params(model, {
+        "Q": [100.0, 1000.0, 1000.0, 10.0, 10.0, 10.0], "integral": "lqi", "Qi": 10.0}), T)
+    settings = SwingUpSettings(energy_gain=10.0, accel_limit=8.0, centring_gain=4.0,
+                               centring_damping=4.0, catch_angle=0.2, catch_rate=0.8,
+                               catch_slope=0.0)
+    ctl = SwingUpController(model, design, 0.0, FORCE, settings)
+    x = np.array([0.0, math.pi + 0.03, math.pi - 0.04, 0.0, 0.0, 0.0])
+    e_up, errors, us, carts = model.upright_energy(), [], [], []
+    for _ in range(3000):
+        u = ctl.step(x)
+        x = zoh_step(model.dynamics, x, u, T, SUBSTEPS)
+        errors.append(float(pivot_energy(model, x)) - e_up)
+        us.append(u)
+        carts.append(x[0])
+    err = np.abs(errors)
+    assert errors[0] < -0.9 * e_up                        # starts hanging: E_p ≈ −E_up
+    assert np.argmax(err < 0.1 * e_up) * T < 5.0          # pumped up within seconds
+    assert np.median(err[500:]) < 0.1 * e_up              # and kept about the upright value
+    assert np.abs(us).max() <= FORCE and np.abs(carts).max() < 2.5
