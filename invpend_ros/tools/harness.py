@@ -587,6 +587,9 @@ def format_report(s: Mapping[str, Any], out: Path) -> str:
                                     if s["stop_signals"].get(n) not in (None, "SIGINT") else "")
                       for n, c in s.get("exit_codes", {}).items())
     settle = s.get("settling_time_s")
+    if not s["steps"]:
+        return "\n".join([f"run: {out}  ({s['time_mode']}, no step recorded)",
+                          f"exit codes: {codes}"])
     lines = [
         f"run: {out}  ({s['time_mode']}, {s['sim_duration_s']:.3f} s simulated, "
         f"{s['steps']} steps, {s['missing_steps']} missing)",
@@ -602,8 +605,6 @@ def format_report(s: Mapping[str, Any], out: Path) -> str:
         f"real-time factor: {_fmt(s['real_time_factor'], '.3g')} (sim s / wall s)",
         f"exit codes: {codes}",
     ]
-    if s.get("error"):
-        lines.append(f"error: {s['error']}")
     return "\n".join(lines)
 
 
