@@ -7,10 +7,9 @@ try:
 except ImportError:  # pragma: no cover - ament_pep257 missing: fall back to pydocstyle
     main = None
 
-# ament's default ignore list (missing docstrings D100-D107, D203, D212, D404) plus D213, so
-# that a multi-line summary may start on the first line (pep257) or the second (ROS 2 style).
-IGNORE = ['D100', 'D101', 'D102', 'D103', 'D104', 'D105', 'D106', 'D107',
-          'D203', 'D212', 'D213', 'D404']
+# The pep257 convention (which leaves D203/D212/D213 alone, so a multi-line summary may start
+# on the first or the second line) minus missing-docstring and 'This' checks, as ament does.
+IGNORE = ['D100', 'D101', 'D102', 'D103', 'D104', 'D105', 'D106', 'D107', 'D404']
 
 
 @pytest.mark.linter
@@ -18,7 +17,8 @@ IGNORE = ['D100', 'D101', 'D102', 'D103', 'D104', 'D105', 'D106', 'D107',
 def test_pep257():
     """Check docstrings against the pep257 convention."""
     if main is not None:
-        rc = main(argv=['--ignore', *IGNORE, '--', 'invpend_ros', 'test'])
+        rc = main(argv=['--convention', 'pep257', '--add-ignore', *IGNORE, '--',
+                        'invpend_ros', 'test'])
         assert rc == 0, 'Found code style errors / warnings'
         return
     import subprocess
