@@ -82,7 +82,7 @@ def _finite(name: str, value: Any) -> float:
 
 
 def positive(name: str, value: Any) -> float:
-    """A finite number > 0."""
+    """Return value as a finite number > 0."""
     v = _finite(name, value)
     if v <= 0:
         raise ConfigError(f"{name}: must be positive, got {v:g}")
@@ -90,7 +90,7 @@ def positive(name: str, value: Any) -> float:
 
 
 def non_negative(name: str, value: Any) -> float:
-    """A finite number >= 0."""
+    """Return value as a finite number >= 0."""
     v = _finite(name, value)
     if v < 0:
         raise ConfigError(f"{name}: must be non-negative, got {v:g}")

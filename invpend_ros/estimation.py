@@ -208,7 +208,7 @@ class ExtendedKalmanEstimator(KalmanEstimator):
 
 def make_estimator(model: CartPendulum, settings: EstimatorSettings, period: float,
                    substeps: int = 1) -> KalmanEstimator:
-    """The filter named by ``settings.filter`` (``kf`` or ``ekf``)."""
+    """Build the filter named by ``settings.filter`` (``kf`` or ``ekf``)."""
     if settings.filter == "ekf":
         return ExtendedKalmanEstimator(model, settings, period, substeps)
     return KalmanEstimator(model, settings, period)

@@ -35,7 +35,7 @@ def zoh_step(f: Dynamics, x: np.ndarray, u: np.ndarray | float, period: float,
 
 
 def substeps_for(physics_rate: float, control_rate: float) -> int:
-    """Physics steps per control period; the physics rate must be a multiple of the control rate."""
+    """Physics steps per control period (the physics rate is a multiple of the control rate)."""
     if control_rate <= 0 or physics_rate <= 0:
         raise ValueError("physics_rate, control_rate: must be positive")
     ratio = physics_rate / control_rate

@@ -362,7 +362,7 @@ def default_triple() -> CartPendulum:
 
 
 def default_model(n_links: int) -> CartPendulum:
-    """Default model with 1, 2 or 3 links."""
+    """Return the default model with 1, 2 or 3 links."""
     try:
         return {1: default_single, 2: default_double, 3: default_triple}[n_links]()
     except KeyError:

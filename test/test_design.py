@@ -20,8 +20,8 @@ T = 0.01
 @pytest.mark.parametrize("integral", ["none", "seed", "lqi"])
 def test_default_designs_are_stable(name, kind, integral):
     model = MODELS[name]()
-    d = design_controller(model, controller_from_params(model, {"design": kind,
-                                                                 "integral": integral}), T)
+    settings = controller_from_params(model, {"design": kind, "integral": integral})
+    d = design_controller(model, settings, T)
     assert d.stable, d.eigenvalues
     if kind == "discrete" and integral != "seed":
         assert np.abs(d.eigenvalues).max() < 1.0
@@ -44,8 +44,8 @@ def test_discrete_design_approaches_continuous_as_period_shrinks():
     s = controller_from_params(model, {"design": "continuous"})
     Kc = design_controller(model, s, T).K
     sd = controller_from_params(model, {"design": "discrete"})
-    errors = [np.abs(design_controller(model, sd, p).K - Kc).max() for p in (0.02, 0.005,
-                                                                              0.00125)]
+    periods = (0.02, 0.005, 0.00125)
+    errors = [np.abs(design_controller(model, sd, p).K - Kc).max() for p in periods]
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < 0.01 * np.abs(Kc).max()
 

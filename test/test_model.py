@@ -119,11 +119,11 @@ def test_single_point_mass_matches_textbook_pic():
 
 def test_hanging_frequency_counts_inertia_once():
     """Cart held (huge mass): ω² = m g l / (I + m l²); seed 002's double count gives g/(2l)."""
-    for I in (0.0, 0.3):
-        model = CartPendulum(1e9, (1.0,), (2.0,), (1.5,), (I,), gravity=9.81)
+    for inertia in (0.0, 0.3):
+        model = CartPendulum(1e9, (1.0,), (2.0,), (1.5,), (inertia,), gravity=9.81)
         J, _ = model.jacobians(np.array([0.0, np.pi, 0.0, 0.0]))
         omega2 = -np.min((np.linalg.eigvals(J) ** 2).real)    # eigenvalues ±iω
-        assert omega2 == pytest.approx(1.0 * 9.81 * 1.5 / (I + 1.0 * 1.5 ** 2), rel=1e-6)
+        assert omega2 == pytest.approx(9.81 * 1.5 / (inertia + 1.5 ** 2), rel=1e-6)
 
 
 @pytest.mark.parametrize("name", MODELS)

@@ -2,8 +2,9 @@
 
 Per-step times are medians and 99th percentiles of individually timed steps, next to a
 baseline measured in the same run: filterpy's ``KalmanFilter.predict``/``update`` called
-directly (the "naive" way) driving the same controller, so the ratio is our wrapper's cost.  Batch throughput is RK4 state-steps per second of the
-nonlinear DPIC as the batch grows (median of repeats).  No rclpy here.
+directly (the "naive" way) driving the same controller, so the ratio is our wrapper's cost.
+Batch throughput is RK4 state-steps per second of the nonlinear DPIC as the batch grows
+(median of repeats).  No rclpy here.
 """
 
 from __future__ import annotations
@@ -116,8 +117,8 @@ def run(steps: int = 5000, sizes: list[int] | None = None) -> dict[str, Any]:
 
 def table(result: dict[str, Any]) -> str:
     """Markdown tables of a :func:`run` result."""
-    lines = ["| links | estimator+controller p50 / p99 µs | bare filterpy + controller p50 / p99 µs"
-             " | ratio (p50) |",
+    lines = ["| links | estimator+controller p50 / p99 µs "
+             "| bare filterpy + controller p50 / p99 µs | ratio (p50) |",
              "|---|---|---|---|"]
     for r in result["step"]:
         o, b = r["ours"], r["filterpy_baseline"]
