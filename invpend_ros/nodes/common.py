@@ -2,13 +2,21 @@
 
 Parameters
 ----------
-Each node declares its parameters from one table of :class:`Param` rows.  A row whose default
-is a :class:`rclpy.parameter.Parameter.Type` declares a *statically typed parameter without a
-value* (rclpy 7: ``declare_parameter(name, Parameter.Type.DOUBLE_ARRAY)``): a YAML or
-command-line override gives it a value of that type, and while it has none it reads back as
-``None``, which the core builders treat as "use the core default".  (An empty list cannot be
-the default: rclpy infers ``BYTE_ARRAY`` from ``[]`` and would then refuse double overrides.)
-An empty array set later also means "core default".
+Each node declares its parameters from one table of :class:`Param` rows, statically typed.
+Unset means "use the core default" and is spelt so that every parameter still has a value
+(rclpy's GetParameters answers *nothing* for a whole request that names an uninitialised
+parameter, which would break ``ros2 param get/dump``):
+
+* array rows (default :data:`DOUBLE_ARRAY`) hold an empty double array.  rclpy 7 cannot take
+  that as a default: ``declare_parameter(name, [])`` infers ``BYTE_ARRAY`` from ``[]`` (and
+  then refuses double overrides), and ``declare_parameter(name, Parameter.Type.DOUBLE_ARRAY)``
+  leaves the parameter uninitialised.  So the type is declared with
+  ``Parameter.Type.DOUBLE_ARRAY`` and, when no YAML/command-line override gave a value, the
+  empty double array is set the way rclpy sets a declared default (its declare path, which
+  skips the read-only check), see :func:`_set_empty_array`;
+* scalar rows that default per model (``cart_mass``…) hold NaN.
+
+Both read back as ``None``, which the core builders take as "not given".
 
 Live changes
 ------------
@@ -18,10 +26,12 @@ invalid candidate is refused with the :class:`~invpend_ros.config.ConfigError` m
 reason (the node keeps its old values); a valid one is stashed and the node swaps it in whole
 at its next control-step boundary (:meth:`LiveConfig.take`).  Read-only rows are declared
 ``read_only=True``, so rclpy refuses them with its own reason before the callback runs.
+
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -32,19 +42,21 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
-                              ParameterException)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from invpend_ros.config import ConfigError
+from invpend_ros.model import STANDARD_GRAVITY
 from invpend_ros.nodes.qos import DEFAULT_QOS
 
 T = TypeVar("T")
-DOUBLE = Parameter.Type.DOUBLE
+#: Default of an array row: an empty double array ("core default").
 DOUBLE_ARRAY = Parameter.Type.DOUBLE_ARRAY
+#: Default of a scalar row whose default depends on the model.
+DOUBLE = math.nan
 
 
 @dataclass(frozen=True)
@@ -59,15 +71,16 @@ class Param:
 
 SHARED_PARAMS: tuple[Param, ...] = (
     Param("model", "single", "pendulum: single, double or triple", True),
-    Param("cart_mass", DOUBLE, "cart mass m0 in kg (unset: model default)", True),
+    Param("cart_mass", DOUBLE, "cart mass m0 in kg (NaN: model default)", True),
     Param("link_masses", DOUBLE_ARRAY, "link masses in kg, bottom first", True),
     Param("link_lengths", DOUBLE_ARRAY, "link lengths pivot to pivot in m", True),
     Param("link_com", DOUBLE_ARRAY, "pivot to centre of mass in m (unset: L/2)", True),
     Param("link_inertias", DOUBLE_ARRAY, "inertia about the CoM in kg m^2 (unset: mL^2/12)",
           True),
-    Param("cart_friction", DOUBLE, "viscous cart friction in N s/m", True),
+    Param("cart_friction", DOUBLE, "viscous cart friction in N s/m (NaN: model default)",
+          True),
     Param("joint_friction", DOUBLE_ARRAY, "viscous joint friction in N m s/rad", True),
-    Param("gravity", DOUBLE, "gravity in m/s^2", True),
+    Param("gravity", STANDARD_GRAVITY, "gravity in m/s^2", True),
     Param("measured", ["cart_position"], "measured channels, e.g. cart_position, pole1_angle",
           True),
     Param("control_rate", 100.0, "control (sampling) rate in Hz", True),
@@ -80,14 +93,28 @@ def declare_table(node: Node, table: Iterable[Param]) -> None:
     for p in table:
         descriptor = ParameterDescriptor(description=p.description, read_only=p.read_only)
         try:
-            node.declare_parameter(p.name, p.default, descriptor)
-        except InvalidParameterTypeException as exc:
-            expected = (p.default if isinstance(p.default, Parameter.Type)
+            param = node.declare_parameter(p.name, p.default, descriptor)
+        except InvalidParameterTypeException:
+            expected = (p.default if p.default is DOUBLE_ARRAY
                         else Parameter.Type.from_parameter_value(p.default))
-            raise ConfigError(f"{p.name}: expected {_type_name(expected)} "
-                              f"(write floats as 1.0, not 1); {exc}") from None
-        except (InvalidParameterValueException, ParameterException) as exc:
+            raise ConfigError(f"{p.name}: expected {_type_name(expected)}, got another type "
+                              f"(write floats as 1.0, not 1)") from None
+        except InvalidParameterValueException as exc:
             raise ConfigError(f"{p.name}: {exc}") from None
+        if param.type_ == Parameter.Type.NOT_SET:
+            _set_empty_array(node, p.name, descriptor)
+
+
+def _set_empty_array(node: Node, name: str, descriptor: ParameterDescriptor) -> None:
+    """Give a declared, still uninitialised DOUBLE_ARRAY parameter the value ``[]``.
+
+    Uses the call rclpy itself makes to store a declared default (``Node.declare_parameter``
+    → ``_declare_parameter_common``), so read-only parameters get their value too.  Should
+    that private method go away, the parameter stays uninitialised: it still reads as unset.
+    """
+    declare_common = getattr(node, "_declare_parameter_common", None)
+    if declare_common is not None:
+        declare_common([Parameter(name, DOUBLE_ARRAY, [])], {name: descriptor})
 
 
 def _type_name(t: Parameter.Type) -> str:
@@ -95,14 +122,16 @@ def _type_name(t: Parameter.Type) -> str:
 
 
 def plain(value: Any) -> Any:
-    """A parameter value as a plain Python value (arrays → list; unset → None)."""
+    """Return a parameter value as a plain Python value (arrays → list; NaN/unset → None)."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return list(value)
 
 
 def read_table(node: Node, table: Iterable[Param]) -> dict[str, Any]:
-    """Current values as a plain dict for the core builders (unset → None)."""
+    """Read the current values as a plain dict for the core builders (unset → None)."""
     return {p.name: plain(node.get_parameter_or(p.name).value) for p in table}
 
 
@@ -173,7 +202,7 @@ class RecentStats:
 
 
 def steady_clock() -> Clock:
-    """A wall (steady) clock for timeouts and diagnostics, independent of use_sim_time."""
+    """Return a wall (steady) clock for timeouts and diagnostics, whatever use_sim_time says."""
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
@@ -193,8 +222,9 @@ class Diagnostics:
         now = time.perf_counter()
         level, message, values = self._report(now - self._last)
         self._last = now
-        status = DiagnosticStatus(level=bytes([level]), name=f"{self._node.get_name()}: loop",
-                                  message=message, hardware_id=self._node.get_fully_qualified_name())
+        node = self._node
+        status = DiagnosticStatus(level=bytes([level]), name=f"{node.get_name()}: loop",
+                                  message=message, hardware_id=node.get_fully_qualified_name())
         status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self._node.get_clock().now().to_msg()

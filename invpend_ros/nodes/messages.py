@@ -24,7 +24,7 @@ ABSURD_FORCE = 1e6
 
 
 def stamp_ns(stamp: Time) -> int:
-    """A ``builtin_interfaces/Time`` as integer nanoseconds."""
+    """Convert a ``builtin_interfaces/Time`` to integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 

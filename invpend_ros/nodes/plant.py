@@ -37,7 +37,8 @@ from invpend_ros.nodes.messages import (MeasurementLayout, MeasurementWriter, St
 from invpend_ros.nodes.qos import CLOCK_QOS, loop_qos
 
 PARAMS = SHARED_PARAMS + (
-    Param("physics_rate", DOUBLE, "RK4 rate in Hz, a multiple of control_rate", True),
+    Param("physics_rate", DOUBLE, "RK4 rate in Hz, a multiple of control_rate (NaN: same)",
+          True),
     Param("initial_state", DOUBLE_ARRAY, "x0 = [x, th1.., xdot, th1dot..] (used at reset)"),
     Param("Vd", DOUBLE_ARRAY, "true process noise intensity (diag or full), zeros allowed"),
     Param("Vn", DOUBLE_ARRAY, "true measurement noise covariance per sample"),

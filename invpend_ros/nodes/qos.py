@@ -11,7 +11,7 @@ CLOCK_QOS = QoSProfile(depth=1)
 
 
 def loop_qos(time_mode: str) -> QoSProfile:
-    """QoS of the loop topics (measurement, state_estimate, state_covariance, force, true_state).
+    """Return the QoS of the loop topics (measurement, estimate, covariance, force, true_state).
 
     ``realtime``: BEST_EFFORT, KEEP_LAST 1, VOLATILE (a stale sample is worth nothing).
     ``lockstep``: RELIABLE, KEEP_LAST 10, VOLATILE (every step must arrive, determinism).

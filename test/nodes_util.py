@@ -1,0 +1,161 @@
+"""Helpers for the node tests: node processes, a test-side rclpy node, parameter calls."""
+
+import itertools
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config'
+NODES = ('plant', 'estimator', 'controller')
+_counter = itertools.count(1)
+
+
+def fresh_namespace():
+    """Return a namespace no other test of this session uses, e.g. ``/t1234_3``."""
+    return f'/t{os.getpid()}_{next(_counter)}'
+
+
+def node_env():
+    """Child environment: the session's DDS settings, and the repository on PYTHONPATH."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(ROOT), env.get('PYTHONPATH')) if p)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def lockstep_layer(tmp_path):
+    """Write the extra params layer that switches a config to lockstep."""
+    path = tmp_path / 'lockstep.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    time_mode: lockstep\n'
+                    '    use_sim_time: true\n')
+    return path
+
+
+class NodeProcess:
+    """One node as a separate OS process (stdout/stderr to files)."""
+
+    def __init__(self, name, namespace, params, log_dir):
+        self.name = name
+        self.log = Path(log_dir) / f'{namespace.strip("/")}_{name}.err'
+        cmd = [sys.executable, '-m', f'invpend_ros.nodes.{name}', '--ros-args',
+               '-r', f'__ns:={namespace}']
+        for p in params:
+            cmd += ['--params-file', str(p)]
+        self._err = open(self.log, 'w')
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self._err,
+                                     env=node_env(), cwd=ROOT)
+
+    def stop(self, sig=signal.SIGINT, timeout=10.0):
+        """Send sig, wait for the exit; return (exit code, stderr)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            code = self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            code = None
+        self._err.close()
+        return code, self.log.read_text()
+
+
+def start(namespace, params, log_dir, names=NODES):
+    """Start the named nodes in namespace with the given params files."""
+    return {n: NodeProcess(n, namespace, params, log_dir) for n in names}
+
+
+def stop_all(procs, sig=signal.SIGINT):
+    """Stop every process (signal them all first, then wait); return {name: (code, err)}."""
+    for p in procs.values():
+        if p.proc.poll() is None:
+            p.proc.send_signal(sig)
+    return {n: p.stop(sig) for n, p in procs.items()}
+
+
+def run_config_error(node, params, extra_args=(), timeout=10.0):
+    """Run a node expected to refuse its config; return (exit code, stderr, seconds)."""
+    cmd = [sys.executable, '-m', f'invpend_ros.nodes.{node}', '--ros-args',
+           '-r', f'__ns:={fresh_namespace()}']
+    for p in params:
+        cmd += ['--params-file', str(p)]
+    t0 = time.monotonic()
+    proc = subprocess.Popen([*cmd, *extra_args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, env=node_env(), cwd=ROOT)
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        return None, err, timeout
+    return proc.returncode, err, time.monotonic() - t0
+
+
+def node_lines(stderr, node):
+    """Lines of stderr written by the node itself as ``[<node>] ...`` (not DDS chatter)."""
+    return [line for line in stderr.splitlines() if line.startswith(f'[{node}] ')]
+
+
+class Probe:
+    """A test-side rclpy node in its own context, spun on demand."""
+
+    def __init__(self, namespace):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node('probe', namespace=namespace, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition, timeout):
+        """Spin until condition() is true or timeout (s) passes; return condition()."""
+        end = time.monotonic() + timeout
+        while not condition() and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+        return condition()
+
+    def spin_for(self, seconds):
+        """Spin for a while."""
+        self.spin_until(lambda: False, seconds)
+
+    def call(self, future, timeout=10.0):
+        """Spin until a future completes; return its result."""
+        assert self.spin_until(future.done, timeout), 'no answer in time'
+        return future.result()
+
+    def parameters(self, node_name):
+        """Return a ready AsyncParameterClient for a node of the probe's namespace."""
+        client = AsyncParameterClient(self.node, node_name)
+        assert self.spin_until(client.services_are_ready, 15.0), f'{node_name}: no services'
+        return client
+
+    def get(self, node_name, names):
+        """Get parameter values as plain Python values."""
+        client = self.parameters(node_name)
+        response = self.call(client.get_parameters(list(names)))
+        return {n: Parameter.from_parameter_msg(_named(n, v)).value
+                for n, v in zip(names, response.values)}
+
+    def set(self, node_name, parameters):
+        """Set parameters; return the SetParametersResult list."""
+        client = self.parameters(node_name)
+        return self.call(client.set_parameters(parameters)).results
+
+    def close(self):
+        """Destroy the node and shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _named(name, value):
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    return ParameterMsg(name=name, value=value)
