@@ -54,18 +54,25 @@ class NodeProcess:
         self._err = open(self.log, 'w')
         self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self._err,
                                      env=node_env(), cwd=ROOT)
+        self.signalled = False
+
+    def send(self, sig):
+        """Send sig once (a second SIGINT during shutdown would kill the process)."""
+        if self.proc.poll() is None and not self.signalled:
+            self.proc.send_signal(sig)
+            self.signalled = True
 
     def stop(self, sig=signal.SIGINT, timeout=10.0):
         """Send sig, wait for the exit; return (exit code, stderr)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
+        self.send(sig)
         try:
             code = self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
             code = None
-        self._err.close()
+        if not self._err.closed:
+            self._err.close()
         return code, self.log.read_text()
 
 
@@ -77,8 +84,7 @@ def start(namespace, params, log_dir, names=NODES):
 def stop_all(procs, sig=signal.SIGINT):
     """Stop every process (signal them all first, then wait); return {name: (code, err)}."""
     for p in procs.values():
-        if p.proc.poll() is None:
-            p.proc.send_signal(sig)
+        p.send(sig)
     return {n: p.stop(sig) for n, p in procs.items()}
 
 

@@ -132,5 +132,7 @@ def test_sigint_and_sigterm_exit_0_without_traceback(tmp_path):
             assert 'Traceback' not in err, (c, err)
     finally:
         for p in procs.values():
-            p.stop(signal.SIGKILL)
+            if p.proc.poll() is None:
+                p.proc.kill()
+                p.proc.wait()
         probe.close()
