@@ -36,8 +36,8 @@ def record(params, until_sim, log_dir, mode='lockstep', timeout=90.0, during=Non
     def on_diag(m):
         for s in m.status:
             if s.hardware_id.startswith(ns + '/'):
-                rec['diag'][s.hardware_id[len(ns) + 1:]] = (s.message,
-                                                           {v.key: v.value for v in s.values})
+                values = {v.key: v.value for v in s.values}
+                rec['diag'][s.hardware_id[len(ns) + 1:]] = (s.message, values)
     probe.node.create_subscription(JointState, 'true_state', on_state, loop_qos(mode))
     probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     procs = start(ns, params, log_dir)
@@ -62,7 +62,7 @@ def record(params, until_sim, log_dir, mode='lockstep', timeout=90.0, during=Non
 
 
 def real_time_factor(rec):
-    """Simulated seconds per wall second over the recording."""
+    """Return simulated seconds per wall second over the recording."""
     return (rec['t'][-1] - rec['t'][0]) / (rec['wall'][-1] - rec['wall'][0])
 
 

@@ -25,7 +25,7 @@ TOPICS = {'measurement': JointState, 'true_state': JointState, 'state_estimate':
 
 @pytest.fixture(scope='module')
 def running(tmp_path_factory):
-    """The three nodes on single.yaml (realtime) and a probe subscribed to their topics."""
+    """Run the three nodes on single.yaml (realtime), with a probe on their topics."""
     ns = fresh_namespace()
     probe = Probe(ns)
     got, diag = {}, {}

@@ -15,26 +15,21 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
-import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from invpend_ros.config import (PlantSettings, Timing, model_from_params, plant_from_params,
-                                positive, timing_from_params)
-from invpend_ros.integrate import rk4_step
-from invpend_ros.model import CartPendulum
 from invpend_ros.nodes.common import (DOUBLE, DOUBLE_ARRAY, ERROR, OK, SHARED_PARAMS, WARN,
-                                      Diagnostics, LiveConfig, Param, RecentStats, choice, run,
+                                      Diagnostics, LiveConfig, Param, RecentStats, run,
                                       steady_clock)
 from invpend_ros.nodes.messages import (MeasurementLayout, MeasurementWriter, StateWriter,
                                         read_force, set_stamp, stamp_ns)
 from invpend_ros.nodes.qos import CLOCK_QOS, loop_qos
+from invpend_ros.nodes.simulation import PlantConfig, Simulation, build
 
 PARAMS = SHARED_PARAMS + (
     Param("physics_rate", DOUBLE, "RK4 rate in Hz, a multiple of control_rate (NaN: same)",
@@ -52,36 +47,6 @@ PARAMS = SHARED_PARAMS + (
 )
 
 
-@dataclass(frozen=True)
-class PlantConfig:
-    """Everything the plant runs on, validated as one value."""
-
-    model: CartPendulum
-    timing: Timing
-    settings: PlantSettings
-    watchdog_timeout: float
-    lockstep_timeout: float
-    fall_policy: str
-    Sd: np.ndarray | None   # factor of Vd (Sd Sdᵀ = Vd); None when Vd = 0
-    Sn: np.ndarray | None
-
-
-def _factor(M: np.ndarray) -> np.ndarray | None:
-    w, V = np.linalg.eigh(M)
-    return None if not np.any(w > 0) else V * np.sqrt(np.clip(w, 0.0, None))
-
-
-def build(values: Mapping[str, Any]) -> PlantConfig:
-    """Validate the plant's parameters into a PlantConfig (ConfigError on the first fault)."""
-    model = model_from_params(values)
-    s = plant_from_params(model, values)
-    return PlantConfig(model, timing_from_params(values), s,
-                       positive("watchdog_timeout", values["watchdog_timeout"]),
-                       positive("lockstep_timeout", values["lockstep_timeout"]),
-                       choice("fall_policy", values["fall_policy"], ("stop", "continue")),
-                       _factor(s.Vd), _factor(s.Vn))
-
-
 class PlantNode(Node):
     """Simulated cart-pendulum; see the module docstring for the two time modes."""
 
@@ -94,10 +59,10 @@ class PlantNode(Node):
         c = self.cfg = self.live.active
         self.lockstep = c.timing.time_mode == "lockstep"
         self.period_ns = int(round(1e9 * c.timing.period))
-        self.f = c.model.dynamics
-        self.layout = MeasurementLayout(c.settings.channels, c.model.n_links)
+        self.sim = Simulation(c)
         self._state_out = StateWriter(c.model.joint_names(), with_effort=True)
-        self._meas_out = MeasurementWriter(self.layout)
+        self._meas_out = MeasurementWriter(MeasurementLayout(c.settings.channels,
+                                                             c.model.n_links))
         qos = loop_qos(c.timing.time_mode)
         self._true_pub = self.create_publisher(JointState, "true_state", qos)
         self._meas_pub = self.create_publisher(JointState, "measurement", qos)
@@ -106,7 +71,6 @@ class PlantNode(Node):
         self.n = dict.fromkeys(("steps", "rejected_force", "stale_force", "timeouts",
                                 "no_fresh", "watchdog", "saturated", "falls"), 0)
         self.latency = RecentStats()
-        self._reset_state()
         self.k, self.t_ns, self._pub_wall = 0, 0, 0.0
         self.u_good, self.u_stamp, self.u_wall = 0.0, -1, -math.inf
         self._diag_last = (0, 0)
@@ -119,65 +83,29 @@ class PlantNode(Node):
         self._wait_timer = self.create_timer(0.05, self._wait_for_peers, clock=steady_clock())
 
     # ------------------------------------------------------------------ state
-    def _reset_state(self) -> None:
-        s = self.cfg.settings
-        self.x = s.initial_state.astype(float).copy()
-        self.rng = np.random.default_rng(s.seed)
-        self.failure = ""
-        self.u_applied = 0.0
-
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        self._reset_state()
+        self.sim.reset()
         self.u_good = 0.0
         resp.success, resp.message = True, "plant state restored to initial_state"
         return resp
 
-    def _advance(self, u_cmd: float) -> None:
+    def _advance(self, u: float) -> None:
         """Step boundary: swap config, integrate one period with u held, publish t_(k+1)."""
         new = self.live.take()
         if new is not None:
             self._swap(new)
-        c = self.cfg
-        u = u_cmd
-        lim = c.settings.force_limit
-        if lim > 0.0 and abs(u) > lim:
-            u = math.copysign(lim, u)
-            self.n["saturated"] += 1
-        if self.failure and c.fall_policy == "stop":
-            u = 0.0
-        else:
-            sub = c.timing.substeps
-            h = c.timing.period / sub
-            x, Sd = self.x, c.Sd
-            for _ in range(sub):
-                x = rk4_step(self.f, x, u, h)
-                if Sd is not None:
-                    x = x + Sd @ self.rng.standard_normal(x.size) * math.sqrt(h)
-            self._check_failure(x)
-        self.u_applied = u
+        failure = self.sim.step(u)
+        if failure:
+            self.n["falls"] += 1
+            self.get_logger().warning(f"plant failure: {failure} at step {self.k}")
+        self.n["saturated"] += self.sim.u != u and not self.sim.failure
         self.k += 1
         self.n["steps"] += 1
         self._publish_sample()
 
-    def _check_failure(self, x: np.ndarray) -> None:
-        """Accept the new state x (a non-finite one is refused: the state freezes)."""
-        s = self.cfg.settings
-        why = ""
-        if not np.all(np.isfinite(x)):
-            why = "non-finite state"
-        elif s.fall_angle > 0 and np.abs(x[1:self.cfg.model.n_q]).max() > s.fall_angle:
-            why = "fell"
-        elif s.track_limit > 0 and abs(x[0]) > s.track_limit:
-            why = "track limit"
-        if why and not self.failure:
-            self.n["falls"] += 1
-            self.get_logger().warning(f"plant failure: {why} at step {self.k}")
-        self.failure = self.failure or why
-        if why != "non-finite state":
-            self.x = x
-
-    def _swap(self, new: Any) -> None:
+    def _swap(self, new: PlantConfig) -> None:
         old, self.cfg = self.cfg, new
+        self.sim.cfg = new
         if self.lockstep and new.lockstep_timeout != old.lockstep_timeout and self._timeout:
             self._timeout.destroy()
             self._timeout = self.create_timer(new.lockstep_timeout, self._on_timeout,
@@ -185,17 +113,14 @@ class PlantNode(Node):
 
     def _publish_sample(self) -> None:
         """Publish /clock (lockstep), true_state and measurement for sample k."""
-        c = self.cfg
         if self.lockstep:
             self.t_ns = self.k * self.period_ns
             set_stamp(self._clock_msg.clock, self.t_ns)
             self._clock_pub.publish(self._clock_msg)
         else:
             self.t_ns = self.get_clock().now().nanoseconds
-        y = self.x[self.layout.state_index]
-        if c.Sn is not None:
-            y = y + c.Sn @ self.rng.standard_normal(y.size)
-        self._true_pub.publish(self._state_out.fill(self.x, self.t_ns, self.u_applied))
+        y = self.sim.sample()
+        self._true_pub.publish(self._state_out.fill(self.sim.x, self.t_ns, self.sim.u))
         self._pub_wall = time.perf_counter()
         self._meas_pub.publish(self._meas_out.fill(y, self.t_ns))
         if self.lockstep and self._timeout is not None:
@@ -272,16 +197,17 @@ class PlantNode(Node):
         d_steps = steps - self._diag_last[0]
         self._diag_last = (steps, k)
         p50, p99 = self.latency.percentiles(50, 99)
-        level = ERROR if self.failure else (WARN if self.n["timeouts"] or self.n["watchdog"]
-                                            else OK)
-        return level, self.failure or "running", {
+        failure = self.sim.failure
+        warn = self.n["timeouts"] or self.n["watchdog"]
+        level = ERROR if failure else (WARN if warn else OK)
+        return level, failure or "running", {
             "time_mode": self.cfg.timing.time_mode, "step": k, "sim_time_s": self.t_ns * 1e-9,
             "steps_per_s": d_steps / dt, "real_time_factor": d_steps * self.cfg.timing.period / dt,
             "latency_p50_us": p50 * 1e6, "latency_p99_us": p99 * 1e6,
             "no_fresh_force_share": self.n["no_fresh"] / max(steps, 1),
             "saturation_share": self.n["saturated"] / max(steps, 1),
             **{k_: v for k_, v in self.n.items() if k_ not in ("steps", "no_fresh")},
-            "failure": self.failure or "none", "config_changes": self.live.changes}
+            "failure": failure or "none", "config_changes": self.live.changes}
 
 
 def main(args: list[str] | None = None) -> None:
