@@ -15,7 +15,8 @@ from nodes_util import (CONFIG, fresh_namespace, node_lines, NODES, NodeProcess,
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 SINGLE = CONFIG / 'single.yaml'
@@ -82,6 +83,23 @@ def test_read_only_parameters_are_refused_by_rclpy(running):
     assert not result.successful and 'read-only' in result.reason
     (result,) = probe.set(f'{ns}/estimator', [Parameter('filter', value='ekf')])
     assert not result.successful and 'read-only' in result.reason
+
+
+def test_reset_services_and_setpoint_topic(running):
+    probe, ns = running['probe'], running['ns']
+    for node in NODES:
+        client = probe.node.create_client(Trigger, f'{ns}/{node}/reset')
+        assert client.wait_for_service(timeout_sec=10.0), node
+        response = probe.call(client.call_async(Trigger.Request()))
+        assert response.success, (node, response.message)
+    pub = probe.node.create_publisher(Float64, 'setpoint', 10)
+    assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    pub.publish(Float64(data=0.25))
+
+    def moved():
+        return probe.get(f'{ns}/controller', ['setpoint'])['setpoint'] == 0.25
+    assert probe.spin_until(moved, 5.0)
+    pub.publish(Float64(data=0.0))
 
 
 def _bad(tmp_path, name, text):
