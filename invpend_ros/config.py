@@ -327,6 +327,8 @@ def plant_from_params(model: CartPendulum, params: Mapping[str, Any]) -> PlantSe
 def timing_from_params(params: Mapping[str, Any]) -> Timing:
     """Control and physics rates (physics defaults to the control rate) and the time mode."""
     control = positive("control_rate", params.get("control_rate", 100.0))
-    physics = params.get("physics_rate") or control
+    physics = params.get("physics_rate")
+    if physics is None or (isinstance(physics, float) and math.isnan(physics)):
+        physics = control
     return Timing(control, positive("physics_rate", physics),
                   _choice("time_mode", params.get("time_mode", "realtime"), TIME_MODES))

@@ -112,25 +112,29 @@ class KalmanEstimator:
             kf.x, kf.P = old.x, old.P
         self._kf = kf
 
-    def reset(self, y: np.ndarray | None = None) -> None:
-        """Start afresh: x̂ from the measured channels (zero elsewhere), P = P₀."""
-        x = np.zeros(self.model.n_x)
-        if y is not None and np.all(np.isfinite(y)):
+    def reset(self, y: np.ndarray | None = None, x0: np.ndarray | None = None) -> None:
+        """Start afresh: x̂ = prior ``x0`` (default 0) with the measured channels from y, P = P₀.
+
+        The filter counts as initialised only once a finite measurement was used.
+        """
+        x = np.zeros(self.model.n_x) if x0 is None else np.array(x0, dtype=float)
+        finite = y is not None and bool(np.all(np.isfinite(y)))
+        if finite:
             x[self._measured] = y
         self._kf.x = x.reshape(-1, 1)
         self._kf.P = initial_covariance(self.C, self.Vn, self.unmeasured_variance)
-        self.initialised = y is not None
+        self.initialised = finite
         self.innovation = np.zeros(self.C.shape[0])
         self.nis = 0.0
 
     @property
     def x(self) -> np.ndarray:
-        """Current estimate x̂ (1-D view)."""
+        """Return the current estimate x̂ (1-D view)."""
         return self._kf.x[:, 0]
 
     @property
     def P(self) -> np.ndarray:
-        """Current covariance."""
+        """Return the current covariance P."""
         return self._kf.P
 
     # ------------------------------------------------------------------ step

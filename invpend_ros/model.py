@@ -130,12 +130,12 @@ class CartPendulum:
     # ------------------------------------------------------------------ sizes
     @property
     def n_links(self) -> int:
-        """Number of pendulum links N."""
+        """Return the number of pendulum links N."""
         return len(self.link_masses)
 
     @property
     def n_q(self) -> int:
-        """Number of generalised coordinates N + 1."""
+        """Return the number of generalised coordinates N + 1."""
         return self.n_links + 1
 
     @property

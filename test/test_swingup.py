@@ -100,8 +100,10 @@ def simulate(model, ctl, x0, seconds=30.0, measured=None, sigma=1e-3, hanging_pr
             y = C @ x + sigma * rng.standard_normal(C.shape[0])
             first = not est.initialised
             x_hat = est.step(y, u)
-            if first and hanging_prior:   # prior knowledge: it starts hanging (no public setter)
-                est._kf.x[1, 0] = math.pi
+            if first and hanging_prior:   # prior knowledge: it starts hanging
+                prior = np.zeros(model.n_x)
+                prior[1] = math.pi
+                est.reset(y, x0=prior)
                 x_hat = est.x
         u = ctl.step(x_hat)
         if ctl.mode == "balance" and log["t_up"] is None:
