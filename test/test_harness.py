@@ -67,6 +67,7 @@ def test_overrides_and_yaml(tmp_path):
                    namespace="ns")
     ov = sc.overrides()
     assert ov["plant"] == {"time_mode": "lockstep", "use_sim_time": True, "seed": 9,
+                           "observers": 1,
                            "initial_state": [0.0, 0.2, 0.0, 0.0], "control_rate": 50.0}
     assert ov["controller"]["Q"] == [1.0, 2.0, 3.0, 4.0]
     assert all(type(v) is float for v in ov["controller"]["Q"])

@@ -3,7 +3,8 @@
 ``realtime``: a wall timer at ``control_rate``; each tick applies the latest valid force (ZOH;
 zero after ``watchdog_timeout`` s without one), integrates one period, samples and publishes;
 until the first valid force arrives it publishes x0 without integrating (the loop is not up).
-Both modes start once the estimator and controller are discovered.
+Both modes start once the estimator and controller (and ``observers`` extra ``true_state``
+subscribers, e.g. the harness's recorder) are discovered.
 ``lockstep``: publishes
 ``/clock``, ``true_state`` and ``measurement`` for t_k and integrates [t_k, t_k + T) as soon as
 the force stamped t_k arrives (from the force callback, no polling); after
@@ -44,6 +45,8 @@ PARAMS = SHARED_PARAMS + (
     Param("watchdog_timeout", 0.2, "realtime: zero force after this many s without one"),
     Param("lockstep_timeout", 1.0, "lockstep: step with the last force after this many s"),
     Param("fall_policy", "stop", "stop (freeze, no force until reset) or continue"),
+    Param("observers", 0, "extra true_state subscribers (recorder, monitor) to wait for "
+          "before sample 0", True),
 )
 
 
@@ -175,7 +178,8 @@ class PlantNode(Node):
                  and self._force_sub.get_publisher_count() >= 1
                  and self.count_publishers("state_estimate") >= 1
                  and self.count_subscribers("state_estimate") >= 1
-                 and self.count_subscribers("force") >= 2)
+                 and self.count_subscribers("force") >= 2
+                 and self._true_pub.get_subscription_count() >= self.live.values["observers"])
         now = time.perf_counter()
         if not ready:
             self._ready_since = None

@@ -165,6 +165,7 @@ class Scenario:
         base = {n: node_params(doc, n, self.namespace) for n in NODES}
         mode = self.resolved_time_mode()
         out: dict[str, dict] = {n: {"time_mode": mode} for n in NODES}
+        out["plant"]["observers"] = 1   # the plant waits for the recorder before sample 0
         if mode == "lockstep":
             for n in NODES:
                 out[n]["use_sim_time"] = True
@@ -404,28 +405,14 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
     installed = node_command("plant")[1]
     try:
         env = _child_env(sc, installed)
-        # A node's first messages are lost to the recorder while DDS discovery catches up
-        # (VOLATILE), and the plant does not wait for the recorder.  lockstep: the plant steps
-        # once it sees an estimator and a controller, so start it with the estimator, let the
-        # recorder match their writers, then start the controller (only its first forces can
-        # race; the applied force is in true_state too).  realtime: the plant steps at once, so
-        # start it last, once the recorder has matched the estimator's and controller's writers.
-        lock = mode == "lockstep"
-        # lockstep runs as fast as the nodes can go and the nodes' writers keep only the last
-        # 10 samples: on a busy machine the recorder would fall behind and lose steps.  Lower
-        # the nodes' CPU priority a little so that the recorder keeps up (results in lockstep
-        # do not depend on speed); realtime nodes keep theirs.
-        nice = 5 if lock else 0
-        first = ("plant", "estimator") if lock else ("estimator", "controller")
-        then = ("controller",) if lock else ("plant",)
-        topics = (("true_state", "measurement", "state_estimate", "state_covariance") if lock
-                  else ("state_estimate", "state_covariance", "force"))
-        for name in first:
-            procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, nice))
+        # The plant waits for the estimator, the controller and the recorder (its
+        # ``observers`` override) before sample 0, so all three start at once; the recorder
+        # waits until it has matched every writer, so no sample is lost to discovery.
+        topics = ("true_state", "measurement", "state_estimate", "state_covariance", "force")
+        for name in NODES:
+            procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, 0))
         failure = _await_matched(executor, rec, procs, topics, sc.startup_timeout)
         if failure is None:
-            for name in then:
-                procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, nice))
             log(f"harness: started {', '.join(f'{p.name} (pid {p.proc.pid})' for p in procs)} "
                 f"[{'installed executables' if installed else 'python -m'}; {mode}; "
                 f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')}]")
