@@ -78,7 +78,7 @@ def test_overrides_and_yaml(tmp_path):
     assert doc["/ns/plant"]["ros__parameters"]["seed"] == 9
     assert sc.params()["controller"]["setpoint"] == 0.7
     realtime = _scenario(tmp_path, PARAMS).overrides()
-    assert realtime["plant"] == {"time_mode": "realtime"}
+    assert realtime["plant"] == {"time_mode": "realtime", "observers": 1}
     with pytest.raises(h.HarnessError):
         _scenario(tmp_path, PARAMS, time_mode="fast").overrides()
     with pytest.raises(h.HarnessError):
