@@ -6,4 +6,4 @@ bash "$ROOT/scripts/setup.sh"
 # shellcheck source=/dev/null
 source "$ROOT/scripts/env.sh"
 cd "$ROOT"
-exec python -m invpend_ros.tools.harness --params-file config/single.yaml "$@"
+exec python -m invpend_ros.tools.harness --params-file config/single.yaml --duration 20 "$@"
