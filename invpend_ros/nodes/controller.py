@@ -132,7 +132,9 @@ class ControllerNode(Node):
         d = self.ctl.design
         return (WARN if self.n["rejected_estimate"] else OK, "running" if rate else "idle", {
             "rate_hz": rate, "K": d.K, "k_z": d.k_z, "integral": d.integral,
-            "setpoint": self.ctl.setpoint, "integrator_z": self.ctl.z,
+            "closed_loop_max_abs_eig": float(abs(d.eigenvalues).max()), "design": d.design,
+            "setpoint": self.ctl.setpoint, "force_limit": self.ctl.force_limit,
+            "integrator_z": self.ctl.z,
             "saturation_share": self.n["saturated"] / max(steps, 1), **self.n,
             "config_changes": self.live.changes})
 
