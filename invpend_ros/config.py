@@ -297,6 +297,24 @@ def estimator_from_params(model: CartPendulum, params: Mapping[str, Any]) -> Est
                              filter=_choice("filter", params.get("filter", "kf"), FILTERS))
 
 
+def initial_estimate_from_params(model: CartPendulum,
+                                 params: Mapping[str, Any]) -> np.ndarray | None:
+    """Prior x̂ for the estimator's (re)initialisation: n finite values, unset → None (zeros).
+
+    The measured channels are then taken from the first measurement, the others from this
+    prior (e.g. θ1 = π for a pendulum known to start hanging).
+    """
+    if not _given(params, "initial_estimate"):
+        return None
+    x0 = np.asarray(params["initial_estimate"], dtype=float).ravel()
+    if x0.size != model.n_x:
+        raise ConfigError(f"initial_estimate: expected {model.n_x} values "
+                          f"[x, θ1..θ{model.n_links}, ẋ, θ̇1..] or none, got {x0.size}")
+    if not np.all(np.isfinite(x0)):
+        raise ConfigError("initial_estimate: contains NaN or inf")
+    return x0
+
+
 def plant_from_params(model: CartPendulum, params: Mapping[str, Any]) -> PlantSettings:
     """Validate the initial state, true noise levels (zero allowed) and limits."""
     channels, C = _channels(params, model.n_links)

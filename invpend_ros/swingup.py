@@ -52,7 +52,7 @@ automatic catch set for N > 1: give ``catch_angle`` and ``catch_rate``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -64,6 +64,21 @@ from invpend_ros.model import CartPendulum
 from invpend_ros.roa import ClosedLoop, Criteria, RoaGrid, sweep_plane
 
 MODES = ("swingup", "balance")
+#: One line per ``swingup_<field>`` parameter of the controller node (units, eq numbers).
+PARAMETER_DOCS = {
+    "energy_gain": "swing-up energy gain k of eq S2 in (m/s^2)/J",
+    "accel_limit": "swing-up cart acceleration limit a_max of eq S2 in m/s^2",
+    "centring_gain": "swing-up cart centring gain k_x of eq S2 in 1/s^2",
+    "centring_damping": "swing-up cart damping k_v of eq S2 in 1/s",
+    "catch_angle": "catch set |th| < this in rad (eq S3; 0 with catch_rate 0: automatic, "
+                   "from the balance loop's region of attraction)",
+    "catch_rate": "catch set |thdot + slope th| < this in rad/s (eq S3; 0: automatic)",
+    "catch_slope": "catch set slope in 1/s (negative: w0 = sqrt(g h1 / D11))",
+    "release_factor": "balance hands back to swing-up outside this multiple (>= 1) of the "
+                      "catch set",
+    "track_limit": "cart bound in m for the automatic catch set's region of attraction "
+                   "(0: none)",
+}
 
 
 def wrap_angle(theta: np.ndarray | float) -> np.ndarray | float:
@@ -191,13 +206,19 @@ class SwingUpController:
         """Whether the last force was clipped to the limit."""
         return self.balance.saturated if self.mode == "balance" else self._swing_saturated
 
-    def retune(self, design: Design, setpoint: float, force_limit: float) -> None:
-        """Swap in a new balance design and limits (mode and integrator kept).
+    def retune(self, design: Design, setpoint: float, force_limit: float,
+               settings: SwingUpSettings | None = None) -> None:
+        """Swap in a new balance design, limits and settings if given; keep mode and integrator.
 
-        With an automatic catch set and a new design or force limit, the region of
-        attraction is swept again (about a second).
+        With an automatic catch set and a new design, force limit or settings, the region
+        of attraction is swept again (about a second); :func:`resolve_catch` beforehand
+        avoids that.
         """
         changed = design is not self.design or force_limit != self.force_limit
+        if settings is not None and settings != self.settings:
+            s = self.settings = settings
+            self.slope = upright_rate(self.model) if s.catch_slope < 0 else s.catch_slope
+            self.catch, changed = (s.catch_angle, s.catch_rate), True
         self.balance.retune(design, setpoint, force_limit)
         if changed and self.settings.auto_catch:
             self.catch = auto_catch_box(self.model, design, force_limit, self.slope,
@@ -248,6 +269,36 @@ def upright_rate(model: CartPendulum) -> float:
     """
     D = model.mass_matrix(np.zeros(model.n_q))
     return math.sqrt(model.gravity * D[0, 1] / D[1, 1])
+
+
+_CATCH_CACHE: dict[tuple, tuple[float, float]] = {}
+
+
+def resolve_catch(model: CartPendulum, design: Design, force_limit: float,
+                  settings: SwingUpSettings) -> SwingUpSettings:
+    """Return settings with an explicit catch set (the automatic one swept now, once).
+
+    A ConfigError when the balance loop's region of attraction holds no catch set.  The
+    sweep (a fraction of a second) is cached per model, gains, force limit and settings.
+    """
+    if not settings.auto_catch:
+        return settings
+    if model.n_links != 1:
+        raise ConfigError("swingup_catch_angle: no automatic catch set for more than one "
+                          "link; give swingup_catch_angle and swingup_catch_rate")
+    key = (model, design.K.tobytes(), design.K_I.tobytes(), design.k_z, design.integral,
+           design.period, force_limit, settings)
+    if key not in _CATCH_CACHE:   # a live setpoint change must not sweep again
+        slope = upright_rate(model) if settings.catch_slope < 0 else settings.catch_slope
+        if len(_CATCH_CACHE) >= 8:
+            _CATCH_CACHE.clear()
+        _CATCH_CACHE[key] = auto_catch_box(model, design, force_limit, slope,
+                                           settings.track_limit)
+    angle, rate = _CATCH_CACHE[key]
+    if not (angle > 0.0 and rate > 0.0):
+        raise ConfigError("swingup_catch_angle: the balance loop stabilises no catch set "
+                          "under this force limit (raise force_limit or change Q/R)")
+    return replace(settings, catch_angle=angle, catch_rate=rate)
 
 
 def catch_box(grid: RoaGrid, slope: float, margin: float = 0.8) -> tuple[float, float]:

@@ -13,7 +13,7 @@ from invpend_ros.model import default_double, default_single
 from invpend_ros.roa import ClosedLoop, Criteria, simulate_batch, sweep_plane
 from invpend_ros.swingup import (SwingUpController, SwingUpSettings, catch_box,
                                  force_for_acceleration, pivot_energy, pumping_direction,
-                                 swingup_from_params, upright_rate, wrap_angle)
+                                 resolve_catch, swingup_from_params, upright_rate, wrap_angle)
 
 T, SUBSTEPS, FORCE, TRACK = 0.01, 4, 20.0, 1.5
 BALANCE = {"Q": [10.0, 100.0, 10.0, 10.0], "integral": "lqi", "Qi": 1.0}
@@ -213,3 +213,25 @@ def test_double_pendulum_partial_result_energy_pumped_not_caught():
     assert np.argmax(err < 0.1 * e_up) * T < 5.0          # pumped up within seconds
     assert np.median(err[500:]) < 0.1 * e_up              # and kept about the upright value
     assert np.abs(us).max() <= FORCE and np.abs(carts).max() < 2.5
+
+
+def test_resolve_catch_and_retune_with_settings(pic):
+    """The node resolves the automatic catch set once (cached) and can swap settings live."""
+    model, design = pic
+    auto = SwingUpSettings(track_limit=TRACK)
+    resolved = resolve_catch(model, design, FORCE, auto)
+    assert not resolved.auto_catch and resolved.track_limit == TRACK
+    ctl = SwingUpController(model, design, 0.0, FORCE, auto)
+    assert (resolved.catch_angle, resolved.catch_rate) == pytest.approx(ctl.catch)
+    assert resolve_catch(model, design, FORCE, auto) == resolved           # from the cache
+    explicit = SwingUpSettings(catch_angle=0.2, catch_rate=0.3)
+    assert resolve_catch(model, design, FORCE, explicit) is explicit
+    ctl = SwingUpController(model, design, 0.0, FORCE, resolved)
+    ctl.step(np.array([0.0, 0.01, 0.0, 0.0]))
+    assert ctl.mode == "balance"
+    ctl.retune(design, 0.0, FORCE, SwingUpSettings(catch_angle=0.2, catch_rate=0.3,
+                                                   catch_slope=1.0, energy_gain=2.0))
+    assert ctl.mode == "balance" and ctl.catch == (0.2, 0.3) and ctl.slope == 1.0
+    assert ctl.settings.energy_gain == 2.0
+    with pytest.raises(ConfigError, match="^swingup_catch_angle: no automatic catch set"):
+        resolve_catch(default_double(), design, FORCE, auto)

@@ -1,16 +1,18 @@
-"""Controller node: LQR/LQI state feedback from ``state_estimate`` to ``force``.
+"""Controller node: LQR/LQI state feedback (or swing-up) from ``state_estimate`` to ``force``.
 
 One force per estimate, stamped with the estimate's stamp and already saturated by
 ``force_limit``.  The integrator is cleared when the estimate stream restarts after a gap of
 more than 5 control periods.  ``setpoint`` (topic) sets the ``setpoint`` parameter, so both
 always agree; every live change is designed and validated first and swapped in whole before
-the next control step.
+the next control step.  ``mode: swingup`` (single pendulum) runs
+:class:`~invpend_ros.swingup.SwingUpController`: energy swing-up, hand-over to the same
+balance law inside the catch set (the automatic one is swept when a configuration is built).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 from geometry_msgs.msg import WrenchStamped
@@ -24,10 +26,13 @@ from invpend_ros.config import (ConfigError, ControllerSettings, Timing, control
                                 model_from_params, timing_from_params)
 from invpend_ros.design import Design, design_controller
 from invpend_ros.feedback import Controller
+from invpend_ros.model import CartPendulum
 from invpend_ros.nodes.common import (DOUBLE_ARRAY, OK, SHARED_PARAMS, WARN, Diagnostics,
-                                      LiveConfig, Param, run)
+                                      LiveConfig, Param, choice, run)
 from invpend_ros.nodes.messages import ForceWriter, StateReader, stamp_ns
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
+from invpend_ros.swingup import (MODES, PARAMETER_DOCS, SwingUpController, SwingUpSettings,
+                                 resolve_catch, swingup_from_params)
 
 PARAMS = SHARED_PARAMS + (
     Param("Q", DOUBLE_ARRAY, "LQR state weight, diagonal (n) or full row-major (n^2)"),
@@ -38,7 +43,10 @@ PARAMS = SHARED_PARAMS + (
     Param("setpoint", 0.0, "cart position setpoint in m (also the setpoint topic)"),
     Param("force_limit", 0.0, "saturation of the commanded force in N (0: none)"),
     Param("design", "discrete", "LQR design: discrete (ZOH model) or continuous"),
-)
+    Param("mode", "balance", "balance, or swingup (energy swing-up, then balance; single "
+          "pendulum only)", True),
+) + tuple(Param(f"swingup_{f.name}", f.default, PARAMETER_DOCS[f.name])
+          for f in fields(SwingUpSettings))
 #: An estimate more than this many periods after the previous one restarts the integrator.
 GAP_PERIODS = 5
 
@@ -50,6 +58,8 @@ class ControllerConfig:
     timing: Timing
     settings: ControllerSettings
     design: Design
+    model: CartPendulum | None = None
+    swingup: SwingUpSettings | None = None   # mode swingup, with the catch set resolved
 
 
 def build(values: Mapping[str, Any]) -> ControllerConfig:
@@ -62,7 +72,21 @@ def build(values: Mapping[str, Any]) -> ControllerConfig:
         name = "K_I" if settings.integral == "seed" else "Q"
         raise ConfigError(f"{name}: the designed closed loop is unstable "
                           f"(eigenvalues {design.eigenvalues.round(4).tolist()})")
-    return ControllerConfig(timing, settings, design)
+    swingup = None
+    if choice("mode", values.get("mode", "balance"), MODES) == "swingup":
+        if model.n_links != 1:
+            raise ConfigError(f"mode: swingup needs model single (no reliable catch for more "
+                              f"links), got {values.get('model')!r}")
+        swingup = resolve_catch(model, design, settings.force_limit, swingup_from_params(values))
+    return ControllerConfig(timing, settings, design, model, swingup)
+
+
+def make_controller(c: ControllerConfig) -> Controller | SwingUpController:
+    """Balance law, or swing-up then balance when ``c.swingup`` is set."""
+    s = c.settings
+    if c.swingup is None:
+        return Controller(c.design, s.setpoint, s.force_limit)
+    return SwingUpController(c.model, c.design, s.setpoint, s.force_limit, c.swingup)
 
 
 class ControllerNode(Node):
@@ -76,7 +100,7 @@ class ControllerNode(Node):
         self.live = LiveConfig(self, PARAMS, build)
         c = self.live.active
         self.period_ns = int(round(1e9 * c.timing.period))
-        self.ctl = Controller(c.design, c.settings.setpoint, c.settings.force_limit)
+        self.ctl = make_controller(c)
         self.reader = StateReader(model_from_params(self.live.values).joint_names())
         self._force_out = ForceWriter()
         qos = loop_qos(c.timing.time_mode)
@@ -119,7 +143,8 @@ class ControllerNode(Node):
         self.last_ns = ns
         new = self.live.take()
         if new is not None:
-            self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit)
+            extra = () if new.swingup is None else (new.swingup,)
+            self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit, *extra)
         u = self.ctl.step(x)
         self.n["steps"] += 1
         self.n["saturated"] += self.ctl.saturated
@@ -134,7 +159,8 @@ class ControllerNode(Node):
             "rate_hz": rate, "K": d.K, "k_z": d.k_z, "integral": d.integral,
             "closed_loop_max_abs_eig": float(abs(d.eigenvalues).max()), "design": d.design,
             "setpoint": self.ctl.setpoint, "force_limit": self.ctl.force_limit,
-            "integrator_z": self.ctl.z,
+            "integrator_z": self.ctl.z, "mode": getattr(self.ctl, "mode", "balance"),
+            "mode_switches": getattr(self.ctl, "switches", 0),
             "saturation_share": self.n["saturated"] / max(steps, 1), **self.n,
             "config_changes": self.live.changes})
 

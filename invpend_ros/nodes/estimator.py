@@ -2,7 +2,8 @@
 
 Each measurement is predicted over the periods elapsed since the last one with the last force
 heard on ``force`` (ZOH), then incorporated; the first one initialises the filter (measured
-channels from y, zero elsewhere).  A non-finite measurement means predict only (counted).
+channels from y, ``initial_estimate`` elsewhere, default zero; so does a re-initialisation).
+A non-finite measurement means predict only (counted).
 ``state_estimate`` carries the measurement's stamp; ``state_covariance`` follows it.
 
 In ``lockstep`` the force for the previous sample must be known before the next measurement
@@ -23,7 +24,8 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from invpend_ros.config import (EstimatorSettings, Timing, estimator_from_params,
-                                model_from_params, timing_from_params)
+                                initial_estimate_from_params, model_from_params,
+                                timing_from_params)
 from invpend_ros.design import check_observable
 from invpend_ros.estimation import make_estimator
 from invpend_ros.model import CartPendulum
@@ -37,6 +39,8 @@ PARAMS = SHARED_PARAMS + (
     Param("Vd", DOUBLE_ARRAY, "assumed process noise intensity (diag n or full n^2)"),
     Param("Vn", DOUBLE_ARRAY, "assumed measurement noise covariance per sample"),
     Param("filter", "kf", "kf (linear, upright model) or ekf (nonlinear)", True),
+    Param("initial_estimate", DOUBLE_ARRAY, "prior x0 at (re)initialisation, measured "
+          "channels from y (unset: zeros; e.g. th1 = 3.14 to start hanging)"),
 )
 #: A gap of more than this many periods between measurements re-initialises the filter.
 REINIT_PERIODS = 10
@@ -49,6 +53,7 @@ class EstimatorConfig:
     model: CartPendulum
     timing: Timing
     settings: EstimatorSettings
+    prior: np.ndarray | None = None
 
 
 def build(values: Mapping[str, Any]) -> EstimatorConfig:
@@ -58,7 +63,7 @@ def build(values: Mapping[str, Any]) -> EstimatorConfig:
     settings = estimator_from_params(model, values)
     A, _ = model.linearize()
     check_observable(A, settings.C, settings.channels)
-    return EstimatorConfig(model, timing, settings)
+    return EstimatorConfig(model, timing, settings, initial_estimate_from_params(model, values))
 
 
 class EstimatorNode(Node):
@@ -149,7 +154,7 @@ class EstimatorNode(Node):
             if not finite:
                 return
             self.n["reinit"] += kf.initialised
-            kf.reset(y)
+            kf.reset(y, x0=self.live.active.prior)
         else:
             for _ in range(max(periods, 1)):
                 kf.predict(self.u)

@@ -524,13 +524,21 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
     setpoint = float(ctrl.get("setpoint", 0.0) or 0.0)
     table = _trim(record.build_table(rec.samples, setpoint=setpoint), sc.duration)
     fall = float(plant.get("fall_angle", 0.0) or 0.0)
-    thresholds = metrics.Thresholds(fall_angle=fall if fall > 0 else math.pi / 2)
+    swingup = ctrl.get("mode") == "swingup"
+    thresholds = metrics.Thresholds(fall_angle=math.inf if swingup else
+                                    fall if fall > 0 else math.pi / 2)
     names = record.table_state_names(table)
     force = np.where(np.isnan(table["force"]), table["applied_force"], table["force"])
+    true = record.state_block(table, "true")
+    if swingup:  # from hanging: angles count modulo 2π, and no angle is a fall
+        true = metrics.wrap_states(true)
     out = metrics.summarize(
-        table["t"], record.state_block(table, "true"), record.state_block(table, "est"),
+        table["t"], true, record.state_block(table, "est"),
         force, table["setpoint"], table["latency_ms"], table["wall_t"], names,
         thresholds, plant_failure=_plant_failure(rec.samples["/diagnostics"], sc.namespace))
+    if swingup:
+        out["time_to_upright_s"] = metrics.time_to_upright(table["t"], true,
+                                                           thresholds.final_angle)
     p50, p99 = _plant_latency(rec.samples["/diagnostics"], sc.namespace)
     if p50 is not None:
         out["latency_ms"] = {"p50": p50, "p99": p99,
@@ -587,6 +595,9 @@ def format_report(s: Mapping[str, Any], out: Path) -> str:
         f"{_fmt(s['peak_abs_force_N'], '.4g', ' N')}"
         + (f" (limit {s['force_limit']:g} N)" if s.get("force_limit") else ""),
         f"RMS estimation error: {rms}",
+        *([f"time to upright: {_fmt(s['time_to_upright_s'], '.3f', ' s')} (first step with "
+           f"every wrapped |θi| < {s['thresholds']['final_angle']:g} rad)"]
+          if "time_to_upright_s" in s else []),
         f"latency p50 / p99: {_fmt(lat.get('p50'), '.3g')} / {_fmt(lat.get('p99'), '.3g')} ms "
         f"[{lat.get('source', '')}]",
         f"real-time factor: {_fmt(s['real_time_factor'], '.3g')} (sim s / wall s)",

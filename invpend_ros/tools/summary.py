@@ -16,6 +16,9 @@ Definitions (the defaults are the fields of :class:`Thresholds`):
 * **settling time** — the time (from the first step) of the last step at which any
   ``|θi| > settle_angle`` (0.02 rad); 0 if that never happens; ``None`` (not settled) if it
   still happens at the final step.
+* **time to upright** (swing-up runs, controller ``mode: swingup``, where the angles are
+  taken wrapped to (−π, π] and no angle counts as a fall) — the time of the first step with
+  every wrapped ``|θi| < final_angle``.
 * **peak |θ|**, **peak |force|** — maxima of the absolute values over the run (all links).
 * **RMS estimation error** — per state, ``sqrt(mean((x̂ − x)²))`` over the steps where both the
   estimate and the true state (joined by stamp) exist; angle errors wrapped to (−π, π].
@@ -60,6 +63,22 @@ def angles(states: np.ndarray) -> np.ndarray:
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap angles to (−π, π]."""
     return -((-np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def wrap_states(states: np.ndarray) -> np.ndarray:
+    """Copy of a state array with the angle columns wrapped to (−π, π] (swing-up runs)."""
+    out = np.array(np.atleast_2d(states), dtype=float)
+    n = n_links_of(out.shape[1])
+    out[:, 1:n + 1] = wrap_angle(out[:, 1:n + 1])
+    return out
+
+
+def time_to_upright(t: np.ndarray, states: np.ndarray, angle: float = 0.05) -> float | None:
+    """Time from the first step of the first step with every wrapped ``|θi| < angle``."""
+    t = np.asarray(t, dtype=float)
+    theta = np.abs(wrap_angle(angles(states))) if t.size else np.zeros((0, 1))
+    up = np.flatnonzero((theta < angle).all(axis=1))
+    return float(t[up[0]] - t[0]) if up.size else None
 
 
 def fall_step(theta: np.ndarray, fall_angle: float) -> int | None:
