@@ -41,6 +41,14 @@ if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$HASH" ]; then
   echo "$HASH" > "$STAMP"
 fi
 
+# test/test_netns.py splits the loop across network namespaces: it needs iproute2 and root.
+# Install it only when we are root and it is missing; otherwise that test skips with the reason.
+if [ "$(id -u)" = 0 ] && ! command -v ip >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
+  echo "[setup] installing iproute2 (for test/test_netns.py)"
+  { apt-get install -y -q iproute2 || { apt-get update -q && apt-get install -y -q iproute2; }; } \
+    >/dev/null 2>&1 || echo "[setup] iproute2 could not be installed: test_netns.py will skip" >&2
+fi
+
 # shellcheck source=/dev/null
 source "$ROOT/scripts/env.sh" --no-install-check
 

@@ -21,6 +21,7 @@ import json
 import math
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -109,6 +110,20 @@ def parse_set(item: str) -> tuple[str, str, Any]:
     return node, name, value
 
 
+def parse_launch_prefix(items: Sequence[str]) -> dict[str, list[str]]:
+    """``NODE=COMMAND`` items (``all``/``*``: every node) as {node: argv prefix}."""
+    out: dict[str, list[str]] = {}
+    for item in items:
+        node, eq, command = item.partition("=")
+        node = "*" if node.strip() == "all" else node.strip()
+        if not eq or (node != "*" and node not in NODES) or not command.strip():
+            raise HarnessError(f"--launch-prefix {item!r}: expected NODE=COMMAND with NODE "
+                               "plant, estimator, controller or all")
+        for n in (NODES if node == "*" else (node,)):
+            out[n] = shlex.split(command)
+    return out
+
+
 def _like(value: Any, base: Any) -> Any:
     """Give ints the float type of the file's value (ROS parameters are strictly typed)."""
     if isinstance(base, float) and isinstance(value, int) and not isinstance(value, bool):
@@ -139,6 +154,8 @@ class Scenario:
     stall_timeout: float = 10.0
     verbose: bool = False
     plot: bool = True
+    #: per node, a command the node runs under (``ip netns exec <ns>``, ``taskset -c 1``…)
+    launch_prefix: dict[str, list[str]] = field(default_factory=dict)
 
     def params(self) -> dict[str, dict]:
         """Effective parameters of every node (file + overrides) as the harness expects them."""
@@ -216,11 +233,12 @@ class NodeProcess:
     """One node process, its logs, and a clean stop (SIGINT, then SIGTERM, then SIGKILL)."""
 
     def __init__(self, exe: str, ros_args: Sequence[str], env: Mapping[str, str],
-                 log_dir: Path, verbose: bool = False, nice: int = 0) -> None:
-        """Start ``exe`` with ``--ros-args ros_args`` in its own session, ``nice`` lower."""
+                 log_dir: Path, verbose: bool = False, nice: int = 0,
+                 prefix: Sequence[str] = ()) -> None:
+        """Start ``prefix exe --ros-args ros_args`` in its own session, ``nice`` lower."""
         self.name = exe
         cmd, self.installed = node_command(exe)
-        self.cmd = cmd + ["--ros-args", *ros_args]
+        self.cmd = [*prefix, *cmd, "--ros-args", *ros_args]
         self.stderr_path = log_dir / f"{exe}.stderr.log"
         self.stdout_path = log_dir / f"{exe}.stdout.log"
         self._out = self.stdout_path.open("wb")
@@ -410,7 +428,8 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
         # waits until it has matched every writer, so no sample is lost to discovery.
         topics = ("true_state", "measurement", "state_estimate", "state_covariance", "force")
         for name in NODES:
-            procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, 0))
+            procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, 0,
+                                     sc.launch_prefix.get(name, ())))
         failure = _await_matched(executor, rec, procs, topics, sc.startup_timeout)
         if failure is None:
             log(f"harness: started {', '.join(f'{p.name} (pid {p.proc.pid})' for p in procs)} "
@@ -685,6 +704,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "or all), e.g. --set controller.Q=[1.0,10.0,10.0,100.0]; repeatable")
     ap.add_argument("--namespace", default="", help="run the nodes in this namespace")
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the run")
+    ap.add_argument("--launch-prefix", action="append", default=[], metavar="NODE=COMMAND",
+                    help="run NODE (or all) under COMMAND, e.g. estimator='ip netns exec b' "
+                         "(see invpend_ros.tools.netns); repeatable")
     ap.add_argument("--out", type=Path, help="output directory (default runs/<timestamp>/)")
     ap.add_argument("--timeout", type=float,
                     help="wall-clock limit in s (default 50 + 10 × duration)")
@@ -706,6 +728,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   domain_id=args.domain_id, out=args.out, timeout=args.timeout,
                   verbose=args.verbose, plot=args.plot)
     try:
+        sc.launch_prefix = parse_launch_prefix(args.launch_prefix)
         with _stdout_to_stderr():
             result = run(sc, log=lambda msg: print(msg, file=sys.stderr, flush=True))
     except HarnessError as exc:
