@@ -43,6 +43,8 @@ def as_matrix(name: str, values: Sequence[float] | np.ndarray, n: int) -> np.nda
         return np.diag(a)
     if a.size == n * n:
         return a.reshape(n, n).copy()
+    if n == 1:
+        raise ConfigError(f"{name}: expected 1 number, got {a.size}")
     raise ConfigError(f"{name}: expected {n} numbers (diagonal) or {n * n} (full {n}x{n} "
                       f"row-major matrix), got {a.size}")
 

@@ -24,12 +24,17 @@ def discretize(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray,
     return np.asarray(sys.A), np.asarray(sys.B)
 
 
-def check_controllable(A: np.ndarray, B: np.ndarray) -> None:
-    """Raise ConfigError unless rank [B AB … Aⁿ⁻¹B] = n (seed 002 §3.2)."""
+def check_controllable(A: np.ndarray, B: np.ndarray, name: str = "model") -> None:
+    """Raise ConfigError unless rank [B AB … Aⁿ⁻¹B] = n (seed 002 §3.2).
+
+    ``name`` is the parameter the message blames (``gravity`` when it is 0: a pendulum
+    without gravity is never controllable at the upright, the cart and the poles then obey
+    the same double integrator).
+    """
     n = A.shape[0]
     rank = np.linalg.matrix_rank(control.ctrb(A, B))
     if rank < n:
-        raise ConfigError(f"model: (A, B) is not controllable (controllability rank {rank} "
+        raise ConfigError(f"{name}: (A, B) is not controllable (controllability rank {rank} "
                           f"of {n}); check masses, lengths and gravity")
 
 
@@ -38,8 +43,10 @@ def check_observable(A: np.ndarray, C: np.ndarray, channels: Sequence[str]) -> N
     n = A.shape[0]
     rank = np.linalg.matrix_rank(control.obsv(A, C))
     if rank < n:
+        hint = ("measure cart_position too" if "cart_position" not in channels
+                else "measure more channels, or check gravity")
         raise ConfigError(f"measured: {list(channels)} is not enough to observe the state "
-                          f"(observability rank {rank} of {n}); measure cart_position too")
+                          f"(observability rank {rank} of {n}); {hint}")
 
 
 @dataclass(frozen=True)
@@ -88,7 +95,7 @@ def design_controller(model: CartPendulum, settings: ControllerSettings,
                       period: float) -> Design:
     """LQR (+ seed integral or LQI) at the upright equilibrium, discrete or continuous."""
     A, B = model.linearize()
-    check_controllable(A, B)
+    check_controllable(A, B, "gravity" if model.gravity == 0.0 else "model")
     Ad, Bd = discretize(A, B, period)
     discrete = settings.design == "discrete"
     n = model.n_x

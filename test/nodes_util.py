@@ -44,17 +44,34 @@ def lockstep_layer(tmp_path):
 class NodeProcess:
     """One node as a separate OS process (stdout/stderr to files)."""
 
-    def __init__(self, name, namespace, params, log_dir):
+    def __init__(self, name, namespace, params, log_dir, args=(), ros_args=(), tag='',
+                 standby=False):
+        """Start ``invpend_ros.nodes.<name>`` in namespace with the given params files.
+
+        ``args`` go before ``--ros-args``, ``ros_args`` (e.g. remaps) after the params files;
+        ``tag`` tells the logs of a restarted node apart.  ``standby``: the interpreter
+        imports the node's module, then waits for :meth:`release` before it runs ``main``
+        (a warm spare, as a supervisor would keep one: a restart without Python's start-up).
+        """
         self.name = name
-        self.log = Path(log_dir) / f'{namespace.strip("/")}_{name}.err'
-        cmd = [sys.executable, '-m', f'invpend_ros.nodes.{name}', '--ros-args',
-               '-r', f'__ns:={namespace}']
+        self.log = Path(log_dir) / f'{namespace.strip("/")}_{name}{tag}.err'
+        module = f'invpend_ros.nodes.{name}'
+        run = (['-c', f'import sys, {module} as m; sys.stdin.readline(); m.main()']
+               if standby else ['-m', module])
+        cmd = [sys.executable, *run, *args, '--ros-args', '-r', f'__ns:={namespace}']
         for p in params:
             cmd += ['--params-file', str(p)]
+        cmd += list(ros_args)
         self._err = open(self.log, 'w')
         self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self._err,
+                                     stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
                                      env=node_env(), cwd=ROOT)
         self.signalled = False
+
+    def release(self):
+        """Let a standby process run its node."""
+        self.proc.stdin.write(b'go\n')
+        self.proc.stdin.close()
 
     def send(self, sig):
         """Send sig once (a second SIGINT during shutdown would kill the process)."""
@@ -88,15 +105,24 @@ def stop_all(procs, sig=signal.SIGINT):
     return {n: p.stop(sig) for n, p in procs.items()}
 
 
-def run_config_error(node, params, extra_args=(), timeout=10.0):
-    """Run a node expected to refuse its config; return (exit code, stderr, seconds)."""
+def run_config_error(node, params, extra_args=(), timeout=10.0, env=None):
+    """Run a node expected to refuse its config; return (exit code, stderr, seconds).
+
+    ``env`` adds (or, with value None, removes) environment variables.
+    """
     cmd = [sys.executable, '-m', f'invpend_ros.nodes.{node}', '--ros-args',
            '-r', f'__ns:={fresh_namespace()}']
     for p in params:
         cmd += ['--params-file', str(p)]
     t0 = time.monotonic()
+    child_env = node_env()
+    for key, value in (env or {}).items():
+        if value is None:
+            child_env.pop(key, None)
+        else:
+            child_env[key] = value
     proc = subprocess.Popen([*cmd, *extra_args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, env=node_env(), cwd=ROOT)
+                            stderr=subprocess.PIPE, text=True, env=child_env, cwd=ROOT)
     try:
         _, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:

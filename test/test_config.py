@@ -42,7 +42,7 @@ def test_bad_Q(Q, match):
 @pytest.mark.parametrize("R, match", [
     ([0.0], r"^R: must be positive definite"),
     ([-1.0], r"^R: must be positive definite"),
-    ([1.0, 2.0], r"^R: expected 1 numbers"),
+    ([1.0, 2.0], r"^R: expected 1 number, got 2"),
 ])
 def test_bad_R(R, match):
     rejects(match, controller_from_params, SINGLE, {"R": R})
@@ -64,7 +64,7 @@ def test_bad_controller_settings(params, match):
 @pytest.mark.parametrize("params, match", [
     ({"Vd": [1.0, 1.0, -1.0, 1.0]}, r"^Vd: must be positive semidefinite"),
     ({"Vn": [0.0]}, r"^Vn: must be positive definite"),
-    ({"Vn": [1.0, 1.0]}, r"^Vn: expected 1 numbers"),
+    ({"Vn": [1.0, 1.0]}, r"^Vn: expected 1 number, got 2"),
     ({"filter": "ukf"}, r"^filter: must be one of kf, ekf"),
     ({"measured": ["cart_accel"]}, r"^measured: unknown channel 'cart_accel'"),
     ({"measured": ["pole2_angle"]}, r"^measured: unknown channel 'pole2_angle' for a 1-link"),

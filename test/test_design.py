@@ -140,3 +140,14 @@ def test_retune_and_reset():
     assert ctl.z == z and ctl.design is d2
     ctl.reset()
     assert ctl.z == 0.0
+
+
+def test_gravity_zero_is_named_as_the_uncontrollable_cause():
+    from invpend_ros.config import model_from_params
+    model = model_from_params({"model": "single", "gravity": 0.0})
+    settings = controller_from_params(model, {"Q": None, "R": None})
+    with pytest.raises(ConfigError, match=r"^gravity: \(A, B\) is not controllable.*rank 2 of 4"):
+        design_controller(model, settings, 0.01)
+    A, _ = model.linearize()
+    with pytest.raises(ConfigError, match=r"cart_position'\] .*; measure more channels"):
+        check_observable(A, np.array([[1.0, 0.0, 0.0, 0.0]]), ["cart_position"])

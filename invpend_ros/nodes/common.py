@@ -16,15 +16,18 @@ parameter, which would break ``ros2 param get/dump``):
   skips the read-only check), see :func:`_set_empty_array`;
 * scalar rows that default per model (``cart_mass``…) hold NaN.
 
-Both read back as ``None``, which the core builders take as "not given".
+Both read back as ``None``, which the core builders take as "not given".  NaN in any other
+scalar row is kept, so validation refuses it (``setpoint: must be finite, got nan``).
+
 
 Live changes
 ------------
 :class:`LiveConfig` registers an ``on_set_parameters`` callback that builds a *candidate*
 configuration from the current values plus the new ones through the core builders.  An
 invalid candidate is refused with the :class:`~invpend_ros.config.ConfigError` message as the
-reason (the node keeps its old values); a valid one is stashed and the node swaps it in whole
-at its next control-step boundary (:meth:`LiveConfig.take`).  Read-only rows are declared
+reason (the node keeps its old values); a valid one is committed by a ``post_set_parameters``
+callback (only once rclpy has stored the values) and the node swaps it in whole at its next
+control-step boundary (:meth:`LiveConfig.take`).  Read-only rows are declared
 ``read_only=True``, so rclpy refuses them with its own reason before the callback runs.
 
 """
@@ -44,6 +47,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -51,6 +55,8 @@ from rclpy.signals import SignalHandlerOptions
 from invpend_ros.config import ConfigError
 from invpend_ros.model import STANDARD_GRAVITY
 from invpend_ros.nodes.qos import DEFAULT_QOS
+
+RCLError = _rclpy.RCLError
 
 T = TypeVar("T")
 #: Default of an array row: an empty double array ("core default").
@@ -97,8 +103,9 @@ def declare_table(node: Node, table: Iterable[Param]) -> None:
         except InvalidParameterTypeException:
             expected = (p.default if p.default is DOUBLE_ARRAY
                         else Parameter.Type.from_parameter_value(p.default))
-            raise ConfigError(f"{p.name}: expected {_type_name(expected)}, got another type "
-                              f"(write floats as 1.0, not 1)") from None
+            hint = " (write floats as 1.0, not 1)" if "DOUBLE" in expected.name else ""
+            raise ConfigError(f"{p.name}: expected {_type_name(expected)}, got another "
+                              f"type{hint}") from None
         except InvalidParameterValueException as exc:
             raise ConfigError(f"{p.name}: {exc}") from None
         if param.type_ == Parameter.Type.NOT_SET:
@@ -121,18 +128,26 @@ def _type_name(t: Parameter.Type) -> str:
     return t.name.lower().replace("_", " ")
 
 
-def plain(value: Any) -> Any:
-    """Return a parameter value as a plain Python value (arrays → list; NaN/unset → None)."""
-    if isinstance(value, float) and math.isnan(value):
+def plain(value: Any, nan_is_unset: bool = True) -> Any:
+    """Return a parameter value as a plain Python value (arrays → list; unset → None).
+
+    NaN reads as ``None`` ("core default") only where ``nan_is_unset`` (the rows whose default
+    is NaN); anywhere else it stays NaN, so that validation refuses it as not finite.
+    """
+    if nan_is_unset and isinstance(value, float) and math.isnan(value):
         return None
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return list(value)
 
 
+def _nan_default(p: Param) -> bool:
+    return isinstance(p.default, float) and math.isnan(p.default)
+
+
 def read_table(node: Node, table: Iterable[Param]) -> dict[str, Any]:
     """Read the current values as a plain dict for the core builders (unset → None)."""
-    return {p.name: plain(node.get_parameter_or(p.name).value) for p in table}
+    return {p.name: plain(node.get_parameter_or(p.name).value, _nan_default(p)) for p in table}
 
 
 def choice(name: str, value: Any, options: Sequence[str]) -> str:
@@ -143,34 +158,64 @@ def choice(name: str, value: Any, options: Sequence[str]) -> str:
 
 
 class LiveConfig(Generic[T]):
-    """Validated configuration built from parameters, with candidate-then-swap live changes."""
+    """Validated configuration built from parameters, with candidate-then-swap live changes.
+
+    Validation and commit are split the way rclpy phases a parameter change: the
+    ``on_set_parameters`` callback only builds and checks the candidate (its refusal reason
+    is the ConfigError message, prefixed with the changed names when it names another
+    parameter); the ``post_set_parameters`` callback, which rclpy calls only once every check
+    and every other callback accepted and the values are stored, commits it.  So the values
+    the loop runs on never differ from what ``get_parameters`` answers.
+    """
 
     def __init__(self, node: Node, table: Sequence[Param],
                  build: Callable[[Mapping[str, Any]], T]) -> None:
         """Declare ``table``, build the initial configuration (ConfigError propagates)."""
         declare_table(node, table)
-        self._names = {p.name for p in table}
+        self._nan_unset = {p.name: _nan_default(p) for p in table}
         self._build = build
         self.values = read_table(node, table)
         self.active: T = build(self.values)
         self._pending: T | None = None
+        self._proposal: tuple[dict[str, Any], T] | None = None
         self.changes = 0
         node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._on_committed)
 
-    def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
+    def _candidate(self, parameters: list[Parameter]) -> tuple[dict[str, Any], list[str]]:
         candidate = dict(self.values)
         for p in parameters:
-            if p.name in self._names:
-                candidate[p.name] = plain(p.value)
-        if candidate == self.values:
+            if p.name in self._nan_unset:
+                candidate[p.name] = plain(p.value, self._nan_unset[p.name])
+        changed = [n for n in candidate if candidate[n] != self.values[n]]
+        return candidate, changed
+
+    def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Validate only: build the candidate, refuse it with the reason, commit nothing."""
+        candidate, changed = self._candidate(parameters)
+        self._proposal = None
+        if not changed:
             return SetParametersResult(successful=True)
         try:
             built = self._build(candidate)
         except ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+            reason = str(exc)
+            if not any(reason.startswith((f"{n}:", f"{n}[")) for n in changed):
+                reason = f"{', '.join(changed)}: {reason}"
+            return SetParametersResult(successful=False, reason=reason)
+        self._proposal = (candidate, built)
+        return SetParametersResult(successful=True)
+
+    def _on_committed(self, parameters: list[Parameter]) -> None:
+        """Commit: rclpy stored the values; the candidate is pending for the next step."""
+        candidate, changed = self._candidate(parameters)
+        proposal, self._proposal = self._proposal, None
+        if not changed:
+            return
+        built = proposal[1] if proposal is not None and proposal[0] == candidate \
+            else self._build(candidate)
         self.values = candidate
         self._pending = built
-        return SetParametersResult(successful=True)
 
     def take(self) -> T | None:
         """At a step boundary: the accepted candidate to swap in (and make active), or None."""
@@ -241,21 +286,49 @@ def _fmt(v: Any) -> str:
 
 OK, WARN, ERROR = 0, 1, 2
 
+#: A stamp more than this far ahead of the receiving node's own clock is refused
+#: (``future_stamp``): accepted, it would make every later message look out of order.
+FUTURE_TOLERANCE_NS = 100_000_000
+
+
+def from_future(node: Node, ns: int) -> bool:
+    """Tell whether stamp ``ns`` lies beyond the node's clock plus the tolerance.
+
+    Nodes call it only where a stamp jumps ahead of the stream (first message, or a gap), so
+    that the hot path pays nothing.  In lockstep the clock is /clock, which the plant
+    publishes with each sample, so a real stamp is never more than a period or two ahead.
+    """
+    return ns - node.get_clock().now().nanoseconds > FUTURE_TOLERANCE_NS
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [line for line in str(exc).splitlines() if line.strip()]
+    return lines[0] if lines else type(exc).__name__
+
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM; return the exit code.
 
     A :class:`ConfigError` while building prints ``[<node>] <param>: <reason>`` on stderr and
-    returns 2.  rclpy's signal handlers are installed for both SIGINT and SIGTERM: either shuts
-    the context down, which wakes the executor and ends the spin with
+    returns 2; so does an rcl error while starting (``[<node>] cannot start: <first line>``,
+    e.g. a bad ``--ros-args`` or DDS security requested but unavailable).  rclpy's signal
+    handlers are installed for both SIGINT and SIGTERM: either shuts the context down, which
+    wakes the executor and ends the spin with
     ``ExternalShutdownException`` (or ``KeyboardInterrupt``), and the node exits with 0.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
     name = getattr(node_factory, "NODE_NAME", getattr(node_factory, "__name__", "node"))
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    except RCLError as exc:  # malformed --ros-args, security enabled without a keystore…
+        print(f"[{name}] cannot start: {_first_line(exc)}", file=sys.stderr, flush=True)
+        return 2
     node = None
     code = 0
     try:
-        node = node_factory()
+        try:
+            node = node_factory()
+        except RCLError as exc:  # e.g. ROS_SECURITY_ENABLE with a DDS built without security
+            raise ConfigError(f"cannot start: {_first_line(exc)}") from None
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

@@ -28,7 +28,7 @@ from invpend_ros.design import Design, design_controller
 from invpend_ros.feedback import Controller
 from invpend_ros.model import CartPendulum
 from invpend_ros.nodes.common import (DOUBLE_ARRAY, OK, SHARED_PARAMS, WARN, Diagnostics,
-                                      LiveConfig, Param, choice, run)
+                                      LiveConfig, Param, choice, from_future, run)
 from invpend_ros.nodes.messages import ForceWriter, StateReader, stamp_ns
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
 from invpend_ros.swingup import (MODES, PARAMETER_DOCS, SwingUpController, SwingUpSettings,
@@ -109,7 +109,7 @@ class ControllerNode(Node):
         self.create_subscription(Float64, "setpoint", self._on_setpoint, DEFAULT_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.n = dict.fromkeys(("steps", "rejected_estimate", "out_of_order", "saturated",
-                                "integrator_resets", "rejected_setpoint"), 0)
+                                "integrator_resets", "rejected_setpoint", "future_stamp"), 0)
         self.last_ns: int | None = None
         self._diag_steps = 0
         Diagnostics(self, self._report)
@@ -133,11 +133,17 @@ class ControllerNode(Node):
             self.get_logger().warning(f"estimate refused: {reason}", throttle_duration_sec=5.0)
             return
         ns = stamp_ns(msg.header.stamp)
-        if self.last_ns is not None:
-            if ns <= self.last_ns:
-                self.n["out_of_order"] += 1
+        last = self.last_ns
+        if last is not None and ns <= last:
+            self.n["out_of_order"] += 1
+            return
+        if last is None or ns - last > GAP_PERIODS * self.period_ns:
+            if from_future(self, ns):  # accepted, it would block every later estimate
+                self.n["future_stamp"] += 1
+                self.get_logger().warning("estimate refused: stamped in the future",
+                                          throttle_duration_sec=5.0)
                 return
-            if ns - self.last_ns > GAP_PERIODS * self.period_ns:
+            if last is not None:
                 self.ctl.reset()
                 self.n["integrator_resets"] += 1
         self.last_ns = ns
@@ -156,7 +162,7 @@ class ControllerNode(Node):
         self._diag_steps = steps
         d = self.ctl.design
         return (WARN if self.n["rejected_estimate"] else OK, "running" if rate else "idle", {
-            "rate_hz": rate, "K": d.K, "k_z": d.k_z, "integral": d.integral,
+            "rate_hz": rate, "K": d.K, "k_z": d.k_z, "K_I": d.K_I, "integral": d.integral,
             "closed_loop_max_abs_eig": float(abs(d.eigenvalues).max()), "design": d.design,
             "setpoint": self.ctl.setpoint, "force_limit": self.ctl.force_limit,
             "integrator_z": self.ctl.z, "mode": getattr(self.ctl, "mode", "balance"),

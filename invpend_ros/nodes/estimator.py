@@ -30,7 +30,7 @@ from invpend_ros.design import check_observable
 from invpend_ros.estimation import make_estimator
 from invpend_ros.model import CartPendulum
 from invpend_ros.nodes.common import (DOUBLE_ARRAY, OK, SHARED_PARAMS, WARN, Diagnostics,
-                                      LiveConfig, Param, RecentStats, run)
+                                      LiveConfig, Param, RecentStats, from_future, run)
 from invpend_ros.nodes.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
                                         StateWriter, read_force, stamp_ns)
 from invpend_ros.nodes.qos import loop_qos
@@ -78,6 +78,7 @@ class EstimatorNode(Node):
         c = self.live.active
         self.lockstep = c.timing.time_mode == "lockstep"
         self.period_ns = int(round(1e9 * c.timing.period))
+        self._gap_ns = REINIT_PERIODS * self.period_ns
         self.kf = make_estimator(c.model, c.settings, c.timing.period)
         self.reader = MeasurementReader(MeasurementLayout(c.settings.channels, c.model.n_links))
         self._est_out = StateWriter(c.model.joint_names())
@@ -90,7 +91,7 @@ class EstimatorNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.n = dict.fromkeys(("estimates", "rejected_measurement", "out_of_order",
                                 "non_finite_measurement", "rejected_force", "stale_force",
-                                "force_missing", "reinit"), 0)
+                                "force_missing", "reinit", "future_stamp"), 0)
         self.last_ns: int | None = None
         self.u, self.u_ns = 0.0, -1
         self._pending: tuple[np.ndarray, int] | None = None
@@ -115,6 +116,8 @@ class EstimatorNode(Node):
         if newest is not None and ns <= newest:
             self.n["out_of_order"] += 1
             return
+        if (newest is None or ns - newest > self._gap_ns) and self._future(ns, "measurement"):
+            return
         if self._pending is not None:
             self.n["force_missing"] += 1
             self._process(*self._pending)
@@ -131,6 +134,8 @@ class EstimatorNode(Node):
         if ns < self.u_ns:
             self.n["stale_force"] += 1
             return
+        if ns - self.u_ns > self._gap_ns and self._future(ns, "force"):
+            return
         if reason is None:
             self.u = u
         else:  # the plant holds its last good force too; the stamp still counts as heard
@@ -139,6 +144,15 @@ class EstimatorNode(Node):
         if self._pending is not None and self.last_ns is not None and ns >= self.last_ns:
             pending, self._pending = self._pending, None
             self._process(*pending)
+
+    def _future(self, ns: int, what: str) -> bool:
+        """Refuse (count, warn) a stamp from the future; it would block the stream."""
+        if not from_future(self, ns):
+            return False
+        self.n["future_stamp"] += 1
+        self.get_logger().warning(f"{what} refused: stamped in the future ({ns * 1e-9:.3f} s)",
+                                  throttle_duration_sec=5.0)
+        return True
 
     def _process(self, y: np.ndarray, ns: int) -> None:
         """Control-step boundary: swap settings, predict over the gap, update, publish."""
@@ -149,6 +163,8 @@ class EstimatorNode(Node):
         finite = bool(np.all(np.isfinite(y)))
         if not finite:
             self.n["non_finite_measurement"] += 1
+            self.get_logger().warning("non-finite measurement: predicting only",
+                                      throttle_duration_sec=5.0)
         periods = 0 if self.last_ns is None else round((ns - self.last_ns) / self.period_ns)
         if not kf.initialised or periods > REINIT_PERIODS:
             if not finite:

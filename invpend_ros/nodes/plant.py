@@ -1,7 +1,9 @@
 """Plant node: simulates the cart-pendulum, publishes true_state and noisy measurements.
 
 ``realtime``: a wall timer at ``control_rate``; each tick applies the latest valid force (ZOH;
-zero after ``watchdog_timeout`` s without one), integrates one period, samples and publishes;
+zero, the watchdog, once the newest force is stamped more than ``watchdog_timeout`` before
+the last sample; an older force arriving late is stale), integrates one period, samples and
+publishes;
 until the first valid force arrives it publishes x0 without integrating (the loop is not up).
 Both modes start once the estimator and controller (and ``observers`` extra ``true_state``
 subscribers, e.g. the harness's recorder) are discovered.
@@ -76,7 +78,8 @@ class PlantNode(Node):
         self.latency = RecentStats()
         self.k, self.t_ns, self._pub_wall = 0, 0, 0.0
         self.u_good, self.u_stamp, self.u_wall = 0.0, -1, -math.inf
-        self._diag_last = (0, 0)
+        self._watchdog_since: float | None = None
+        self._diag_last, self._diag_faults = (0, 0), 0
         Diagnostics(self, self._report)
         if self.lockstep:
             self._clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
@@ -87,9 +90,11 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ state
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        was = self.sim.failure
         self.sim.reset()
         self.u_good = 0.0
         resp.success, resp.message = True, "plant state restored to initial_state"
+        self.get_logger().info(f"reset at step {self.k}" + (f" (cleared: {was})" if was else ""))
         return resp
 
     def _advance(self, u: float) -> None:
@@ -131,23 +136,33 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------- force
     def _on_force(self, msg: WrenchStamped) -> None:
+        """Value first (NaN/absurd: ``rejected_force``), then the stamp (``stale_force``).
+
+        Realtime: a force stamped before the last accepted one, after the last sample, or
+        more than ``watchdog_timeout`` before the last sample (a backlog delivered after a
+        stall) is stale.  Lockstep: only the force stamped t_k counts.
+        """
         u, reason = read_force(msg)
         ns = stamp_ns(msg.header.stamp)
-        if self.lockstep:
-            if self._timeout is None or ns != self.t_ns:
-                self.n["stale_force"] += 1
-                return
-        elif ns <= self.u_stamp or ns > self.t_ns:
-            self.n["stale_force"] += 1
-            return
-        if reason is None:
-            self.u_good, self.u_stamp, self.u_wall = u, ns, time.perf_counter()
-            if ns == self.t_ns:
-                self.latency.add(self.u_wall - self._pub_wall)
-        else:
+        awaited = self.lockstep and self._timeout is not None and ns == self.t_ns
+        if reason is not None:
             self.n["rejected_force"] += 1
             self.get_logger().warning(f"force refused ({reason}); holding the last good force",
                                       throttle_duration_sec=5.0)
+            if awaited:
+                self._advance(self.u_good)
+            return
+        if self.lockstep:
+            stale = not awaited
+        else:
+            stale = (ns <= self.u_stamp or ns > self.t_ns
+                     or self.t_ns - ns > self.cfg.watchdog_timeout * 1e9)
+        if stale:
+            self.n["stale_force"] += 1
+            return
+        self.u_good, self.u_stamp, self.u_wall = u, ns, time.perf_counter()
+        if ns == self.t_ns:
+            self.latency.add(self.u_wall - self._pub_wall)
         if self.lockstep:
             self._advance(self.u_good)
 
@@ -160,9 +175,18 @@ class PlantNode(Node):
         if self.u_stamp != self.t_ns:
             self.n["no_fresh"] += 1
         u = self.u_good
-        if time.perf_counter() - self.u_wall > self.cfg.watchdog_timeout:
+        age = (self.t_ns - self.u_stamp) * 1e-9  # of the newest force, on the sample clock
+        if age > self.cfg.watchdog_timeout:
             u = 0.0
             self.n["watchdog"] += 1
+            if self._watchdog_since is None:
+                self._watchdog_since = time.perf_counter()
+                self.get_logger().warning(f"watchdog: no force for {age:.3f} s; applying zero "
+                                          f"force until a fresh one arrives")
+        elif self._watchdog_since is not None:
+            self.get_logger().info(f"watchdog: force resumed after "
+                                   f"{time.perf_counter() - self._watchdog_since:.3f} s at zero")
+            self._watchdog_since = None
         self._advance(u)
 
     def _on_timeout(self) -> None:
@@ -202,9 +226,13 @@ class PlantNode(Node):
         self._diag_last = (steps, k)
         p50, p99 = self.latency.percentiles(50, 99)
         failure = self.sim.failure
-        warn = self.n["timeouts"] or self.n["watchdog"]
-        level = ERROR if failure else (WARN if warn else OK)
-        return level, failure or "running", {
+        watchdog = self._watchdog_since is not None
+        faults, self._diag_faults = self._diag_faults, self.n["timeouts"] + self.n["watchdog"]
+        level = ERROR if failure else (WARN if watchdog or faults != self._diag_faults else OK)
+        message = failure or ("watchdog: no fresh force, applying zero" if watchdog
+                              else "running")
+        return level, message, {
+            "watchdog_active": watchdog,
             "time_mode": self.cfg.timing.time_mode, "step": k, "sim_time_s": self.t_ns * 1e-9,
             "steps_per_s": d_steps / dt, "real_time_factor": d_steps * self.cfg.timing.period / dt,
             "latency_p50_us": p50 * 1e6, "latency_p99_us": p99 * 1e6,

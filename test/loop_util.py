@@ -1,0 +1,157 @@
+"""A running loop under test: the node processes, a probe recording it, faults to inject."""
+
+import signal
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from invpend_ros.nodes.messages import stamp_ns
+from nodes_util import fresh_namespace, NodeProcess, NODES, Probe
+import numpy as np
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+
+def record_qos(mode):
+    """Probe-side QoS: matches the loop's writers, deep enough not to drop a burst."""
+    reliability = (ReliabilityPolicy.RELIABLE if mode == 'lockstep'
+                   else ReliabilityPolicy.BEST_EFFORT)
+    return QoSProfile(depth=200, reliability=reliability)
+
+
+class LoopRun:
+    """Nodes as OS processes in a fresh namespace; the probe records true_state, force, diag.
+
+    ``states`` rows: (stamp s, x…, effort, wall); ``forces`` rows: (stamp s, u, wall);
+    ``diag[node]`` = the latest (level, message, values) of ``<node>: loop``.
+    """
+
+    def __init__(self, params, log_dir, mode, names=NODES, ros_args=None, args=None):
+        self.ns = fresh_namespace()
+        self.mode, self.params, self.log_dir = mode, list(params), log_dir
+        self.ros_args, self.args = dict(ros_args or {}), dict(args or {})
+        self.probe = Probe(self.ns)
+        self.node = self.probe.node
+        self.states, self.forces, self.diag, self.diag_log = [], [], {}, []
+        self.node.create_subscription(JointState, 'true_state', self._on_state, record_qos(mode))
+        self.node.create_subscription(WrenchStamped, 'force', self._on_force, record_qos(mode))
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+        self.procs = {}
+        self.old = []
+        for n in names:
+            self.start(n)
+
+    # ---------------------------------------------------------------- recording
+    def _on_state(self, m):
+        self.states.append((stamp_ns(m.header.stamp) * 1e-9, *m.position, *m.velocity,
+                            m.effort[0] if len(m.effort) else np.nan, time.monotonic()))
+
+    def _on_force(self, m):
+        self.forces.append((stamp_ns(m.header.stamp) * 1e-9, m.wrench.force.x,
+                            time.monotonic()))
+
+    def _on_diag(self, m):
+        for s in m.status:
+            if s.hardware_id.startswith(self.ns + '/'):
+                node = s.hardware_id[len(self.ns) + 1:]
+                entry = (s.level[0] if isinstance(s.level, bytes) else int(s.level), s.message,
+                         {v.key: v.value for v in s.values})
+                self.diag[node] = entry
+                self.diag_log.append((time.monotonic(), node, *entry))
+
+    def x(self, since_wall=-np.inf):
+        """Return the recorded states as an array (rows received after ``since_wall``)."""
+        rows = [r for r in self.states if r[-1] > since_wall]
+        return np.array(rows) if rows else np.zeros((0, 7))
+
+    def value(self, node, key, cast=float):
+        """Return the latest diagnostic value of ``node`` for ``key`` (None if not seen)."""
+        entry = self.diag.get(node)
+        if entry is None or key not in entry[2]:
+            return None
+        return cast(entry[2][key])
+
+    def wait_diag(self, node, predicate, timeout=10.0, after=None):
+        """Spin until a diagnostic of ``node`` received after wall ``after`` satisfies predicate.
+
+        ``predicate(level, message, values)``; returns the matching entry or None.
+        """
+        after = time.monotonic() if after is None else after
+        found = []
+
+        def match():
+            found[:] = [e[2:] for e in self.diag_log
+                        if e[0] > after and e[1] == node and predicate(*e[2:])][:1]
+            return bool(found)
+        self.spin_until(match, timeout)
+        return found[0] if found else None
+
+    # ------------------------------------------------------------------ control
+    def spin_until(self, condition, timeout):
+        """Spin the probe until condition() or timeout; a node dying ends it too."""
+        return self.probe.spin_until(lambda: condition() or self.exited(), timeout) \
+            and condition()
+
+    def spin_for(self, seconds):
+        """Spin the probe for a while."""
+        self.probe.spin_until(self.exited, seconds)
+
+    def exited(self):
+        """Name the nodes that have died (none while the loop is healthy)."""
+        return [n for n, p in self.procs.items() if p.proc.poll() is not None]
+
+    def wait_started(self, timeout=40.0):
+        """Spin until the plant publishes integrated states and forces arrive."""
+        ok = self.spin_until(lambda: len(self.forces) > 2 and len(self.states) > 2, timeout)
+        assert ok and not self.exited(), f'the loop did not start (exited: {self.exited()})'
+
+    def start(self, name, tag='', standby=False):
+        """Start (or restart) one node process; a standby one is returned, not registered."""
+        proc = NodeProcess(name, self.ns, self.params, self.log_dir, self.args.get(name, ()),
+                           self.ros_args.get(name, ()), tag, standby)
+        if standby:
+            self.old.append(proc)
+        else:
+            self.procs[name] = proc
+        return proc
+
+    def swap_in(self, name, spare):
+        """SIGKILL node ``name`` and release its standby spare in its place."""
+        self.kill(name)
+        spare.release()
+        self.old.remove(spare)
+        self.procs[name] = spare
+
+    def kill(self, name, sig=signal.SIGKILL):
+        """Send ``sig`` to a node; with SIGKILL wait for it and keep its log."""
+        p = self.procs[name]
+        p.proc.send_signal(sig)
+        if sig == signal.SIGKILL:
+            p.proc.wait()
+            del self.procs[name]
+            self.old.append(p)
+
+    def reset(self, node):
+        """Call ``<node>/reset`` (std_srvs/Trigger); return the response."""
+        client = self.node.create_client(Trigger, f'{node}/reset')
+        assert self.spin_until(client.service_is_ready, 10.0), f'{node}/reset not ready'
+        response = self.probe.call(client.call_async(Trigger.Request()))
+        self.node.destroy_client(client)
+        return response
+
+    def stop(self, sig=signal.SIGINT):
+        """Signal every node, wait, close the probe; return {name: (exit code, stderr)}."""
+        for p in self.procs.values():
+            p.send(sig)
+        codes = {n: p.stop(sig) for n, p in self.procs.items()}
+        for p in self.old:
+            p.stop()
+        self.probe.close()
+        return codes
+
+
+def assert_clean_exit(codes):
+    """Every node exited with 0 and printed no traceback."""
+    for name, (code, err) in codes.items():
+        assert code == 0 and 'Traceback' not in err, (name, code, err[-2000:])

@@ -1,0 +1,176 @@
+"""Bad messages and message loss injected into a running realtime loop (real DDS).
+
+The estimator listens to ``measurement_lossy`` (``-r measurement:=measurement_lossy``); the
+test's probe relays ``measurement`` there, dropping 20 % at random in one phase and replacing
+or adding corrupted ones in another.  The probe also publishes garbage forces (to the plant
+and the estimator) and garbage estimates (to the controller).  Each node must refuse and
+count every bad message, warn at most once per 5 s per kind, and the loop must balance all
+along (the Kalman filter predicts through the gaps).
+"""
+
+import copy
+import random
+import signal
+import time
+
+from geometry_msgs.msg import WrenchStamped
+from invpend_ros.nodes.messages import set_stamp, stamp_ns
+from invpend_ros.nodes.qos import loop_qos
+from loop_util import assert_clean_exit, LoopRun, record_qos
+from nodes_util import CONFIG
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+SECOND = 1_000_000_000
+AT_REST = '/**/plant:\n  ros__parameters:\n    initial_state: [0.0, 0.0, 0.0, 0.0]\n'
+
+
+class Relay:
+    """measurement → measurement_lossy, in one of the modes pass / lossy / corrupt."""
+
+    KINDS = ('nan', 'names', 'lengths', 'old', 'future')
+
+    def __init__(self, run):
+        self.mode, self.rng = 'pass', random.Random(5)
+        self.seen = self.forwarded = 0
+        self.sent = dict.fromkeys(self.KINDS, 0)
+        self.last_ns = 0
+        self.pub = run.node.create_publisher(JointState, 'measurement_lossy',
+                                             loop_qos('realtime'))
+        run.node.create_subscription(JointState, 'measurement', self._on, record_qos('realtime'))
+
+    def _on(self, m):
+        self.seen += 1
+        self.last_ns = stamp_ns(m.header.stamp)
+        if self.mode == 'lossy' and self.rng.random() < 0.2:
+            return
+        if self.mode == 'corrupt' and self.seen % 5 == 0:
+            kind = self.KINDS[(self.seen // 5) % len(self.KINDS)]
+            self.sent[kind] += 1
+            bad = copy.deepcopy(m)
+            if kind == 'nan':
+                bad.position = [float('nan')] * len(m.position)
+            elif kind == 'names':
+                bad.name = ['wagon']
+            elif kind == 'lengths':
+                bad.position = list(m.position) * 2
+            if kind in ('old', 'future'):  # an extra message after the real one
+                self.pub.publish(m)
+                set_stamp(bad.header.stamp,
+                          self.last_ns + (-SECOND if kind == 'old' else 10 * SECOND))
+            self.pub.publish(bad)
+            return
+        self.forwarded += 1
+        self.pub.publish(m)
+
+
+def _counter(run, node, key):
+    return run.value(node, key) or 0.0
+
+
+def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
+    layer = tmp_path / 'at_rest.yaml'
+    layer.write_text(AT_REST)
+    run = LoopRun([CONFIG / 'single_full_state.yaml', layer], tmp_path, 'realtime',
+                  ros_args={'estimator': ('-r', 'measurement:=measurement_lossy')})
+    relay = Relay(run)
+    report = {}
+    try:
+        run.wait_started()
+        run.spin_for(1.0)
+        # (4c) 20 % of the measurements lost at random
+        base = {k: _counter(run, 'estimator', k) for k in ('estimates', 'reinit')}
+        seen0, fwd0 = relay.seen, relay.forwarded
+        relay.mode = 'lossy'
+        run.spin_for(2.0)
+        relay.mode = 'pass'
+        diag = run.wait_diag('estimator', lambda *e: True, 3.0)
+        report['lossy_measurements'] = relay.seen - seen0
+        report['lossy_forwarded'] = relay.forwarded - fwd0
+        report['lossy_reinit'] = float(diag[2]['reinit']) - base['reinit']
+        # (3) corrupted measurements, garbage forces and estimates
+        force_pub = run.node.create_publisher(WrenchStamped, 'force', loop_qos('realtime'))
+        est_pub = run.node.create_publisher(JointState, 'state_estimate', loop_qos('realtime'))
+        injected = {'nan_force': 0, 'inf_force': 0, 'absurd_force': 0, 'old_force': 0,
+                    'future_force': 0, 'bad_names_estimate': 0, 'nan_estimate': 0,
+                    'old_estimate': 0, 'future_estimate': 0}
+        kinds = list(injected)
+        before = {(n, k): _counter(run, n, k) for n, k in (
+            ('plant', 'rejected_force'), ('plant', 'stale_force'),
+            ('estimator', 'rejected_force'), ('estimator', 'stale_force'),
+            ('estimator', 'future_stamp'), ('estimator', 'rejected_measurement'),
+            ('estimator', 'non_finite_measurement'), ('estimator', 'out_of_order'),
+            ('controller', 'rejected_estimate'), ('controller', 'out_of_order'),
+            ('controller', 'future_stamp'))}
+
+        def inject():
+            kind = kinds[sum(injected.values()) % len(kinds)]
+            injected[kind] += 1
+            now = relay.last_ns
+            if kind.endswith('force'):
+                msg = WrenchStamped()
+                msg.header.frame_id = 'cart'
+                msg.wrench.force.x = {'nan_force': float('nan'), 'inf_force': float('inf'),
+                                      'absurd_force': 2e6}.get(kind, 0.5)
+                set_stamp(msg.header.stamp, now + {'old_force': -SECOND,
+                                                   'future_force': 10 * SECOND}.get(kind, 0))
+                force_pub.publish(msg)
+                return
+            msg = JointState(name=['cart', 'pole1'], position=[0.0, 0.0], velocity=[0.0, 0.0])
+            if kind == 'bad_names_estimate':
+                msg.name = ['cart', 'pole2']
+            elif kind == 'nan_estimate':
+                msg.position = [0.0, float('nan')]
+            set_stamp(msg.header.stamp, now + {'old_estimate': -SECOND,
+                                               'future_estimate': 10 * SECOND}.get(kind, 0))
+            est_pub.publish(msg)
+        timer = run.node.create_timer(0.04, inject)
+        relay.mode = 'corrupt'
+        run.spin_for(2.5)
+        relay.mode = 'pass'
+        timer.cancel()
+        t_end = time.monotonic() + 0.1  # then a diagnostics round of every node
+        for node in ('plant', 'estimator', 'controller'):
+            assert run.wait_diag(node, lambda *e: True, 3.0, after=t_end), node
+        after = {key: _counter(run, *key) - v for key, v in before.items()}
+        report.update(sent=dict(relay.sent), injected=dict(injected),
+                      counted={f'{n}.{k}': v for (n, k), v in after.items()})
+        x = run.x()
+        report['max_theta_rad'] = float(np.abs(x[:, 2]).max())
+        report['max_abs_applied_force_N'] = float(np.abs(x[:, 5]).max())
+    finally:
+        codes = run.stop(signal.SIGINT)
+    print(report)
+    assert_clean_exit(codes)
+    # loss: the estimator saw ~80 % of the measurements and never had to re-initialise
+    assert 0.7 < report['lossy_forwarded'] / report['lossy_measurements'] < 0.9, report
+    assert report['lossy_reinit'] == 0, report
+    # every bad message refused and counted (best effort: allow a few lost on the way)
+    c, sent, inj = report['counted'], relay.sent, injected
+
+    def about(count, expected):
+        return 0.6 * expected <= count <= expected
+
+    assert about(c['estimator.non_finite_measurement'], sent['nan']), report
+    assert about(c['estimator.rejected_measurement'], sent['names'] + sent['lengths']), report
+    assert about(c['estimator.future_stamp'] - inj['future_force'], sent['future']), report
+    assert c['estimator.out_of_order'] >= 0.6 * sent['old'], report
+    bad_forces = inj['nan_force'] + inj['inf_force'] + inj['absurd_force']
+    assert about(c['plant.rejected_force'], bad_forces), report
+    assert c['plant.stale_force'] >= 0.6 * (inj['old_force'] + inj['future_force']), report
+    assert about(c['estimator.rejected_force'], bad_forces), report
+    assert c['estimator.stale_force'] >= 0.6 * inj['old_force'], report
+    assert about(c['controller.rejected_estimate'],
+                 inj['bad_names_estimate'] + inj['nan_estimate']), report
+    assert c['controller.out_of_order'] >= 0.6 * inj['old_estimate'], report
+    assert about(c['controller.future_stamp'], inj['future_estimate']), report
+    # garbage never reached the cart, the loop balanced throughout
+    assert report['max_abs_applied_force_N'] < 100.0, report
+    assert report['max_theta_rad'] < 0.05, report
+    # throttled warnings: one line per kind per 5 s, not one per message
+    plant_err = codes['plant'][1]
+    assert 1 <= plant_err.count('force refused') <= 2, plant_err
+    est_err = codes['estimator'][1]
+    assert 1 <= est_err.count('measurement refused: joint names') <= 2, est_err
