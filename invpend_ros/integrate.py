@@ -62,3 +62,25 @@ def simulate(f: Dynamics, x0: np.ndarray, policy: Callable[[np.ndarray, int], np
         x = zoh_step(f, x, u, period, substeps)
         xs[k + 1] = x
     return xs, us
+
+
+def rk4_step_floats(acc: Callable[[list, list, float], list], x: list, u: float,
+                    h: float) -> list:
+    """:func:`rk4_step` for one state on Python floats (bit-identical, a few times faster).
+
+    ``acc(q, qd, u)`` returns q̈ as a list; x = [q, q̇] is a list of floats.  The arithmetic is
+    :func:`rk4_step`'s, operation by operation, so the result equals it to the last bit while
+    skipping numpy's per-call overhead on 4- to 8-element arrays (the plant's hot path).
+    """
+    n = len(x) // 2
+    hh = 0.5 * h
+
+    def f(y: list) -> list:
+        return y[n:] + acc(y[:n], y[n:], u)
+
+    k1 = f(x)
+    k2 = f([a + hh * b for a, b in zip(x, k1)])
+    k3 = f([a + hh * b for a, b in zip(x, k2)])
+    k4 = f([a + h * b for a, b in zip(x, k3)])
+    h6 = h / 6.0
+    return [a + h6 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]

@@ -84,14 +84,15 @@ def loop_step_times(n_links: int, baseline: bool, steps: int) -> np.ndarray:
     return time_steps(step_baseline if baseline else step, steps, plant)
 
 
-def batch_throughput(sizes: list[int], repeats: int = 5) -> list[dict[str, float]]:
-    """DPIC RK4 state-steps/s per batch size (median of ``repeats``)."""
+def batch_throughput(sizes: list[int], repeats: int = 5,
+                     work: int = 20000) -> list[dict[str, float]]:
+    """DPIC RK4 state-steps/s per batch size (median of ``repeats`` of ~``work`` state-steps)."""
     model = default_double()
     rows = []
     for size in sizes:
         x = np.random.default_rng(1).normal(scale=0.05, size=(size, model.n_x))
         u = np.zeros(size)
-        inner = max(1, 20000 // size)
+        inner = max(1, work // size)
         rates = []
         for _ in range(repeats):
             t0 = time.perf_counter()
@@ -103,15 +104,17 @@ def batch_throughput(sizes: list[int], repeats: int = 5) -> list[dict[str, float
     return rows
 
 
-def run(steps: int = 5000, sizes: list[int] | None = None) -> dict[str, Any]:
+def run(steps: int = 5000, sizes: list[int] | None = None, links: tuple = (1, 2, 3),
+        repeats: int = 5, work: int = 20000) -> dict[str, Any]:
     """All core measurements as a JSON-ready dict."""
     result: dict[str, Any] = {"step": [], "batch": []}
-    for n in (1, 2, 3):
+    for n in links:
         fast = _percentiles(loop_step_times(n, False, steps))
         base = _percentiles(loop_step_times(n, True, steps))
         result["step"].append({"links": n, "ours": fast, "filterpy_baseline": base,
                                "overhead_p50": fast["p50_us"] / base["p50_us"]})
-    result["batch"] = batch_throughput(sizes or [1, 10, 100, 1000, 10000, 100000])
+    result["batch"] = batch_throughput(sizes or [1, 10, 100, 1000, 10000, 100000], repeats,
+                                       work)
     return result
 
 

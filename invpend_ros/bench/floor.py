@@ -4,7 +4,14 @@ The *pinger* (this process) publishes ``sensor_msgs/JointState`` from a wall tim
 requested rate; the *echo* (a child process) answers every message with a
 ``geometry_msgs/WrenchStamped`` carrying the same header stamp.  The pinger measures the round
 trip against its own clock; the one-hop latency reported is half the round trip.  The QoS is
-the one the loop nodes use in realtime mode: best effort, keep last 1, volatile.
+the one the loop nodes use in realtime mode: best effort, keep last 1, volatile.  Both sides
+spin a SingleThreadedExecutor the way the nodes do (``spin_once()`` without a timeout, i.e.
+what ``spin()`` does; no per-call timeout timer).
+
+``--closed-loop S`` adds a lockstep-like run: on separate topics with the lockstep QoS
+(reliable, keep last 100), the pinger sends the next ping as soon as the previous pong is back,
+for S seconds: ``round_trips_per_s`` is the DDS ceiling of a loop that waits for its answer
+(a lockstep step makes three such hops).
 
 Usage::
 
@@ -24,6 +31,8 @@ from typing import Dict, List, Optional, Sequence
 
 PING_TOPIC = 'invpend_bench/floor/ping'
 PONG_TOPIC = 'invpend_bench/floor/pong'
+CL_PING_TOPIC = 'invpend_bench/floor/cl_ping'
+CL_PONG_TOPIC = 'invpend_bench/floor/cl_pong'
 
 _stop = False
 
@@ -57,6 +66,30 @@ def loop_qos():
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def lockstep_qos():
+    """Return the lockstep-mode loop QoS: reliable, keep last 100, volatile."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+#: Executor of both sides: ``rclpy`` (SingleThreadedExecutor) or ``lean`` (the nodes' own,
+#: :class:`invpend_ros.nodes.executor.LeanExecutor`); set by ``--executor``.
+EXECUTOR = os.environ.get('INVPEND_FLOOR_EXECUTOR', 'rclpy')
+
+
+def make_executor(node):
+    """Return the executor spinning ``node`` (see :data:`EXECUTOR`)."""
+    if EXECUTOR == 'lean':
+        from invpend_ros.nodes.executor import LeanExecutor
+        return LeanExecutor(node)
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    return executor
+
+
 def percentiles(values_us: Sequence[float]) -> Dict[str, float]:
     """Return p50 / p99 / max of a sample (µs), or NaNs for an empty sample."""
     if not values_us:
@@ -76,27 +109,32 @@ def run_echo() -> int:
     _install_signal_handlers()
     rclpy = _init_rclpy()
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     node = rclpy.create_node('invpend_floor_echo')
-    qos = loop_qos()
-    pub = node.create_publisher(WrenchStamped, PONG_TOPIC, qos)
     reply = WrenchStamped()
+    reply.header.frame_id = 'cart'
 
-    def on_ping(msg: JointState) -> None:
-        reply.header.stamp = msg.header.stamp
-        reply.header.frame_id = msg.header.frame_id
-        pub.publish(reply)
+    def echo(ping_topic: str, pong_topic: str, qos) -> None:
+        pub = node.create_publisher(WrenchStamped, pong_topic, qos)
 
-    node.create_subscription(JointState, PING_TOPIC, on_ping, qos)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+        def on_ping(msg: JointState) -> None:
+            reply.header.stamp = msg.header.stamp
+            pub.publish(reply)
+
+        node.create_subscription(JointState, ping_topic, on_ping, qos)
+
+    echo(PING_TOPIC, PONG_TOPIC, loop_qos())
+    echo(CL_PING_TOPIC, CL_PONG_TOPIC, lockstep_qos())
+    # A 0.1 s timer only to look at the stop flag; spin_once() itself waits without a timeout,
+    # as Executor.spin() (what the nodes run) does.
+    node.create_timer(0.1, lambda: None)
+    executor = make_executor(node)
     try:
         while not _stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once()
     finally:
-        executor.shutdown(timeout_sec=1.0)
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
@@ -106,7 +144,6 @@ def _ping_rate(rclpy, rate_hz: float, duration_s: float, warmup_s: float,
                match_timeout_s: float) -> Dict[str, object]:
     """Ping at one rate and return the latency statistics of that run."""
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     node = rclpy.create_node('invpend_floor_pinger')
@@ -134,8 +171,7 @@ def _ping_rate(rclpy, rate_hz: float, duration_s: float, warmup_s: float,
             state['sent'] += 1
 
     sub = node.create_subscription(WrenchStamped, PONG_TOPIC, on_pong, qos)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    executor = make_executor(node)
     try:
         deadline = time.monotonic() + match_timeout_s
         while not _stop and (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1):
@@ -151,14 +187,14 @@ def _ping_rate(rclpy, rate_hz: float, duration_s: float, warmup_s: float,
                 break
             if not state['recording'] and now >= t_rec:
                 state['recording'] = True
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once()   # the timer wakes it at least once a period
         # Let the last replies arrive, without sending more.
         timer.cancel()
         t_drain = time.monotonic() + 0.05
         while not _stop and time.monotonic() < t_drain:
             executor.spin_once(timeout_sec=0.01)
     finally:
-        executor.shutdown(timeout_sec=1.0)
+        executor.shutdown()
         node.destroy_node()
     one_hop = [r / 2.0 for r in rtts_us]
     return {
@@ -172,18 +208,82 @@ def _ping_rate(rclpy, rate_hz: float, duration_s: float, warmup_s: float,
     }
 
 
+def _closed_loop(rclpy, duration_s: float, warmup_s: float,
+                 match_timeout_s: float) -> Dict[str, object]:
+    """Ping again as soon as each pong is back (lockstep QoS); round trips per second."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    node = rclpy.create_node('invpend_floor_closed_loop')
+    qos = lockstep_qos()
+    pub = node.create_publisher(JointState, CL_PING_TOPIC, qos)
+    clock = node.get_clock()
+    rtts_us: List[float] = []
+    msg = JointState()
+    msg.name = ['cart', 'pole']
+    msg.position = [0.0, 0.0]
+    msg.velocity = [0.0, 0.0]
+    state = {'recording': False}
+
+    def ping() -> None:
+        msg.header.stamp = clock.now().to_msg()
+        pub.publish(msg)
+
+    def on_pong(reply: WrenchStamped) -> None:
+        if state['recording']:
+            now = clock.now().nanoseconds
+            stamp = reply.header.stamp.sec * 1_000_000_000 + reply.header.stamp.nanosec
+            rtts_us.append((now - stamp) / 1000.0)
+        ping()
+
+    sub = node.create_subscription(WrenchStamped, CL_PONG_TOPIC, on_pong, qos)
+    executor = make_executor(node)
+    node.create_timer(0.1, lambda: None)   # wakes the loop to look at the clock
+    t_start = t_end = time.monotonic()
+    try:
+        deadline = time.monotonic() + match_timeout_s
+        while not _stop and (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1):
+            if time.monotonic() > deadline:
+                raise RuntimeError('echo process did not match within %.0f s' % match_timeout_s)
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.2)   # let the reliable match complete on both sides
+        ping()
+        t_rec = time.monotonic() + warmup_s
+        while not _stop and time.monotonic() < t_rec:
+            executor.spin_once()
+        state['recording'] = True
+        t_start = time.monotonic()
+        t_end = t_start + duration_s
+        while not _stop and time.monotonic() < t_end:
+            executor.spin_once()
+        t_end = time.monotonic()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    return {
+        'duration_s': duration_s,
+        'round_trips': len(rtts_us),
+        'round_trips_per_s': len(rtts_us) / max(t_end - t_start, 1e-9),
+        'one_hop_us': percentiles([r / 2.0 for r in rtts_us]),
+        'rtt_us': percentiles(rtts_us),
+    }
+
+
 def measure(rates: Sequence[float], duration_s: float = 5.0, warmup_s: float = 0.5,
-            match_timeout_s: float = 15.0) -> Dict[str, Dict[str, object]]:
+            match_timeout_s: float = 15.0,
+            closed_loop_s: float = 0.0) -> Dict[str, Dict[str, object]]:
     """Run the ping-pong at each rate against a child echo process.
 
     Returns ``{str(rate): {'one_hop_us': {'p50', 'p99', 'max'}, 'rtt_us': {...}, 'sent',
-    'received', 'lost', ...}}``; latencies in microseconds.  Stops early (returning what was
-    measured) on SIGINT / SIGTERM.
+    'received', 'lost', ...}}``; latencies in microseconds.  With ``closed_loop_s`` > 0 also
+    ``'closed_loop': {'round_trips_per_s', 'one_hop_us', 'rtt_us', ...}``.  Stops early
+    (returning what was measured) on SIGINT / SIGTERM.
     """
     _install_signal_handlers()
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    echo = subprocess.Popen([sys.executable, '-m', 'invpend_ros.bench.floor', '--role', 'echo'],
+    echo = subprocess.Popen([sys.executable, '-m', 'invpend_ros.bench.floor', '--role', 'echo',
+                             '--executor', EXECUTOR],
                             env=env, stdin=subprocess.DEVNULL)
     results: Dict[str, Dict[str, object]] = {}
     rclpy = _init_rclpy()
@@ -193,6 +293,9 @@ def measure(rates: Sequence[float], duration_s: float = 5.0, warmup_s: float = 0
                 break
             results[str(int(rate)) if float(rate).is_integer() else str(rate)] = _ping_rate(
                 rclpy, float(rate), duration_s, warmup_s, match_timeout_s)
+        if closed_loop_s > 0 and not _stop:
+            results['closed_loop'] = _closed_loop(rclpy, closed_loop_s, warmup_s,
+                                                  match_timeout_s)
     finally:
         rclpy.try_shutdown()
         if echo.poll() is None:
@@ -214,9 +317,17 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='measured seconds per rate (default: 5)')
     parser.add_argument('--warmup', type=float, default=0.5,
                         help='unrecorded seconds before each measurement (default: 0.5)')
+    parser.add_argument('--closed-loop', type=float, default=0.0, metavar='S',
+                        help='also S seconds of lockstep-like closed-loop ping-pong '
+                             '(reliable, depth 100; default 0: off)')
+    parser.add_argument('--executor', choices=['rclpy', 'lean'], default=None,
+                        help='rclpy: SingleThreadedExecutor (default); lean: the nodes\' '
+                             'LeanExecutor')
     parser.add_argument('--role', choices=['pinger', 'echo'], default='pinger',
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    global EXECUTOR
+    EXECUTOR = args.executor or EXECUTOR
     if args.role == 'echo':
         return run_echo()
     # FastDDS logs (e.g. shared-memory port warnings) go to the C-level stdout: send them to
@@ -225,7 +336,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     json_fd = os.dup(1)
     os.dup2(2, 1)
     try:
-        results = measure(args.rates, args.duration, args.warmup)
+        results = measure(args.rates, args.duration, args.warmup,
+                          closed_loop_s=args.closed_loop)
     finally:
         sys.stdout.flush()
         os.dup2(json_fd, 1)

@@ -19,7 +19,6 @@ parameter, which would break ``ros2 param get/dump``):
 Both read back as ``None``, which the core builders take as "not given".  NaN in any other
 scalar row is kept, so validation refuses it (``setpoint: must be finite, got nan``).
 
-
 Live changes
 ------------
 :class:`LiveConfig` registers an ``on_set_parameters`` callback that builds a *candidate*
@@ -35,6 +34,7 @@ control-step boundary (:meth:`LiveConfig.take`).  Read-only rows are declared
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -246,6 +246,37 @@ class RecentStats:
         return [float(v) for v in np.percentile(self._buf[:min(self._n, self._buf.size)], q)]
 
 
+class RunHistogram:
+    """Run-wide distribution of a latency in 1 µs bins (0 to ``max_s``), plus the exact max.
+
+    ``add`` is one index increment, so it can run every step; percentiles are computed only
+    when asked (diagnostics, 1 Hz).  Values beyond ``max_s`` count in the last bin.
+    """
+
+    def __init__(self, max_s: float = 0.1) -> None:
+        """Empty histogram up to ``max_s`` seconds."""
+        self._bins = np.zeros(int(round(max_s * 1e6)) + 1, dtype=np.int64)
+        self._last = self._bins.size - 1
+        self.count = 0
+        self.max = float("nan")
+
+    def add(self, seconds: float) -> None:
+        """Record one sample (s)."""
+        us = int(seconds * 1e6)
+        self._bins[us if 0 <= us < self._last else (0 if us < 0 else self._last)] += 1
+        self.count += 1
+        if not seconds <= self.max:   # also true while max is NaN
+            self.max = seconds
+
+    def percentiles(self, *q: float) -> list[float]:
+        """Percentiles in s (upper edge of the 1 µs bin; NaN when empty)."""
+        if self.count == 0:
+            return [float("nan")] * len(q)
+        cum = np.cumsum(self._bins)
+        idx = np.searchsorted(cum, [max(1, math.ceil(v / 100.0 * self.count)) for v in q])
+        return [float(i + 1) * 1e-6 for i in idx]
+
+
 def steady_clock() -> Clock:
     """Return a wall (steady) clock for timeouts and diagnostics, whatever use_sim_time says."""
     return Clock(clock_type=ClockType.STEADY_TIME)
@@ -286,6 +317,61 @@ def _fmt(v: Any) -> str:
 
 OK, WARN, ERROR = 0, 1, 2
 
+
+class ThrottledLogger:
+    """A node logger whose ``throttle_duration_sec`` check costs a dict lookup, not ~170 µs.
+
+    rclpy's logger inspects the caller's frame (``inspect.getframeinfo`` and a ``realpath``) on
+    *every* call, even one that its throttle then suppresses (docs/benchmarks.md): a refusal
+    warning repeated at the loop rate cost more than a DDS hop.  This proxy keeps the last
+    time per call site (code object and line) and only passes calls through when the throttle
+    lets them; everything else is the wrapped logger's.
+    """
+
+    def __init__(self, logger: Any) -> None:
+        """Wrap ``logger`` (an ``RcutilsLogger``)."""
+        self._logger = logger
+        self._last: dict[tuple, float] = {}
+
+    def __getattr__(self, name: str) -> Any:
+        """Anything but the level methods: the wrapped logger's."""
+        return getattr(self._logger, name)
+
+    def _allowed(self, kwargs: dict) -> bool:
+        period = kwargs.pop("throttle_duration_sec", None)
+        if not period:
+            return True
+        frame = sys._getframe(2)
+        key = (frame.f_code, frame.f_lineno)
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) < period:
+            return False
+        self._last[key] = now
+        return True
+
+    def debug(self, message: str, **kwargs: Any) -> bool:
+        """Log at DEBUG (throttled here when asked)."""
+        return self._allowed(kwargs) and self._logger.debug(message, **kwargs)
+
+    def info(self, message: str, **kwargs: Any) -> bool:
+        """Log at INFO (throttled here when asked)."""
+        return self._allowed(kwargs) and self._logger.info(message, **kwargs)
+
+    def warning(self, message: str, **kwargs: Any) -> bool:
+        """Log at WARN (throttled here when asked)."""
+        return self._allowed(kwargs) and self._logger.warning(message, **kwargs)
+
+    warn = warning
+
+    def error(self, message: str, **kwargs: Any) -> bool:
+        """Log at ERROR (throttled here when asked)."""
+        return self._allowed(kwargs) and self._logger.error(message, **kwargs)
+
+    def fatal(self, message: str, **kwargs: Any) -> bool:
+        """Log at FATAL (throttled here when asked)."""
+        return self._allowed(kwargs) and self._logger.fatal(message, **kwargs)
+
+
 #: A stamp more than this far ahead of the receiving node's own clock is refused
 #: (``future_stamp``): accepted, it would make every later message look out of order.
 FUTURE_TOLERANCE_NS = 100_000_000
@@ -316,6 +402,9 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     wakes the executor and ends the spin with
     ``ExternalShutdownException`` (or ``KeyboardInterrupt``), and the node exits with 0.
     """
+    if os.environ.get("INVPEND_TIMER_SLACK", "1") != "default":
+        from invpend_ros.nodes.executor import tighten_timer_slack
+        tighten_timer_slack()   # before rclpy.init: the DDS threads inherit it
     name = getattr(node_factory, "NODE_NAME", getattr(node_factory, "__name__", "node"))
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
@@ -323,14 +412,20 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         print(f"[{name}] cannot start: {_first_line(exc)}", file=sys.stderr, flush=True)
         return 2
     node = None
+    executor = None
     code = 0
     try:
         try:
             node = node_factory()
         except RCLError as exc:  # e.g. ROS_SECURITY_ENABLE with a DDS built without security
             raise ConfigError(f"cannot start: {_first_line(exc)}") from None
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        node._logger = ThrottledLogger(node.get_logger())   # what get_logger() returns
+        if os.environ.get("INVPEND_EXECUTOR", "lean") == "rclpy":
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+        else:  # the same semantics, without rclpy's per-callback overhead (docs/benchmarks.md)
+            from invpend_ros.nodes.executor import LeanExecutor
+            executor = LeanExecutor(node)
         executor.spin()
     except ConfigError as exc:
         print(f"[{name}] {exc}", file=sys.stderr, flush=True)
@@ -341,7 +436,17 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         if rclpy.ok():
             raise
     finally:
+        if executor is not None:  # its guard conditions go before the context does
+            _quiet_shutdown(executor)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _quiet_shutdown(executor: Any) -> None:
+    """Shut an executor down at exit; a handle the context already released is fine."""
+    try:
+        executor.shutdown()
+    except Exception:  # noqa: B902 - InvalidHandle/RCLError once the context is gone
+        pass

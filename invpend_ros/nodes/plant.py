@@ -27,7 +27,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from invpend_ros.nodes.common import (DOUBLE, DOUBLE_ARRAY, ERROR, OK, SHARED_PARAMS, WARN,
-                                      Diagnostics, LiveConfig, Param, RecentStats, run,
+                                      Diagnostics, LiveConfig, Param, RecentStats,
+                                      RunHistogram, run,
                                       steady_clock)
 from invpend_ros.nodes.messages import (MeasurementLayout, MeasurementWriter, StateWriter,
                                         read_force, set_stamp, stamp_ns)
@@ -76,6 +77,9 @@ class PlantNode(Node):
         self.n = dict.fromkeys(("steps", "rejected_force", "stale_force", "timeouts",
                                 "no_fresh", "watchdog", "saturated", "falls"), 0)
         self.latency = RecentStats()
+        self.latency_run = RunHistogram()
+        # realtime: (monotonic, system) ns of slot 0 and the current slot; see _take_slots
+        self._slot0, self._slot, self.skipped_periods = (0, 0), 0, 0
         self.k, self.t_ns, self._pub_wall = 0, 0, 0.0
         self.u_good, self.u_stamp, self.u_wall = 0.0, -1, -math.inf
         self._watchdog_since: float | None = None
@@ -97,12 +101,14 @@ class PlantNode(Node):
         self.get_logger().info(f"reset at step {self.k}" + (f" (cleared: {was})" if was else ""))
         return resp
 
-    def _advance(self, u: float) -> None:
-        """Step boundary: swap config, integrate one period with u held, publish t_(k+1)."""
+    def _advance(self, u: float, periods: int = 1) -> None:
+        """Step boundary: swap config, integrate ``periods`` periods with u held, publish."""
         new = self.live.take()
         if new is not None:
             self._swap(new)
         failure = self.sim.step(u)
+        for _ in range(periods - 1):   # realtime: a tick the timer skipped (_take_slots)
+            failure = self.sim.step(u) or failure
         if failure:
             self.n["falls"] += 1
             self.get_logger().warning(f"plant failure: {failure} at step {self.k}")
@@ -120,17 +126,22 @@ class PlantNode(Node):
                                               clock=steady_clock())
 
     def _publish_sample(self) -> None:
-        """Publish /clock (lockstep), true_state and measurement for sample k."""
+        """Publish measurement, true_state and /clock (lockstep) for sample k.
+
+        The measurement goes first: it starts the loop's critical path (each publish costs
+        tens of µs, docs/benchmarks.md); nothing downstream orders itself on /clock.
+        """
         if self.lockstep:
             self.t_ns = self.k * self.period_ns
-            set_stamp(self._clock_msg.clock, self.t_ns)
-            self._clock_pub.publish(self._clock_msg)
         else:
-            self.t_ns = self.get_clock().now().nanoseconds
+            self.t_ns = self._slot0[1] + self._slot * self.period_ns
         y = self.sim.sample()
-        self._true_pub.publish(self._state_out.fill(self.sim.x, self.t_ns, self.sim.u))
         self._pub_wall = time.perf_counter()
         self._meas_pub.publish(self._meas_out.fill(y, self.t_ns))
+        self._true_pub.publish(self._state_out.fill(self.sim.x, self.t_ns, self.sim.u))
+        if self.lockstep:
+            set_stamp(self._clock_msg.clock, self.t_ns)
+            self._clock_pub.publish(self._clock_msg)
         if self.lockstep and self._timeout is not None:
             self._timeout.reset()
 
@@ -163,11 +174,33 @@ class PlantNode(Node):
         self.u_good, self.u_stamp, self.u_wall = u, ns, time.perf_counter()
         if ns == self.t_ns:
             self.latency.add(self.u_wall - self._pub_wall)
+            self.latency_run.add(self.u_wall - self._pub_wall)
         if self.lockstep:
             self._advance(self.u_good)
 
+    def _take_slots(self) -> int:
+        """Realtime: control slots elapsed since the last sample (0: none, skip this tick).
+
+        Sample j is stamped t0 + j·T on the plant's clock (t0: sample 0) and the simulation
+        advances one period per slot, so stamps and simulated time agree however late a tick
+        fires.  Stamped with the wall clock instead, a tick late by more than T/2 made the
+        estimator count 0 or 2 periods where the plant had integrated one: at 500 Hz one gap
+        in eight, enough to diverge (docs/benchmarks.md).  A tick late by more than a period
+        integrates every period it covers (``skipped_periods``).
+        """
+        slot = (time.monotonic_ns() - self._slot0[0]) // self.period_ns
+        n = slot - self._slot
+        if n <= 0:
+            return 0
+        self._slot = slot
+        self.skipped_periods += n - 1
+        return n
+
     def _tick(self) -> None:
         """Realtime timer: apply the latest force (zero after the watchdog) for one period."""
+        periods = self._take_slots()
+        if not periods:
+            return
         if self.u_stamp < 0:  # not started: publish x0 until the first valid force arrives
             self.k += 1
             self._publish_sample()
@@ -187,7 +220,7 @@ class PlantNode(Node):
             self.get_logger().info(f"watchdog: force resumed after "
                                    f"{time.perf_counter() - self._watchdog_since:.3f} s at zero")
             self._watchdog_since = None
-        self._advance(u)
+        self._advance(u, periods)
 
     def _on_timeout(self) -> None:
         self.n["timeouts"] += 1
@@ -215,7 +248,8 @@ class PlantNode(Node):
             if self.lockstep:
                 self._timeout = self.create_timer(self.cfg.lockstep_timeout, self._on_timeout,
                                                   clock=steady_clock())
-            else:
+            else:  # slot 0 starts now, just before the timer's phase (_take_slots)
+                self._slot0 = (time.monotonic_ns(), self.get_clock().now().nanoseconds)
                 self.create_timer(self.cfg.timing.period, self._tick, clock=steady_clock())
             self._publish_sample()
 
@@ -236,10 +270,19 @@ class PlantNode(Node):
             "time_mode": self.cfg.timing.time_mode, "step": k, "sim_time_s": self.t_ns * 1e-9,
             "steps_per_s": d_steps / dt, "real_time_factor": d_steps * self.cfg.timing.period / dt,
             "latency_p50_us": p50 * 1e6, "latency_p99_us": p99 * 1e6,
+            **self._run_latency(),
             "no_fresh_force_share": self.n["no_fresh"] / max(steps, 1),
             "saturation_share": self.n["saturated"] / max(steps, 1),
             **{k_: v for k_, v in self.n.items() if k_ not in ("steps", "no_fresh")},
             "failure": failure or "none", "config_changes": self.live.changes}
+
+    def _run_latency(self) -> dict[str, float]:
+        """Latency over the whole run so far (the p50/p99 above cover the last 1000 steps)."""
+        h = self.latency_run
+        p50, p99 = h.percentiles(50, 99)
+        return {"latency_run_p50_us": p50 * 1e6, "latency_run_p99_us": p99 * 1e6,
+                "latency_max_us": h.max * 1e6, "latency_samples": h.count,
+                "skipped_periods": self.skipped_periods}
 
 
 def main(args: list[str] | None = None) -> None:

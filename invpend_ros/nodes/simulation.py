@@ -16,7 +16,7 @@ import numpy as np
 
 from invpend_ros.config import (PlantSettings, Timing, model_from_params, plant_from_params,
                                 positive, timing_from_params)
-from invpend_ros.integrate import rk4_step
+from invpend_ros.integrate import rk4_step, rk4_step_floats
 from invpend_ros.model import CartPendulum
 from invpend_ros.nodes.common import choice
 
@@ -53,6 +53,18 @@ def build(values: Mapping[str, Any]) -> PlantConfig:
                        _factor(s.Vd), _factor(s.Vn))
 
 
+def _float_accelerations(model: CartPendulum) -> Any:
+    """q̈(q, q̇, u) on Python lists: the model's own single-state path, without numpy wrapping.
+
+    ``CartPendulum.accelerations`` evaluates a single state on floats already, but wraps it in
+    array conversions that cost more than the arithmetic; None if the model has no such path.
+    """
+    inner = getattr(model, "_accelerations", None)
+    if inner is None:
+        return None
+    return lambda q, qd, u: inner(q, qd, u, math.sin, math.cos)
+
+
 class Simulation:
     """State, random stream and failure flag of the simulated cart-pendulum."""
 
@@ -87,8 +99,12 @@ class Simulation:
         sub = c.timing.substeps
         h = c.timing.period / sub
         x, Sd = self.x, c.Sd
+        acc = _float_accelerations(c.model)
         for _ in range(sub):
-            x = rk4_step(c.model.dynamics, x, u, h)
+            if acc is not None:  # same arithmetic as rk4_step, ~2x faster (docs/benchmarks.md)
+                x = np.array(rk4_step_floats(acc, x.tolist(), float(u), h))
+            else:
+                x = rk4_step(c.model.dynamics, x, u, h)
             if Sd is not None:
                 x = x + Sd @ self.rng.standard_normal(x.size) * math.sqrt(h)
         why = self._failure(x)

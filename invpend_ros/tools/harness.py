@@ -397,6 +397,37 @@ class Recording:
     interrupted: bool
     wall_s: float
     installed: bool
+    cpu: dict = field(default_factory=dict)
+
+
+def _cpu_seconds(pid: int | None = None) -> float | None:
+    """User + system CPU seconds of a process (all threads) from ``/proc/<pid>/stat``."""
+    if pid is None:
+        t = os.times()
+        return t.user + t.system
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _cpu_snapshot(procs: Sequence[NodeProcess]) -> tuple[float, dict[str, float | None]]:
+    """(monotonic time, CPU seconds per node and of this process as ``harness``)."""
+    cpu = {p.name: _cpu_seconds(p.proc.pid) for p in procs}
+    cpu["harness"] = _cpu_seconds()
+    return time.monotonic(), cpu
+
+
+def cpu_percent(start: tuple[float, dict], end: tuple[float, dict]) -> dict:
+    """CPU of each process between two snapshots, in % of one core, and the window in s."""
+    dt = end[0] - start[0]
+    out: dict[str, Any] = {"window_s": dt}
+    for name, c0 in start[1].items():
+        c1 = end[1].get(name)
+        out[name] = (100.0 * (c1 - c0) / dt) if (c0 is not None and c1 is not None
+                                                 and dt > 0) else None
+    return out
 
 
 def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recording:
@@ -416,10 +447,16 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
     rclpy.init(context=ctx, domain_id=sc.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
     rec = record.make_recorder(ctx, mode, sc.namespace)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(rec)
+    if os.environ.get("INVPEND_EXECUTOR", "lean") == "rclpy":
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(rec)
+    else:  # the recorder takes 5 loop messages a period: a third of a core less (benchmarks.md)
+        from invpend_ros.nodes.executor import LeanExecutor
+        executor = LeanExecutor(rec)
     procs: list[NodeProcess] = []
     failure, interrupted, wall_start = None, False, time.monotonic()
+    cpu_start: tuple[float, dict] | None = None
+    cpu: dict = {}
     installed = node_command("plant")[1]
     try:
         env = _child_env(sc, installed)
@@ -442,6 +479,10 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
             while time.monotonic() < until:
                 executor.spin_once(timeout_sec=0.005)
             done, failure = watch.check()
+            if cpu_start is None and watch.first is not None:
+                cpu_start = _cpu_snapshot(procs)  # CPU over the run: from the first sample
+        if cpu_start is not None:
+            cpu = cpu_percent(cpu_start, _cpu_snapshot(procs))
         if failure is None:  # the last step's estimate and force are still on their way
             until = time.monotonic() + 0.3
             while time.monotonic() < until:
@@ -458,7 +499,7 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
         executor.shutdown()
         rclpy.shutdown(context=ctx)
     exits = {n: {"code": codes[n], "stop_signal": signals_sent[n]} for n in codes}
-    return Recording(samples, names, exits, failure, interrupted, wall, installed)
+    return Recording(samples, names, exits, failure, interrupted, wall, installed, cpu)
 
 
 def _await_matched(executor: Any, rec: Any, procs: Sequence[NodeProcess],
@@ -482,11 +523,16 @@ def _await_matched(executor: Any, rec: Any, procs: Sequence[NodeProcess],
 
 def _plant_status(diag: Sequence[record.Sample], ns: str) -> list[dict[str, str]]:
     """Key/values of the plant's ``plant: loop`` statuses (of this run's namespace)."""
-    want = f"/{ns.strip('/')}/plant" if ns.strip("/") else "/plant"
+    return _node_status(diag, ns, "plant")
+
+
+def _node_status(diag: Sequence[record.Sample], ns: str, node: str) -> list[dict[str, str]]:
+    """Key/values of a node's ``<node>: loop`` statuses (of this run's namespace)."""
+    want = f"/{ns.strip('/')}/{node}" if ns.strip("/") else f"/{node}"
     out = []
     for s in sorted(diag, key=lambda s: s.recv_ns):
         for st in s.msg.status:
-            if st.name == "plant: loop" and st.hardware_id in (want, ""):
+            if st.name == f"{node}: loop" and st.hardware_id in (want, ""):
                 out.append({kv.key: kv.value for kv in st.values})
     return out
 
@@ -577,6 +623,9 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
         "steps_without_estimate": int(np.isnan(table["est_" + names[0]]).sum()) if names else 0,
         "steps_without_force": int(np.isnan(table["force"]).sum()),
         "wall_s": rec.wall_s,
+        "cpu_percent": rec.cpu,
+        "last_diagnostics": {n: (_node_status(rec.samples["/diagnostics"], sc.namespace, n)
+                                 or [{}])[-1] for n in NODES},
         "setpoint": setpoint,
         "force_limit": force_limit or None,
         "params_file": str(sc.params_file),

@@ -1,0 +1,56 @@
+"""Smoke test of the one-command benchmark: every section is there with finite numbers.
+
+Runs ``bench --smoke`` (one short row per section, about 20 s); no thresholds: the machine is
+shared and the numbers of so short a run mean nothing.
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _numbers(obj, path=''):
+    if isinstance(obj, bool):
+        return
+    if isinstance(obj, (int, float)):
+        yield path, obj
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _numbers(v, f'{path}.{k}')
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _numbers(v, f'{path}[{i}]')
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_bench_smoke(tmp_path):
+    out = tmp_path / 'bench.json'
+    proc = subprocess.run([sys.executable, '-m', 'invpend_ros.bench.run', '--smoke',
+                           '--json', str(out)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(out.read_text())
+    for section in ('machine', 'floor', 'realtime', 'lockstep', 'core', 'goals'):
+        assert section in result, section
+    assert 'error' not in result['floor'], result['floor']
+    hop = result['floor']['500']['one_hop_us']
+    closed = result['floor']['closed_loop']
+    (rt,) = result['realtime']
+    (ls,) = result['lockstep']
+    assert rt['error'] is None and ls['error'] is None, (rt['error'], ls['error'])
+    required = [hop['p50'], hop['p99'], closed['round_trips_per_s'], rt['latency_us']['p50'],
+                rt['latency_us']['p99'], rt['latency_us']['max'], rt['no_fresh_force_share'],
+                ls['real_time_factor'], result['core']['step'][0]['ours']['p50_us'],
+                result['core']['batch'][0]['state_steps_per_s']]
+    required += [rt['cpu_percent'][k] for k in ('plant', 'estimator', 'controller')]
+    assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in required), required
+    for path, v in _numbers(result):
+        assert math.isfinite(v), path   # JSON has no NaN/inf: missing values are null
+    assert '### Realtime loop' in proc.stdout and '### Lockstep' in proc.stdout
