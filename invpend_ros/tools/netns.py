@@ -136,11 +136,12 @@ class SplitLink:
     """Two namespaces (plant ``<tag>p``, control ``<tag>c``) joined by a link with a delay."""
 
     def __init__(self, delay_ms: float = 0.0, backend: str = "auto",
-                 tag: str | None = None) -> None:
-        """Describe the link; nothing is created before ``__enter__``."""
-        if delay_ms < 0:
-            raise ValueError("delay_ms: must be >= 0")
+                 tag: str | None = None, loss_percent: float = 0.0) -> None:
+        """Describe the link (one-way delay, frame loss); nothing is created before enter."""
+        if delay_ms < 0 or not 0 <= loss_percent < 100:
+            raise ValueError("delay_ms: must be >= 0; loss_percent: in [0, 100)")
         self.delay_ms = float(delay_ms)
+        self.loss_percent = float(loss_percent)
         self.tag = tag or f"ipx{os.getpid() % 100000}"
         self.plant_ns, self.control_ns, self.wire_ns = (f"{self.tag}p", f"{self.tag}c",
                                                         f"{self.tag}w")
@@ -198,9 +199,9 @@ class SplitLink:
             _ip("addr", "add", addr, "dev", "veth0", ns=ns)
             _ip("link", "set", "veth0", "up", ns=ns)
             _ip("route", "add", "224.0.0.0/4", "dev", "veth0", ns=ns)  # DDS discovery
-            if self.backend == "netem" and self.delay_ms > 0:
+            if self.backend == "netem" and (self.delay_ms > 0 or self.loss_percent > 0):
                 _run(["tc", "-n", ns, "qdisc", "add", "dev", "veth0", "root", "netem",
-                      "delay", f"{self.delay_ms:g}ms"])
+                      "delay", f"{self.delay_ms:g}ms", "loss", f"{self.loss_percent:g}%"])
             if self.backend == "relay":
                 _run(["ip", "netns", "exec", ns, sys.executable, "-c",
                       "from invpend_ros.tools.netns import _tx_checksum_off as f; "
@@ -208,7 +209,8 @@ class SplitLink:
         if self.backend == "relay":
             self._relay = subprocess.Popen(
                 ["ip", "netns", "exec", w, sys.executable, "-m", "invpend_ros.tools.netns",
-                 "relay", "wp", "wc", "--delay-ms", f"{self.delay_ms:g}"],
+                 "relay", "wp", "wc", "--delay-ms", f"{self.delay_ms:g}",
+                 "--loss-percent", f"{self.loss_percent:g}"],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                 env=_python_env(), start_new_session=True)
             line = self._relay.stdout.readline() if self._relay.stdout else ""
@@ -265,8 +267,13 @@ def split_env(domain_id: int | None = None) -> dict[str, str]:
 
 
 # ------------------------------------------------------------------------ relay
-def relay(a: str, b: str, delay_s: float) -> None:
-    """Copy Ethernet frames between interfaces a and b, each ``delay_s`` after its arrival."""
+def relay(a: str, b: str, delay_s: float, loss: float = 0.0, seed: int = 0) -> None:
+    """Copy Ethernet frames between interfaces a and b, each ``delay_s`` after its arrival.
+
+    With ``loss`` > 0 each frame is dropped with that probability (independently).
+    """
+    import random
+    rng = random.Random(seed)
     try:  # a late wake-up is added delay: ask for real-time scheduling where allowed
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(30))
     except (AttributeError, OSError, PermissionError):
@@ -298,6 +305,9 @@ def relay(a: str, b: str, delay_s: float) -> None:
                     frame = socks[side].recv(65600)
                 except BlockingIOError:
                     break
+                if loss and rng.random() < loss:
+                    stats["dropped"] += 1
+                    continue
                 queues[1 - side].append((time.monotonic() + delay_s, frame))
         now = time.monotonic()
         for out, q in enumerate(queues):
@@ -314,7 +324,7 @@ def relay(a: str, b: str, delay_s: float) -> None:
 def run_split(params_file: Path, delay_ms: float, duration: float, out: Path,
               time_mode: str | None = None, sets: Sequence[str] = (),
               domain_id: int | None = None, backend: str = "auto",
-              timeout: float | None = None, nice: int = 0) -> dict:
+              timeout: float | None = None, nice: int = 0, loss_percent: float = 0.0) -> dict:
     """One harness run with the plant in one namespace and estimator + controller in the other.
 
     ``nice`` < 0 runs the three nodes under ``nice -n <nice>`` so that other jobs on a shared
@@ -325,7 +335,7 @@ def run_split(params_file: Path, delay_ms: float, duration: float, out: Path,
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with SplitLink(delay_ms, backend) as link:
+    with SplitLink(delay_ms, backend, loss_percent=loss_percent) as link:
         rt = f"nice -n {int(nice)}" if nice else ""
         control = " ".join(link.exec_prefix("control")) + (f" {rt}" if rt else "")
         cmd = [*link.exec_prefix("plant"), sys.executable, "-m", "invpend_ros.tools.harness",
@@ -360,7 +370,8 @@ def run_split(params_file: Path, delay_ms: float, duration: float, out: Path,
 
 
 def _link_info(link: SplitLink) -> dict:
-    return {"one_way_delay_ms": link.delay_ms, "backend": link.backend,
+    return {"one_way_delay_ms": link.delay_ms, "loss_percent": link.loss_percent,
+            "backend": link.backend,
             "plant": f"{link.plant_ns} {PLANT_ADDR}", "control": f"{link.control_ns} "
             f"{CONTROL_ADDR}"}
 
@@ -448,6 +459,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("a")
     r.add_argument("b")
     r.add_argument("--delay-ms", type=float, default=0.0)
+    r.add_argument("--loss-percent", type=float, default=0.0)
     for name in ("run", "sweep"):
         s = sub.add_parser(name)
         s.add_argument("--duration", type=float, default=15.0)
@@ -455,6 +467,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         s.add_argument("--set", dest="sets", action="append", default=[])
         s.add_argument("--domain-id", type=int)
         s.add_argument("--backend", choices=("auto", "netem", "relay"), default="auto")
+        s.add_argument("--loss-percent", type=float, default=0.0,
+                       help="drop this share of the frames, each direction")
         s.add_argument("--nice", type=int, default=0,
                        help="run the nodes under nice -n N (e.g. -10); 0: as this process")
         s.add_argument("--out", type=Path, default=Path("runs") / time.strftime(
@@ -469,7 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             s.add_argument("--json", type=Path, help="also write the rows here")
     args = ap.parse_args(argv)
     if args.cmd == "relay":
-        relay(args.a, args.b, args.delay_ms / 1e3)
+        relay(args.a, args.b, args.delay_ms / 1e3, args.loss_percent / 100.0)
         return 0
     if args.cmd == "check":
         reason = unavailable()
@@ -481,7 +495,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.cmd == "run":
             s = run_split(args.params_file, args.delay_ms, args.duration, args.out,
                           args.time_mode, args.sets, args.domain_id, args.backend,
-                          nice=args.nice)
+                          nice=args.nice, loss_percent=args.loss_percent)
             print(json.dumps(s, indent=2))
             return 0 if verdict(s) == "balanced" else 1
         rows = []
@@ -491,7 +505,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     s = run_split(_config_path(config), d, args.duration,
                                   args.out / f"{config}-{d:g}ms-{k}", args.time_mode,
                                   args.sets, args.domain_id, args.backend,
-                                  nice=args.nice)
+                                  nice=args.nice, loss_percent=args.loss_percent)
                     rows.append(row(config, s))
                     print(format_table(rows[-1:]).splitlines()[-1], file=sys.stderr,
                           flush=True)
