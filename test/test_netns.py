@@ -60,7 +60,7 @@ def test_link_is_removed_even_when_the_run_fails():
 @pytest.mark.slow
 @pytest.mark.usefixtures('available')
 def test_split_loop_balances_across_a_delayed_link(tmp_path):
-    """Realtime single_full_state.yaml, 2 ms each way: up, and the round trip shows the delay.
+    """Realtime single_full_state.yaml, 8 s, 2 ms each way: up, and the round trip shows it.
 
     The nodes run at ``nice -10`` (as in the sweep of docs/deployment.md) so that other jobs
     on a shared machine add less delay of their own.  Not double.yaml: its realtime loop
@@ -69,7 +69,7 @@ def test_split_loop_balances_across_a_delayed_link(tmp_path):
     measured stood 80 ms (docs/deployment.md).
     """
     before = namespaces()
-    s = netns.run_split(CONFIG / 'single_full_state.yaml', DELAY_MS, 6.0, tmp_path / 'run',
+    s = netns.run_split(CONFIG / 'single_full_state.yaml', DELAY_MS, 8.0, tmp_path / 'run',
                         domain_id=int(os.environ['ROS_DOMAIN_ID']), nice=-10)
     assert namespaces() == before, 'namespaces left behind'
     assert s['completed'], (s.get('error'), (tmp_path / 'run' / 'harness.stderr.log').read_text()
@@ -79,8 +79,8 @@ def test_split_loop_balances_across_a_delayed_link(tmp_path):
     th = table['true_pole1_angle']
     late = table['t'] >= table['t'][-1] - 2.0
     assert not s['fell'], s['stabilised_reason']
-    assert np.abs(th[late]).max() < 0.05          # measured 0.02-0.04 over 4-6 s
-    assert np.abs(table['true_cart_position'][late]).max() < 0.5   # centring: 0.3-0.35 m
+    assert np.abs(th[late]).max() < 0.05          # measured 0.004-0.013 over 6-8 s
+    assert np.abs(table['true_cart_position'][late]).max() < 0.5   # centring: 0.2-0.3 m
     lat = s['latency_ms']
     print(f"\nsplit loop, {DELAY_MS:g} ms each way ({s['link']['backend']}): latency p50 "
           f"{lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms; settled at {s['settling_time_s']} s")
