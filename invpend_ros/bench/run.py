@@ -13,9 +13,12 @@ Sections, all measured in the same run so that the ratios compare like with like
 * **realtime** — plant, estimator and controller as three processes through the harness
   (``config/single.yaml``; ``control_rate`` and ``physics_rate`` overridden) for each rate:
   sensor-to-actuation latency p50/p99/max from the plant's run-wide histogram (force receipt −
-  measurement publish, plant clock), its ratio to 3 × the bare one-hop p99 at the same rate, the
-  share of control periods without a fresh force, CPU per process (utime + stime from
+  publish of the measurement it answers, plant clock, late forces included), its ratio to
+  3 × the bare one-hop p99 at the same rate, the share of control periods without a fresh
+  force, skipped periods and estimator re-inits, CPU per process (utime + stime from
   ``/proc/<pid>/stat`` over the recorded run, % of one core) and whether the pendulum stayed up.
+  ``--rt-priority N`` repeats the section with the three nodes under ``chrt -f N``
+  (SCHED_FIFO): what the loop does when the OS runs it on time, next to the default.
 * **lockstep** — real-time factor (simulated s per wall s) of the single and double pendulum.
 * **core** — :mod:`invpend_ros.bench.core` (µs per estimator+controller step, DPIC batch).
 
@@ -144,10 +147,12 @@ def run_floor(rates: Sequence[float], seconds: float, closed_loop_s: float,
 
 # --------------------------------------------------------------------- harness
 def _scenario(params: Path, mode: str, rate: float, duration: float, domain: int | None,
-              out: Path) -> harness.Scenario:
+              out: Path, rt_priority: int = 0) -> harness.Scenario:
     sets = [f"all.control_rate={rate!r}", f"plant.physics_rate={physics_rate(rate)!r}"]
+    prefix = {n: ["chrt", "-f", str(rt_priority)] for n in harness.NODES} if rt_priority else {}
     return harness.Scenario(params_file=params, duration=duration, time_mode=mode, sets=sets,
-                            domain_id=domain, out=out, plot=False, stall_timeout=10.0)
+                            domain_id=domain, out=out, plot=False, stall_timeout=10.0,
+                            launch_prefix=prefix)
 
 
 def _harness_run(sc: harness.Scenario, log: Callable[[str], None]) -> dict[str, Any]:
@@ -171,25 +176,36 @@ def _recorder_latency_us(out: Path | None) -> dict[str, float | None]:
 
 
 def run_realtime(rates: Sequence[float], seconds: float, domain: int | None, tmp: Path,
-                 log: Callable[[str], None]) -> list[dict[str, Any]]:
-    """One harness run per control rate; see the module docstring for what is taken."""
+                 log: Callable[[str], None], rt_priority: int = 0) -> list[dict[str, Any]]:
+    """One harness run per control rate; see the module docstring for what is taken.
+
+    ``rt_priority`` > 0 starts the three nodes under ``chrt -f <rt_priority>`` (SCHED_FIFO).
+    """
     rows = []
+    tag = f"_fifo{rt_priority}" if rt_priority else ""
     for rate in rates:
-        log(f"bench: realtime {rate:g} Hz for {seconds:g} s")
+        log(f"bench: realtime {rate:g} Hz for {seconds:g} s"
+            + (f" (SCHED_FIFO {rt_priority})" if rt_priority else ""))
         r = _harness_run(_scenario(config_file("single.yaml"), "realtime", rate, seconds,
-                                   domain, tmp / f"realtime_{rate:g}"), log)
+                                   domain, tmp / f"realtime_{rate:g}{tag}", rt_priority), log)
         s = r["summary"]
         plant = s.get("last_diagnostics", {}).get("plant", {})
         cpu = s.get("cpu_percent", {})
         rows.append({
             "control_rate_hz": rate, "physics_rate_hz": physics_rate(rate),
             "duration_s": seconds, "error": r["error"],
+            "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority else "default",
+            "skipped_periods": _num(plant.get("skipped_periods")),
+            "estimator_reinit": _num(s.get("last_diagnostics", {}).get("estimator", {})
+                                     .get("reinit")),
             "latency_us": {"p50": _num(plant.get("latency_run_p50_us")),
                            "p99": _num(plant.get("latency_run_p99_us")),
                            "max": _num(plant.get("latency_max_us")),
                            "samples": _num(plant.get("latency_samples")),
-                           "source": "plant diagnostics, run-wide histogram (force receipt − "
-                                     "measurement publish, plant perf_counter), last report"},
+                           "source": "plant diagnostics, run-wide histogram: force receipt − "
+                                     "publish of the measurement it answers (plant "
+                                     "perf_counter), every accepted force, late ones too; "
+                                     "last 1 Hz report"},
             "recorder_latency_us": _recorder_latency_us(r.get("out")),
             "no_fresh_force_share": _num(plant.get("no_fresh_force_share")),
             "watchdog": _num(plant.get("watchdog")),
@@ -234,7 +250,7 @@ def run_lockstep(models: Sequence[str], rates: Sequence[float], steps: int,
 def derive(result: dict[str, Any]) -> None:
     """Ratios against the floor measured in the same run, and the issue's goals."""
     floor = result.get("floor", {})
-    for row in result.get("realtime", []):
+    for row in result.get("realtime", []) + result.get("realtime_fifo", []):
         hop = floor.get(f"{row['control_rate_hz']:g}", {}).get("one_hop_us", {})
         p99, hop99 = row["latency_us"]["p99"], _num(hop.get("p99"))
         row["floor_hop_p99_us"] = hop99
@@ -246,20 +262,22 @@ def derive(result: dict[str, Any]) -> None:
         step = row["wall_us_per_step"]
         row["step_over_3_hops"] = (step / (3 * hop50)) if step and hop50 else None
     goals = []
-    rt = {row["control_rate_hz"]: row for row in result.get("realtime", [])}
-    if 500.0 in rt:
-        r = rt[500.0]
-        ratio = r.get("latency_p99_over_3_hops")
-        goals.append({"goal": "500 Hz realtime: latency p99 ≤ 2 × (3 × bare-hop p99)",
-                      "value": ratio, "met": ratio is not None and ratio <= 2.0})
-        share = r["no_fresh_force_share"]
-        goals.append({"goal": "500 Hz realtime: < 0.5 % periods without a fresh force",
-                      "value": share, "met": share is not None and share < 0.005})
-    if 1000.0 in rt:
-        r = rt[1000.0]
-        goals.append({"goal": "1000 Hz realtime sustained with the pendulum up",
-                      "value": r["no_fresh_force_share"],
-                      "met": not r["error"] and r["stayed_up"]})
+    for key, label in (("realtime", ""), ("realtime_fifo", " (SCHED_FIFO)")):
+        rt = {row["control_rate_hz"]: row for row in result.get(key, [])}
+        if 500.0 in rt:
+            r = rt[500.0]
+            ratio = r.get("latency_p99_over_3_hops")
+            goals.append({"goal": f"500 Hz realtime{label}: latency p99 ≤ 2 × (3 × bare-hop p99)",
+                          "value": ratio, "met": ratio is not None and ratio <= 2.0})
+            share = r["no_fresh_force_share"]
+            goals.append({"goal": f"500 Hz realtime{label}: < 0.5 % periods without a fresh "
+                                  "force", "value": share,
+                          "met": share is not None and share < 0.005})
+        if 1000.0 in rt:
+            r = rt[1000.0]
+            goals.append({"goal": f"1000 Hz realtime{label} sustained with the pendulum up",
+                          "value": r["no_fresh_force_share"],
+                          "met": not r["error"] and r["stayed_up"]})
     for row in result.get("lockstep", []):
         if row["control_rate_hz"] == 100.0:
             goals.append({"goal": f"lockstep {row['model']} 100 Hz ≥ 5× real time",
@@ -286,6 +304,9 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
                                         opts["closed_loop_s"], env, log)
         if "realtime" in sections:
             result["realtime"] = run_realtime(opts["rt_rates"], opts["rt_s"], domain, tmp, log)
+            if opts.get("rt_priority"):
+                result["realtime_fifo"] = run_realtime(opts["rt_rates"], opts["rt_s"], domain,
+                                                       tmp, log, opts["rt_priority"])
         if "lockstep" in sections:
             result["lockstep"] = run_lockstep(opts["ls_models"], opts["ls_rates"],
                                               opts["ls_steps"], domain, tmp, log)
@@ -332,13 +353,17 @@ def tables(result: dict[str, Any]) -> str:
         if "error" in floor:
             out.append(f"\nfloor failed: {floor['error']}")
         out.append("")
-    rt = result.get("realtime")
-    if rt is not None:
-        out += ["### Realtime loop (config/single.yaml; control_rate, physics_rate overridden)",
-                "",
+    for key, title in (("realtime", "default scheduling"),
+                       ("realtime_fifo", "nodes under SCHED_FIFO")):
+        rt = result.get(key)
+        if rt is None:
+            continue
+        out += [f"### Realtime loop, {title} (config/single.yaml; control_rate, physics_rate "
+                "overridden)", "",
                 "| control / physics Hz | latency p50 / p99 / max µs | p99 / (3 × hop p99) "
-                "| no fresh force | CPU % plant / est / ctl / harness | up |",
-                "|---|---|---|---|---|---|"]
+                "| no fresh force | skipped periods / estimator re-inits "
+                "| CPU % plant / est / ctl / harness | up |",
+                "|---|---|---|---|---|---|---|"]
         for r in rt:
             la, c = r["latency_us"], r["cpu_percent"]
             share = r["no_fresh_force_share"]
@@ -350,6 +375,7 @@ def tables(result: dict[str, Any]) -> str:
                 f"| {r['control_rate_hz']:g} / {r['physics_rate_hz']:g} | {_f(la['p50'])} / "
                 f"{_f(la['p99'])} / {_f(la['max'])} | "
                 f"{_f(r.get('latency_p99_over_3_hops'), '.2f')} | {_f(share, '.2f')} % | "
+                f"{_f(r.get('skipped_periods'))} / {_f(r.get('estimator_reinit'))} | "
                 + " / ".join(_f(c.get(k)) for k in PROCS) + f" | {up} |")
         out.append("")
     ls = result.get("lockstep")
@@ -397,6 +423,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--models", nargs="+", choices=sorted(LOCKSTEP_CONFIGS),
                     help="lockstep models (default single double)")
     ap.add_argument("--realtime-seconds", type=float, help="per rate (default 20; quick 3)")
+    ap.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                    help="also run the realtime section with the nodes under chrt -f N "
+                         "(SCHED_FIFO; needs the privilege; default 0: off)")
     ap.add_argument("--keep-runs", type=Path, help="keep the harness runs in this directory")
     args = ap.parse_args(argv)
     opts = dict(FULL, **(SMOKE if args.smoke else QUICK if args.quick else {}))
@@ -408,6 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts["ls_models"] = list(args.models)
     if args.realtime_seconds:
         opts["rt_s"] = args.realtime_seconds
+    opts["rt_priority"] = args.rt_priority
     domain = args.domain_id
     if domain is None and os.environ.get("ROS_DOMAIN_ID", "").isdigit():
         domain = int(os.environ["ROS_DOMAIN_ID"])

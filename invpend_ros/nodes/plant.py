@@ -53,6 +53,10 @@ PARAMS = SHARED_PARAMS + (
 )
 
 
+#: Samples whose publish time the plant keeps for the latency of late forces.
+PUB_LOG = 64
+
+
 class PlantNode(Node):
     """Simulated cart-pendulum; see the module docstring for the two time modes."""
 
@@ -81,6 +85,9 @@ class PlantNode(Node):
         # realtime: (monotonic, system) ns of slot 0 and the current slot; see _take_slots
         self._slot0, self._slot, self.skipped_periods = (0, 0), 0, 0
         self.k, self.t_ns, self._pub_wall = 0, 0, 0.0
+        # publish time (perf_counter) of the last PUB_LOG samples by stamp: the latency of a
+        # force that comes after the next sample is measured too, not only of those in time
+        self._pub_log: dict[int, float] = {}
         self.u_good, self.u_stamp, self.u_wall = 0.0, -1, -math.inf
         self._watchdog_since: float | None = None
         self._diag_last, self._diag_faults = (0, 0), 0
@@ -137,6 +144,10 @@ class PlantNode(Node):
             self.t_ns = self._slot0[1] + self._slot * self.period_ns
         y = self.sim.sample()
         self._pub_wall = time.perf_counter()
+        log = self._pub_log
+        log[self.t_ns] = self._pub_wall
+        if len(log) > PUB_LOG:
+            del log[next(iter(log))]   # the oldest (dicts keep insertion order)
         self._meas_pub.publish(self._meas_out.fill(y, self.t_ns))
         self._true_pub.publish(self._state_out.fill(self.sim.x, self.t_ns, self.sim.u))
         if self.lockstep:
@@ -172,9 +183,10 @@ class PlantNode(Node):
             self.n["stale_force"] += 1
             return
         self.u_good, self.u_stamp, self.u_wall = u, ns, time.perf_counter()
-        if ns == self.t_ns:
-            self.latency.add(self.u_wall - self._pub_wall)
-            self.latency_run.add(self.u_wall - self._pub_wall)
+        published = self._pub_log.get(ns)
+        if published is not None:
+            self.latency.add(self.u_wall - published)
+            self.latency_run.add(self.u_wall - published)
         if self.lockstep:
             self._advance(self.u_good)
 
