@@ -88,20 +88,28 @@ class LoopRun:
         return found[0] if found else None
 
     # ------------------------------------------------------------------ control
-    def spin_until(self, condition, timeout):
-        """Spin the probe until condition() or timeout; a node dying ends it too."""
-        return self.probe.spin_until(lambda: condition() or self.exited(), timeout) \
-            and condition()
+    def spin_until(self, condition, timeout, every=0.05):
+        """Spin the probe until condition() or timeout; a node dying ends it too.
+
+        The condition is checked every ``every`` s, not after each callback: conditions that
+        scan the recording would otherwise starve the probe of CPU as the recording grows.
+        """
+        end = time.monotonic() + timeout
+        while not (condition() or self.exited()) and time.monotonic() < end:
+            check = min(end, time.monotonic() + every)
+            while time.monotonic() < check:
+                self.probe.executor.spin_once(timeout_sec=0.01)
+        return bool(condition())
 
     def spin_for(self, seconds):
         """Spin the probe for a while."""
-        self.probe.spin_until(self.exited, seconds)
+        self.spin_until(lambda: False, seconds)
 
     def exited(self):
         """Name the nodes that have died (none while the loop is healthy)."""
         return [n for n, p in self.procs.items() if p.proc.poll() is not None]
 
-    def wait_started(self, timeout=40.0):
+    def wait_started(self, timeout=90.0):
         """Spin until the plant publishes integrated states and forces arrive."""
         ok = self.spin_until(lambda: len(self.forces) > 2 and len(self.states) > 2, timeout)
         assert ok and not self.exited(), f'the loop did not start (exited: {self.exited()})'
@@ -116,9 +124,10 @@ class LoopRun:
             self.procs[name] = proc
         return proc
 
-    def swap_in(self, name, spare):
-        """SIGKILL node ``name`` and release its standby spare in its place."""
+    def swap_in(self, name, spare, delay=0.0):
+        """SIGKILL node ``name`` and release its standby spare in its place ``delay`` s later."""
         self.kill(name)
+        self.spin_for(delay)
         spare.release()
         self.old.remove(spare)
         self.procs[name] = spare

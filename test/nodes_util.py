@@ -79,7 +79,7 @@ class NodeProcess:
             self.proc.send_signal(sig)
             self.signalled = True
 
-    def stop(self, sig=signal.SIGINT, timeout=10.0):
+    def stop(self, sig=signal.SIGINT, timeout=20.0):
         """Send sig, wait for the exit; return (exit code, stderr)."""
         self.send(sig)
         try:

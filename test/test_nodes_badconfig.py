@@ -3,7 +3,8 @@
 Each case is one node process started on ``single.yaml`` plus a YAML layer with the bad
 value (a layer, not ``-p``: node sections of a params file override ``-p`` overrides).  All
 processes start at once (a few at a time) in a module fixture; each case then checks its own:
-exit code 2 within a few seconds, no traceback, exactly one ``[<node>] <param>: <reason>``.
+exit code 2 (a few seconds unloaded; printed), no traceback, exactly one
+``[<node>] <param>: <reason>``.
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -53,7 +54,7 @@ def outcomes(tmp_path_factory):
         layers[-1].write_text(f'/**/{node}:\n  ros__parameters:\n    {line}\n')
 
     def one(i):
-        return run_config_error(CASES[i][0], [CONFIG / 'single.yaml', layers[i]], timeout=20.0)
+        return run_config_error(CASES[i][0], [CONFIG / 'single.yaml', layers[i]], timeout=60.0)
     # rcl refusing to start: a missing params file; DDS security requested without a
     # keystore, and with a (dummy) enclave: the PyPI Fast DDS has no security plugins, so
     # even a real keystore could not work here (a full ROS install refuses the dummy files).
@@ -69,7 +70,7 @@ def outcomes(tmp_path_factory):
 
     def start(i):
         files, args, env = starts[i]
-        return run_config_error('plant', list(files), args, timeout=20.0, env=env)
+        return run_config_error('plant', list(files), args, timeout=60.0, env=env)
     with ThreadPoolExecutor(max_workers=4) as pool:
         config = pool.map(one, range(len(CASES)))
         rcl = pool.map(start, range(len(starts)))

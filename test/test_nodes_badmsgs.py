@@ -4,8 +4,8 @@ The estimator listens to ``measurement_lossy`` (``-r measurement:=measurement_lo
 test's probe relays ``measurement`` there, dropping 20 % at random in one phase and replacing
 or adding corrupted ones in another.  The probe also publishes garbage forces (to the plant
 and the estimator) and garbage estimates (to the controller).  Each node must refuse and
-count every bad message, warn at most once per 5 s per kind, and the loop must balance all
-along (the Kalman filter predicts through the gaps).
+count every bad message, warn at most once per 5 s per refusal site, and the loop must
+balance all along (the Kalman filter predicts through the gaps).
 """
 
 import copy
@@ -70,9 +70,6 @@ def _counter(run, node, key):
     return run.value(node, key) or 0.0
 
 
-@pytest.mark.xfail(reason="known flaky: a refusal counter differs from the number injected "
-                          "(e.g. 11 of 21) in fresh-clone CI runs; issue 5 stays open until "
-                          "this is fixed", strict=False)
 def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
     layer = tmp_path / 'at_rest.yaml'
     layer.write_text(AT_REST)
@@ -158,7 +155,7 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
 
     assert about(c['estimator.non_finite_measurement'], sent['nan']), report
     assert about(c['estimator.rejected_measurement'], sent['names'] + sent['lengths']), report
-    assert about(c['estimator.future_stamp'] - inj['future_force'], sent['future']), report
+    assert about(c['estimator.future_stamp'], sent['future'] + inj['future_force']), report
     assert c['estimator.out_of_order'] >= 0.6 * sent['old'], report
     bad_forces = inj['nan_force'] + inj['inf_force'] + inj['absurd_force']
     assert about(c['plant.rejected_force'], bad_forces), report
@@ -172,8 +169,8 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
     # garbage never reached the cart, the loop balanced throughout
     assert report['max_abs_applied_force_N'] < 100.0, report
     assert report['max_theta_rad'] < 0.05, report
-    # throttled warnings: one line per kind per 5 s, not one per message
+    # throttled warnings: one line per refusal site per 5 s, not one per message
     plant_err = codes['plant'][1]
     assert 1 <= plant_err.count('force refused') <= 2, plant_err
     est_err = codes['estimator'][1]
-    assert 1 <= est_err.count('measurement refused: joint names') <= 2, est_err
+    assert 1 <= est_err.count('measurement refused') <= 2, est_err  # names and lengths

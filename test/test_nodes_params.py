@@ -185,16 +185,17 @@ def test_setpoint_and_force_limits_take_effect_at_one_step(loop):
     (result,) = params.set('plant', [Parameter('force_limit', value=1.0)])
     assert result.successful, result.reason
     results = params.set('controller', [Parameter('setpoint', value=0.15),
-                                        Parameter('force_limit', value=1.5)], atomically=True)
+                                        Parameter('force_limit', value=1.2)], atomically=True)
     assert [r.successful for r in results] == [True], results
     # the cart moves to the new setpoint under both limits
     assert run.spin_until(lambda: abs(run.states[-1][1] - 0.15) < 0.02 and
                           abs(run.states[-1][3]) < 0.01, 30.0), run.states[-1]
     entry = run.wait_diag('controller', lambda *e: True, 5.0)
     assert float(entry[2]['config_changes']) == n0 + 1  # both values in one swap
-    assert float(entry[2]['setpoint']) == 0.15 and float(entry[2]['force_limit']) == 1.5
+    assert float(entry[2]['setpoint']) == 0.15 and float(entry[2]['force_limit']) == 1.2
+    assert float(entry[2]['saturated']) > 0
     u = np.array([f[1] for f in run.forces[k0:]])
-    assert np.abs(u).max() == 1.5, 'the controller limit was not reached or exceeded'
+    assert np.abs(u).max() == 1.2, 'the controller limit was not reached or exceeded'
     effort = run.x(t)[:, 5]
     assert np.abs(effort).max() == 1.0, 'the plant limit was not applied'
     assert float(run.wait_diag('plant', lambda *e: True, 5.0)[2]['saturation_share']) > 0

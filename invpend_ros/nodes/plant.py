@@ -220,7 +220,9 @@ class PlantNode(Node):
         if self.u_stamp != self.t_ns:
             self.n["no_fresh"] += 1
         u = self.u_good
-        age = (self.t_ns - self.u_stamp) * 1e-9  # of the newest force, on the sample clock
+        # age of the newest force at the start of the last period to integrate (a late tick
+        # integrates several): never hold a force longer than the watchdog allows
+        age = (self.t_ns + (periods - 1) * self.period_ns - self.u_stamp) * 1e-9
         if age > self.cfg.watchdog_timeout:
             u = 0.0
             self.n["watchdog"] += 1
