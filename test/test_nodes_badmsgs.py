@@ -9,6 +9,7 @@ balance all along (the Kalman filter predicts through the gaps).
 """
 
 import copy
+import math
 import random
 import signal
 import time
@@ -93,10 +94,10 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
         # (3) corrupted measurements, garbage forces and estimates
         force_pub = run.node.create_publisher(WrenchStamped, 'force', loop_qos('realtime'))
         est_pub = run.node.create_publisher(JointState, 'state_estimate', loop_qos('realtime'))
-        injected = {'nan_force': 0, 'inf_force': 0, 'absurd_force': 0, 'old_force': 0,
-                    'future_force': 0, 'bad_names_estimate': 0, 'nan_estimate': 0,
-                    'old_estimate': 0, 'future_estimate': 0}
-        kinds = list(injected)
+        force_kinds = ('nan_force', 'inf_force', 'absurd_force', 'old_force', 'future_force')
+        estimate_kinds = ('bad_names_estimate', 'nan_estimate', 'old_estimate',
+                          'future_estimate')
+        injected = dict.fromkeys(force_kinds + estimate_kinds, 0)
         before = {(n, k): _counter(run, n, k) for n, k in (
             ('plant', 'rejected_force'), ('plant', 'stale_force'),
             ('estimator', 'rejected_force'), ('estimator', 'stale_force'),
@@ -104,33 +105,59 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
             ('estimator', 'non_finite_measurement'), ('estimator', 'out_of_order'),
             ('controller', 'rejected_estimate'), ('controller', 'out_of_order'),
             ('controller', 'future_stamp'))}
+        seen = {'force': 0, 'estimate': 0, 'on': False}
 
-        def inject():
-            kind = kinds[sum(injected.values()) % len(kinds)]
-            injected[kind] += 1
-            now = relay.last_ns
-            if kind.endswith('force'):
-                msg = WrenchStamped()
-                msg.header.frame_id = 'cart'
-                msg.wrench.force.x = {'nan_force': float('nan'), 'inf_force': float('inf'),
-                                      'absurd_force': 2e6}.get(kind, 0.5)
-                set_stamp(msg.header.stamp, now + {'old_force': -SECOND,
-                                                   'future_force': 10 * SECOND}.get(kind, 0))
-                force_pub.publish(msg)
+        def real(m, ns):  # the loop's own message for the newest sample, not one of ours
+            return ns == relay.last_ns and all(math.isfinite(v) and abs(v) < 1e6 for v in m)
+
+        # A bad message goes out just after the real one of the same period, so that the
+        # receiver (KEEP_LAST 1, shared by all writers) takes it before the next real one
+        # ~10 ms later: injected on a timer it would often be overwritten, and not counted.
+        def after_force(m):
+            ns = stamp_ns(m.header.stamp)
+            if not seen['on'] or not real([m.wrench.force.x], ns):
                 return
-            msg = JointState(name=['cart', 'pole1'], position=[0.0, 0.0], velocity=[0.0, 0.0])
+            seen['force'] += 1
+            if seen['force'] % 4:
+                return
+            kind = force_kinds[sum(injected[k] for k in force_kinds) % len(force_kinds)]
+            injected[kind] += 1
+            msg = WrenchStamped()
+            msg.header.frame_id = 'cart'
+            msg.wrench.force.x = {'nan_force': math.nan, 'inf_force': math.inf,
+                                  'absurd_force': 2e6}.get(kind, 0.5)
+            set_stamp(msg.header.stamp, ns + {'old_force': -SECOND,
+                                              'future_force': 10 * SECOND}.get(kind, 0))
+            force_pub.publish(msg)
+
+        def after_estimate(m):
+            ns = stamp_ns(m.header.stamp)
+            if not seen['on'] or list(m.name) != ['cart', 'pole1'] or \
+                    not real([*m.position, *m.velocity], ns):
+                return
+            seen['estimate'] += 1
+            if seen['estimate'] % 4 != 2:
+                return
+            kind = estimate_kinds[sum(injected[k] for k in estimate_kinds)
+                                  % len(estimate_kinds)]
+            injected[kind] += 1
+            msg = JointState(name=['cart', 'pole1'], position=list(m.position),
+                             velocity=list(m.velocity))
             if kind == 'bad_names_estimate':
                 msg.name = ['cart', 'pole2']
             elif kind == 'nan_estimate':
-                msg.position = [0.0, float('nan')]
-            set_stamp(msg.header.stamp, now + {'old_estimate': -SECOND,
-                                               'future_estimate': 10 * SECOND}.get(kind, 0))
+                msg.position = [0.0, math.nan]
+            set_stamp(msg.header.stamp, ns + {'old_estimate': -SECOND,
+                                              'future_estimate': 10 * SECOND}.get(kind, 0))
             est_pub.publish(msg)
-        timer = run.node.create_timer(0.04, inject)
+        run.node.create_subscription(WrenchStamped, 'force', after_force, record_qos('realtime'))
+        run.node.create_subscription(JointState, 'state_estimate', after_estimate,
+                                     record_qos('realtime'))
+        seen['on'] = True
         relay.mode = 'corrupt'
         run.spin_for(2.5)
         relay.mode = 'pass'
-        timer.cancel()
+        seen['on'] = False
         t_end = time.monotonic() + 0.1  # then a diagnostics round of every node
         for node in ('plant', 'estimator', 'controller'):
             assert run.wait_diag(node, lambda *e: True, 3.0, after=t_end), node
