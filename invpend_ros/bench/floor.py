@@ -140,70 +140,95 @@ def run_echo() -> int:
     return 0
 
 
+class _Pinger:
+    """A pinger node: JointState pings out, WrenchStamped pongs back, RTTs recorded."""
+
+    def __init__(self, rclpy, name: str, ping_topic: str, pong_topic: str, qos,
+                 on_reply=None) -> None:
+        """Create the node, its publisher and pong subscription, and the executor."""
+        from geometry_msgs.msg import WrenchStamped
+        from sensor_msgs.msg import JointState
+
+        self.node = rclpy.create_node(name)
+        self.pub = self.node.create_publisher(JointState, ping_topic, qos)
+        self.clock = self.node.get_clock()
+        self.rtts_us: List[float] = []
+        self.recording = False
+        self._on_reply = on_reply
+        self.msg = JointState()
+        self.msg.name = ['cart', 'pole']
+        self.msg.position = [0.0, 0.0]
+        self.msg.velocity = [0.0, 0.0]
+        self.sub = self.node.create_subscription(WrenchStamped, pong_topic, self._on_pong, qos)
+        self.executor = make_executor(self.node)
+
+    def ping(self) -> None:
+        """Stamp the ping with the current time and publish it."""
+        self.msg.header.stamp = self.clock.now().to_msg()
+        self.pub.publish(self.msg)
+
+    def _on_pong(self, reply) -> None:
+        if self.recording:
+            now = self.clock.now().nanoseconds
+            stamp = reply.header.stamp.sec * 1_000_000_000 + reply.header.stamp.nanosec
+            self.rtts_us.append((now - stamp) / 1000.0)
+        if self._on_reply is not None:
+            self._on_reply()
+
+    def wait_matched(self, timeout_s: float) -> None:
+        """Spin until the echo process matched both topics (RuntimeError after timeout_s)."""
+        deadline = time.monotonic() + timeout_s
+        while not _stop and (self.pub.get_subscription_count() < 1
+                             or self.sub.get_publisher_count() < 1):
+            if time.monotonic() > deadline:
+                raise RuntimeError('echo process did not match within %.0f s' % timeout_s)
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        """Shut the executor down and destroy the node."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
 def _ping_rate(rclpy, rate_hz: float, duration_s: float, warmup_s: float,
                match_timeout_s: float) -> Dict[str, object]:
     """Ping at one rate and return the latency statistics of that run."""
-    from geometry_msgs.msg import WrenchStamped
-    from sensor_msgs.msg import JointState
-
-    node = rclpy.create_node('invpend_floor_pinger')
-    qos = loop_qos()
-    pub = node.create_publisher(JointState, PING_TOPIC, qos)
-    clock = node.get_clock()
-    rtts_us: List[float] = []
-    state = {'sent': 0, 'recording': False}
-    msg = JointState()
-    msg.name = ['cart', 'pole']
-    msg.position = [0.0, 0.0]
-    msg.velocity = [0.0, 0.0]
-
-    def on_pong(reply: WrenchStamped) -> None:
-        if not state['recording']:
-            return
-        now = clock.now().nanoseconds
-        stamp = reply.header.stamp.sec * 1_000_000_000 + reply.header.stamp.nanosec
-        rtts_us.append((now - stamp) / 1000.0)
+    p = _Pinger(rclpy, 'invpend_floor_pinger', PING_TOPIC, PONG_TOPIC, loop_qos())
+    sent = 0
 
     def on_timer() -> None:
-        msg.header.stamp = clock.now().to_msg()
-        pub.publish(msg)
-        if state['recording']:
-            state['sent'] += 1
+        nonlocal sent
+        p.ping()
+        if p.recording:
+            sent += 1
 
-    sub = node.create_subscription(WrenchStamped, PONG_TOPIC, on_pong, qos)
-    executor = make_executor(node)
     try:
-        deadline = time.monotonic() + match_timeout_s
-        while not _stop and (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1):
-            if time.monotonic() > deadline:
-                raise RuntimeError('echo process did not match within %.0f s' % match_timeout_s)
-            executor.spin_once(timeout_sec=0.05)
-        timer = node.create_timer(1.0 / rate_hz, on_timer)
+        p.wait_matched(match_timeout_s)
+        timer = p.node.create_timer(1.0 / rate_hz, on_timer)
         t_rec = time.monotonic() + warmup_s
         t_end = t_rec + duration_s
         while not _stop:
             now = time.monotonic()
             if now >= t_end:
                 break
-            if not state['recording'] and now >= t_rec:
-                state['recording'] = True
-            executor.spin_once()   # the timer wakes it at least once a period
+            if not p.recording and now >= t_rec:
+                p.recording = True
+            p.executor.spin_once()   # the timer wakes it at least once a period
         # Let the last replies arrive, without sending more.
         timer.cancel()
         t_drain = time.monotonic() + 0.05
         while not _stop and time.monotonic() < t_drain:
-            executor.spin_once(timeout_sec=0.01)
+            p.executor.spin_once(timeout_sec=0.01)
     finally:
-        executor.shutdown()
-        node.destroy_node()
-    one_hop = [r / 2.0 for r in rtts_us]
+        p.close()
+    rtts_us = p.rtts_us
     return {
         'rate_hz': rate_hz,
         'duration_s': duration_s,
-        'sent': state['sent'],
+        'sent': sent,
         'received': len(rtts_us),
-        'lost': max(0, state['sent'] - len(rtts_us)),
-        'one_hop_us': percentiles(one_hop),
+        'lost': max(0, sent - len(rtts_us)),
+        'one_hop_us': percentiles([r / 2.0 for r in rtts_us]),
         'rtt_us': percentiles(rtts_us),
     }
 
@@ -211,55 +236,26 @@ def _ping_rate(rclpy, rate_hz: float, duration_s: float, warmup_s: float,
 def _closed_loop(rclpy, duration_s: float, warmup_s: float,
                  match_timeout_s: float) -> Dict[str, object]:
     """Ping again as soon as each pong is back (lockstep QoS); round trips per second."""
-    from geometry_msgs.msg import WrenchStamped
-    from sensor_msgs.msg import JointState
-
-    node = rclpy.create_node('invpend_floor_closed_loop')
-    qos = lockstep_qos()
-    pub = node.create_publisher(JointState, CL_PING_TOPIC, qos)
-    clock = node.get_clock()
-    rtts_us: List[float] = []
-    msg = JointState()
-    msg.name = ['cart', 'pole']
-    msg.position = [0.0, 0.0]
-    msg.velocity = [0.0, 0.0]
-    state = {'recording': False}
-
-    def ping() -> None:
-        msg.header.stamp = clock.now().to_msg()
-        pub.publish(msg)
-
-    def on_pong(reply: WrenchStamped) -> None:
-        if state['recording']:
-            now = clock.now().nanoseconds
-            stamp = reply.header.stamp.sec * 1_000_000_000 + reply.header.stamp.nanosec
-            rtts_us.append((now - stamp) / 1000.0)
-        ping()
-
-    sub = node.create_subscription(WrenchStamped, CL_PONG_TOPIC, on_pong, qos)
-    executor = make_executor(node)
-    node.create_timer(0.1, lambda: None)   # wakes the loop to look at the clock
+    p = _Pinger(rclpy, 'invpend_floor_closed_loop', CL_PING_TOPIC, CL_PONG_TOPIC,
+                lockstep_qos(), on_reply=lambda: p.ping())
+    p.node.create_timer(0.1, lambda: None)   # wakes the loop to look at the clock
     t_start = t_end = time.monotonic()
     try:
-        deadline = time.monotonic() + match_timeout_s
-        while not _stop and (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1):
-            if time.monotonic() > deadline:
-                raise RuntimeError('echo process did not match within %.0f s' % match_timeout_s)
-            executor.spin_once(timeout_sec=0.05)
+        p.wait_matched(match_timeout_s)
         time.sleep(0.2)   # let the reliable match complete on both sides
-        ping()
+        p.ping()
         t_rec = time.monotonic() + warmup_s
         while not _stop and time.monotonic() < t_rec:
-            executor.spin_once()
-        state['recording'] = True
+            p.executor.spin_once()
+        p.recording = True
         t_start = time.monotonic()
         t_end = t_start + duration_s
         while not _stop and time.monotonic() < t_end:
-            executor.spin_once()
+            p.executor.spin_once()
         t_end = time.monotonic()
     finally:
-        executor.shutdown()
-        node.destroy_node()
+        p.close()
+    rtts_us = p.rtts_us
     return {
         'duration_s': duration_s,
         'round_trips': len(rtts_us),
