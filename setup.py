@@ -24,10 +24,10 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'plant = invpend_ros.nodes.plant:main',
-            'estimator = invpend_ros.nodes.estimator:main',
-            'controller = invpend_ros.nodes.controller:main',
-            'monitor = invpend_ros.nodes.monitor:main',
+            'plant = invpend_ros.nodes.entry:plant',
+            'estimator = invpend_ros.nodes.entry:estimator',
+            'controller = invpend_ros.nodes.entry:controller',
+            'monitor = invpend_ros.nodes.entry:monitor',
             'harness = invpend_ros.tools.harness:main',
             'plot = invpend_ros.tools.plot:main',
             'roa = invpend_ros.tools.roa:main',

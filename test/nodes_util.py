@@ -56,8 +56,9 @@ class NodeProcess:
         self.name = name
         self.log = Path(log_dir) / f'{namespace.strip("/")}_{name}{tag}.err'
         module = f'invpend_ros.nodes.{name}'
-        run = (['-c', f'import sys, {module} as m; sys.stdin.readline(); m.main()']
-               if standby else ['-m', module])
+        run = (['-c', 'import sys; from invpend_ros.nodes.shutdown import install; install(); '
+                f'import {module} as m; sys.stdin.readline(); m.main()']
+               if standby else ['-m', 'invpend_ros.nodes.entry', name])
         cmd = [sys.executable, *run, *args, '--ros-args', '-r', f'__ns:={namespace}']
         for p in params:
             cmd += ['--params-file', str(p)]
@@ -110,7 +111,7 @@ def run_config_error(node, params, extra_args=(), timeout=10.0, env=None):
 
     ``env`` adds (or, with value None, removes) environment variables.
     """
-    cmd = [sys.executable, '-m', f'invpend_ros.nodes.{node}', '--ros-args',
+    cmd = [sys.executable, '-m', 'invpend_ros.nodes.entry', node, '--ros-args',
            '-r', f'__ns:={fresh_namespace()}']
     for p in params:
         cmd += ['--params-file', str(p)]

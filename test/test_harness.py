@@ -98,10 +98,10 @@ def test_last_error_line():
 
 
 def test_node_command_falls_back_to_module(monkeypatch):
-    """Without an installed package the nodes run as ``python -m invpend_ros.nodes.<exe>``."""
+    """Without an installed package: ``python -m invpend_ros.nodes.entry <exe>``."""
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(ROOT / "no-such-prefix"))
     cmd, installed = h.node_command("plant")
-    assert not installed and cmd == [sys.executable, "-m", "invpend_ros.nodes.plant"]
+    assert not installed and cmd == [sys.executable, "-m", "invpend_ros.nodes.entry", "plant"]
 
 
 def test_format_report_and_plant_diagnostics():

@@ -148,7 +148,7 @@ def fake_loop():
 
 
 def _monitor(*extra, ros=()):
-    cmd = [sys.executable, '-m', 'invpend_ros.nodes.monitor', *extra,
+    cmd = [sys.executable, '-m', 'invpend_ros.nodes.entry', 'monitor', *extra,
            '--ros-args', '-r', f'__ns:={NS}', *ros]
     env = dict(os.environ, PYTHONPATH=f'{ROOT}{os.pathsep}{os.environ.get("PYTHONPATH", "")}',
                PYTHONUNBUFFERED='1')

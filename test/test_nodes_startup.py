@@ -1,11 +1,13 @@
 """Node start-up: topics answer, YAML parameters arrive, bad configs exit 2, signals exit 0.
 
-Every node runs as its own OS process (``python -m invpend_ros.nodes.<node>``) in a namespace
-of its own, on the session's DDS domain (see conftest.py).
+Every node runs as its own OS process (``python -m invpend_ros.nodes.entry <node>``, the console
+scripts' path) in a namespace of its own, on the session's DDS domain (see conftest.py).
 """
 
 from concurrent.futures import ThreadPoolExecutor
 import signal
+import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
@@ -154,3 +156,49 @@ def test_sigint_and_sigterm_exit_0_without_traceback(tmp_path):
                 p.proc.kill()
                 p.proc.wait()
         probe.close()
+
+
+def _watcher_installed(pid, timeout=20.0):
+    """Wait until process pid catches SIGTERM (Python alone does not: the watcher is in)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with open(f'/proc/{pid}/status') as f:
+                caught = next(int(line.split()[1], 16) for line in f
+                              if line.startswith('SigCgt:'))
+        except (OSError, StopIteration):
+            return False
+        if caught >> (signal.SIGTERM - 1) & 1:
+            return True
+        time.sleep(0.005)
+    return False
+
+
+@pytest.mark.parametrize('node,sig', [('estimator', signal.SIGINT), ('plant', signal.SIGTERM)])
+def test_signal_during_start_up_exits_0_without_traceback(tmp_path, node, sig):
+    """A signal at any moment of the start-up (imports, rclpy.init, node build) is a clean exit.
+
+    "Any moment" counts from the console script's first line, which installs the signal
+    watcher (before that, Python itself is starting).  With rclpy's own handlers such a signal
+    could be lost, leaving the node spinning (invpend_ros/nodes/shutdown.py).  The delays span
+    the imports (about a second) and the node build.
+    """
+    procs, timers = [], []
+    try:
+        for k, delay in enumerate((0.0, 0.3, 0.7, 1.1, 1.6, 2.4)):
+            p = NodeProcess(node, fresh_namespace(), [SINGLE], tmp_path, tag=f'_{k}')
+            procs.append((delay, p))
+            assert _watcher_installed(p.proc.pid)
+            timers.append(threading.Timer(delay, p.send, (sig,)))
+            timers[-1].start()
+        for t in timers:
+            t.join()
+        for delay, p in procs:
+            code, err = p.stop(sig)
+            assert code == 0, (delay, code, err)
+            assert 'Traceback' not in err, (delay, err)
+    finally:
+        for _, p in procs:
+            if p.proc.poll() is None:
+                p.proc.kill()
+                p.proc.wait()

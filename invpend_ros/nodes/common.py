@@ -55,6 +55,7 @@ from rclpy.signals import SignalHandlerOptions
 from invpend_ros.config import ConfigError
 from invpend_ros.model import STANDARD_GRAVITY
 from invpend_ros.nodes.qos import DEFAULT_QOS
+from invpend_ros.nodes.shutdown import install as install_signal_watcher
 
 RCLError = _rclpy.RCLError
 
@@ -397,17 +398,23 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
 
     A :class:`ConfigError` while building prints ``[<node>] <param>: <reason>`` on stderr and
     returns 2; so does an rcl error while starting (``[<node>] cannot start: <first line>``,
-    e.g. a bad ``--ros-args`` or DDS security requested but unavailable).  rclpy's signal
-    handlers are installed for both SIGINT and SIGTERM: either shuts the context down, which
-    wakes the executor and ends the spin with
-    ``ExternalShutdownException`` (or ``KeyboardInterrupt``), and the node exits with 0.
+    e.g. a bad ``--ros-args`` or DDS security requested but unavailable).  SIGINT and SIGTERM
+    are taken by the :class:`~invpend_ros.nodes.shutdown.SignalWatcher` (not by rclpy's
+    signal thread, which races with the teardown: see that module): either shuts the context down,
+    which wakes the executor and ends the spin with ``ExternalShutdownException``, and the
+    node exits with 0.  Meant as a process's main (it keeps the watcher's signal handlers).
     """
     if os.environ.get("INVPEND_TIMER_SLACK", "1") != "default":
         from invpend_ros.nodes.executor import tighten_timer_slack
         tighten_timer_slack()   # before rclpy.init: the DDS threads inherit it
     name = getattr(node_factory, "NODE_NAME", getattr(node_factory, "__name__", "node"))
+    watcher = install_signal_watcher()  # normally done already by the console script
+    context = rclpy.get_default_context()
     try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+        with watcher.starting():
+            rclpy.init(args=args, context=context,
+                       signal_handler_options=SignalHandlerOptions.NO)
+            watcher.attach(context)
     except RCLError as exc:  # malformed --ros-args, security enabled without a keystore…
         print(f"[{name}] cannot start: {_first_line(exc)}", file=sys.stderr, flush=True)
         return 2
@@ -418,6 +425,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         try:
             node = node_factory()
         except RCLError as exc:  # e.g. ROS_SECURITY_ENABLE with a DDS built without security
+            if not context.ok():  # a signal came while the node was being built
+                raise ExternalShutdownException() from None
             raise ConfigError(f"cannot start: {_first_line(exc)}") from None
         node._logger = ThrottledLogger(node.get_logger())   # what get_logger() returns
         if os.environ.get("INVPEND_EXECUTOR", "lean") == "rclpy":
@@ -430,17 +439,20 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"[{name}] {exc}", file=sys.stderr, flush=True)
         code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except Exception:  # noqa: B902 - an RCLError raised because a signal shut the context down
-        if rclpy.ok():
+        if context.ok():
             raise
     finally:
-        if executor is not None:  # its guard conditions go before the context does
+        # Shut down here first (under the context's lock, like the watcher): from then on the
+        # watcher has nothing left to touch, and the executor's guard conditions and the node
+        # are torn down by this thread alone.
+        rclpy.try_shutdown(context=context)
+        if executor is not None:
             _quiet_shutdown(executor)
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
     return code
 
 

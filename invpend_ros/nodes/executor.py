@@ -9,8 +9,9 @@ per callback, which wakes the next wait at once for another full rebuild that fi
 :class:`LeanExecutor` keeps rclpy's semantics for everything but the hot path:
 
 * the wait set holds *every* entity of the node (subscriptions, timers, services, clients,
-  guard conditions, waitables such as QoS event handlers) plus rclpy's SIGINT guard
-  condition, so nothing is starved and signals still wake it;
+  guard conditions, waitables such as QoS event handlers) plus a guard condition of its own
+  that the context's on-shutdown callback triggers (as rclpy's executors do), so nothing is
+  starved and a shutdown from another thread (:mod:`invpend_ros.nodes.shutdown`) wakes it;
 * ready **subscriptions** and **timers** are taken and their callbacks called directly (as
   rclpy's ``_take_subscription`` / ``_take_timer`` do, without the Task);
 * anything else that is ready (a service request such as a parameter change or a reset, a
@@ -26,12 +27,13 @@ instead (for comparisons).
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.guard_condition import GuardCondition
 from rclpy.subscription import Subscription
 
 _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
@@ -46,7 +48,9 @@ class LeanExecutor:
         self.context = node.context
         self.fallback = SingleThreadedExecutor(context=self.context)
         self.fallback.add_node(node)
-        self._sigint_gc = SignalHandlerGuardCondition(self.context)
+        self._wake_gc: GuardCondition | None = GuardCondition(None, None, self.context)
+        self._wake_lock = threading.Lock()   # _wake runs in the shutting-down thread
+        self.context.on_shutdown(self._wake)
         self._key: tuple | None = None
         self._ws: Any = None
         self.callbacks = 0
@@ -103,7 +107,7 @@ class LeanExecutor:
             ws.add_client(handle)
         for handle in guards:
             ws.add_guard_condition(handle)
-        ws.add_guard_condition(self._sigint_gc.handle)
+        ws.add_guard_condition(self._wake_gc.handle)
         for w in self._waitables:
             w.add_to_wait_set(ws)
 
@@ -143,8 +147,14 @@ class LeanExecutor:
             self.fallbacks += 1
             self.fallback.spin_once(timeout_sec=0)
 
+    def _wake(self) -> None:
+        """Wake the wait (the on-shutdown callback; runs in the thread that shuts down)."""
+        with self._wake_lock:
+            if self._wake_gc is not None:
+                self._wake_gc.trigger()
+
     def spin(self) -> None:
-        """Spin until the context is shut down (SIGINT/SIGTERM with rclpy's handlers)."""
+        """Spin until the context is shut down (see :mod:`invpend_ros.nodes.shutdown`)."""
         while self.context.ok():
             self.spin_once()
         raise ExternalShutdownException()
@@ -159,7 +169,8 @@ class LeanExecutor:
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         """Release the guard condition and the fallback executor (idempotent)."""
-        gc, self._sigint_gc = self._sigint_gc, None
+        with self._wake_lock:
+            gc, self._wake_gc = self._wake_gc, None
         self._key = None
         self._subs, self._timers, self._waitables = [], [], []
         try:

@@ -3,7 +3,7 @@ Run one simulation: start the nodes, record, stop them, write and print the resu
 
 The ``plant``, ``estimator`` and ``controller`` nodes run as separate OS processes — the
 executables ``ros2 run invpend_ros <exe>`` starts when the package is installed, else
-``python -m invpend_ros.nodes.<exe>`` — each with ``--ros-args --params-file <yaml>`` and a
+``python -m invpend_ros.nodes.entry <exe>`` — each with ``--ros-args --params-file <yaml>`` and a
 generated override file.  An in-process recorder node (:mod:`invpend_ros.tools.record`)
 records the loop topics; the run's artefacts go to ``--out`` (default ``runs/<timestamp>/``):
 ``run.csv``, ``run.mcap``, ``run.png``, ``summary.json`` and ``logs/<node>.{stdout,stderr}``.
@@ -215,7 +215,7 @@ def node_command(exe: str) -> tuple[list[str], bool]:
             return [str(path)], True
     except (LookupError, OSError, ValueError):
         pass
-    return [sys.executable, "-m", f"{PACKAGE}.nodes.{exe}"], False
+    return [sys.executable, "-m", f"{PACKAGE}.nodes.entry", exe], False
 
 
 def last_error_line(text: str) -> str:
