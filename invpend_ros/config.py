@@ -91,6 +91,15 @@ def positive(name: str, value: Any) -> float:
     return v
 
 
+def gap_threshold(name: str, value: Any, period: float) -> float:
+    """Return a stream-gap threshold in s: finite and at least two control periods."""
+    gap = positive(name, value)
+    if gap < 2 * period:
+        raise ConfigError(f"{name}: {gap:g} s is shorter than two control periods "
+                          f"({2 * period:g} s)")
+    return gap
+
+
 def non_negative(name: str, value: Any) -> float:
     """Return value as a finite number >= 0."""
     v = _finite(name, value)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from invpend_ros.config import (ConfigError, as_matrix, channel_index, controller_from_params,
-                                estimator_from_params, measurement_matrix, model_from_params,
-                                plant_from_params, timing_from_params)
+                                estimator_from_params, gap_threshold, measurement_matrix,
+                                model_from_params, plant_from_params, timing_from_params)
 from invpend_ros.model import default_double, default_single
 
 SINGLE = default_single()
@@ -150,3 +150,12 @@ def test_core_imports_no_rclpy():
             "print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_gap_threshold_needs_two_periods():
+    assert gap_threshold("reinit_gap", 0.1, 0.01) == 0.1
+    assert gap_threshold("reset_gap", 0.002, 0.001) == 0.002
+    rejects(r"^reinit_gap: 0\.015 s is shorter than two control periods \(0\.02 s\)$",
+            gap_threshold, "reinit_gap", 0.015, 0.01)
+    rejects(r"^reset_gap: must be positive", gap_threshold, "reset_gap", 0.0, 0.01)
+    rejects(r"^reset_gap: must be finite", gap_threshold, "reset_gap", float("nan"), 0.01)

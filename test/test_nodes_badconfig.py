@@ -22,6 +22,8 @@ CASES = [
     ('estimator', 'Vd: [1.0, -1.0, 1.0, 1.0]', 'Vd', 'positive semidefinite'),
     ('estimator', 'Vn: [-1.0e-6]', 'Vn', 'positive definite'),
     ('estimator', 'measured: [pole1_angle]', 'measured', 'observ'),
+    ('estimator', 'reinit_gap: 0.015', 'reinit_gap', 'shorter than two control periods'),
+    ('controller', 'reset_gap: -1.0', 'reset_gap', 'positive'),
     # the plant starts fastest; it shares the validators of the others (matrices, numbers)
     ('plant', 'Vd: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, '
      '14.0, 15.0, 16.0]', 'Vd', 'symmetric'),

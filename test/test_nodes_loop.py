@@ -93,9 +93,6 @@ def test_lockstep_runs_faster_than_real_time(lockstep_single):
     assert rtf > 1.0
 
 
-@pytest.mark.xfail(reason="known start-up race: when the first force misses the 1 s lockstep "
-                          "timeout at step 0 the run differs (about 1 run in 15); issue 3 stays "
-                          "open until the plant waits for the first force", strict=False)
 def test_lockstep_is_deterministic_for_a_seed(lockstep_single):
     a, b = lockstep_single
     n = 250

@@ -2,9 +2,9 @@
 
 One force per estimate, stamped with the estimate's stamp and already saturated by
 ``force_limit``.  The integrator is cleared when the estimate stream restarts after a gap of
-more than 5 control periods.  ``setpoint`` (topic) sets the ``setpoint`` parameter, so both
-always agree; every live change is designed and validated first and swapped in whole before
-the next control step.  ``mode: swingup`` (single pendulum) runs
+more than ``reset_gap`` seconds (0.05 s: 5 periods at 100 Hz).  ``setpoint`` (topic) sets the
+``setpoint`` parameter, so both always agree; every live change is designed and validated
+first and swapped in whole before the next control step.  ``mode: swingup`` (single pendulum) runs
 :class:`~invpend_ros.swingup.SwingUpController`: energy swing-up, hand-over to the same
 balance law inside the catch set (the automatic one is swept when a configuration is built).
 """
@@ -23,7 +23,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from invpend_ros.config import (ConfigError, ControllerSettings, Timing, controller_from_params,
-                                model_from_params, timing_from_params)
+                                gap_threshold, model_from_params, timing_from_params)
 from invpend_ros.design import Design, design_controller
 from invpend_ros.feedback import Controller
 from invpend_ros.model import CartPendulum
@@ -45,10 +45,10 @@ PARAMS = SHARED_PARAMS + (
     Param("design", "discrete", "LQR design: discrete (ZOH model) or continuous"),
     Param("mode", "balance", "balance, or swingup (energy swing-up, then balance; single "
           "pendulum only)", True),
+    Param("reset_gap", 0.05, "clear the integrator when estimates resume after a gap longer "
+          "than this, s (at least two periods)"),
 ) + tuple(Param(f"swingup_{f.name}", f.default, PARAMETER_DOCS[f.name])
           for f in fields(SwingUpSettings))
-#: An estimate more than this many periods after the previous one restarts the integrator.
-GAP_PERIODS = 5
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,7 @@ class ControllerConfig:
     design: Design
     model: CartPendulum | None = None
     swingup: SwingUpSettings | None = None   # mode swingup, with the catch set resolved
+    reset_gap: float = 0.05
 
 
 def build(values: Mapping[str, Any]) -> ControllerConfig:
@@ -78,7 +79,8 @@ def build(values: Mapping[str, Any]) -> ControllerConfig:
             raise ConfigError(f"mode: swingup needs model single (no reliable catch for more "
                               f"links), got {values.get('model')!r}")
         swingup = resolve_catch(model, design, settings.force_limit, swingup_from_params(values))
-    return ControllerConfig(timing, settings, design, model, swingup)
+    return ControllerConfig(timing, settings, design, model, swingup,
+                            gap_threshold("reset_gap", values["reset_gap"], timing.period))
 
 
 def make_controller(c: ControllerConfig) -> Controller | SwingUpController:
@@ -99,7 +101,7 @@ class ControllerNode(Node):
         super().__init__(self.NODE_NAME)
         self.live = LiveConfig(self, PARAMS, build)
         c = self.live.active
-        self.period_ns = int(round(1e9 * c.timing.period))
+        self._gap_ns = int(round(1e9 * c.reset_gap))
         self.ctl = make_controller(c)
         self.reader = StateReader(model_from_params(self.live.values).joint_names())
         self._force_out = ForceWriter()
@@ -137,7 +139,7 @@ class ControllerNode(Node):
         if last is not None and ns <= last:
             self.n["out_of_order"] += 1
             return
-        if last is None or ns - last > GAP_PERIODS * self.period_ns:
+        if last is None or ns - last > self._gap_ns:
             if from_future(self, ns):  # accepted, it would block every later estimate
                 self.n["future_stamp"] += 1
                 self.get_logger().warning("estimate refused: stamped in the future",
@@ -151,6 +153,7 @@ class ControllerNode(Node):
         if new is not None:
             extra = () if new.swingup is None else (new.swingup,)
             self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit, *extra)
+            self._gap_ns = int(round(1e9 * new.reset_gap))
         u = self.ctl.step(x)
         self.n["steps"] += 1
         self.n["saturated"] += self.ctl.saturated

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from invpend_ros.config import (EstimatorSettings, Timing, estimator_from_params,
+from invpend_ros.config import (EstimatorSettings, Timing, estimator_from_params, gap_threshold,
                                 initial_estimate_from_params, model_from_params,
                                 timing_from_params)
 from invpend_ros.design import check_observable
@@ -41,9 +41,9 @@ PARAMS = SHARED_PARAMS + (
     Param("filter", "kf", "kf (linear, upright model) or ekf (nonlinear)", True),
     Param("initial_estimate", DOUBLE_ARRAY, "prior x0 at (re)initialisation, measured "
           "channels from y (unset: zeros; e.g. th1 = 3.14 to start hanging)"),
+    Param("reinit_gap", 0.1, "re-initialise the filter from the next measurement after a "
+          "gap longer than this, s (at least two periods)"),
 )
-#: A gap of more than this many periods between measurements re-initialises the filter.
-REINIT_PERIODS = 10
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,7 @@ class EstimatorConfig:
     timing: Timing
     settings: EstimatorSettings
     prior: np.ndarray | None = None
+    reinit_gap: float = 0.1
 
 
 def build(values: Mapping[str, Any]) -> EstimatorConfig:
@@ -63,7 +64,8 @@ def build(values: Mapping[str, Any]) -> EstimatorConfig:
     settings = estimator_from_params(model, values)
     A, _ = model.linearize()
     check_observable(A, settings.C, settings.channels)
-    return EstimatorConfig(model, timing, settings, initial_estimate_from_params(model, values))
+    return EstimatorConfig(model, timing, settings, initial_estimate_from_params(model, values),
+                           gap_threshold("reinit_gap", values["reinit_gap"], timing.period))
 
 
 class EstimatorNode(Node):
@@ -78,7 +80,7 @@ class EstimatorNode(Node):
         c = self.live.active
         self.lockstep = c.timing.time_mode == "lockstep"
         self.period_ns = int(round(1e9 * c.timing.period))
-        self._gap_ns = REINIT_PERIODS * self.period_ns
+        self._gap_ns = int(round(1e9 * c.reinit_gap))
         self.kf = make_estimator(c.model, c.settings, c.timing.period)
         self.reader = MeasurementReader(MeasurementLayout(c.settings.channels, c.model.n_links))
         self._est_out = StateWriter(c.model.joint_names())
@@ -159,20 +161,21 @@ class EstimatorNode(Node):
         new = self.live.take()
         if new is not None:
             self.kf.retune(new.settings)
+            self._gap_ns = int(round(1e9 * new.reinit_gap))
         kf = self.kf
         finite = bool(np.all(np.isfinite(y)))
         if not finite:
             self.n["non_finite_measurement"] += 1
             self.get_logger().warning("non-finite measurement: predicting only",
                                       throttle_duration_sec=5.0)
-        periods = 0 if self.last_ns is None else round((ns - self.last_ns) / self.period_ns)
-        if not kf.initialised or periods > REINIT_PERIODS:
+        gap = 0 if self.last_ns is None else ns - self.last_ns
+        if not kf.initialised or gap > self._gap_ns:
             if not finite:
                 return
             self.n["reinit"] += kf.initialised
             kf.reset(y, x0=self.live.active.prior)
         else:
-            for _ in range(max(periods, 1)):
+            for _ in range(max(round(gap / self.period_ns), 1)):
                 kf.predict(self.u)
             if finite and kf.update(y):
                 self.nis.add(kf.nis)

@@ -10,7 +10,10 @@ subscribers, e.g. the harness's recorder) are discovered.
 ``lockstep``: publishes
 ``/clock``, ``true_state`` and ``measurement`` for t_k and integrates [t_k, t_k + T) as soon as
 the force stamped t_k arrives (from the force callback, no polling); after
-``lockstep_timeout`` wall seconds without it, it steps with the last good force (counted).
+``lockstep_timeout`` wall seconds without it, it steps with the last good force (counted),
+except before the first force: sample 0 waits for it however long (with TRANSIENT_LOCAL
+lockstep QoS a late match still delivers it), so a run is the same for a seed whatever the
+discovery timing.
 A NaN/inf or |u| > 1e6 N force is refused and the last good force is held.
 """
 
@@ -237,6 +240,10 @@ class PlantNode(Node):
         self._advance(u, periods)
 
     def _on_timeout(self) -> None:
+        if self.u_stamp < 0:  # no force yet: the loop is not up, sample 0 waits for its force
+            self.get_logger().warning("lockstep: waiting for the first force (is the "
+                                      "controller running?)", throttle_duration_sec=5.0)
+            return
         self.n["timeouts"] += 1
         self.n["no_fresh"] += 1
         self.get_logger().warning("lockstep: no force in time; stepping with the last force",
