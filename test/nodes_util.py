@@ -4,6 +4,7 @@ import itertools
 import os
 from pathlib import Path
 import signal
+import shutil
 import subprocess
 import sys
 import time
@@ -86,12 +87,24 @@ class NodeProcess:
         try:
             code = self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
+            _dump_stacks(self.proc.pid, self.log)
             self.proc.kill()
             self.proc.wait()
             code = None
         if not self._err.closed:
             self._err.close()
         return code, self.log.read_text()
+
+
+def _dump_stacks(pid, log):
+    """Append every thread's stack of a hung process to its log (if py-spy is installed)."""
+    spy = shutil.which('py-spy')
+    if spy is None:
+        return
+    out = subprocess.run([spy, 'dump', '--native', '--pid', str(pid)], capture_output=True,
+                         text=True, timeout=60)
+    with open(log, 'a') as f:
+        f.write(f'\n--- did not exit; py-spy dump ---\n{out.stdout}{out.stderr}')
 
 
 def start(namespace, params, log_dir, names=NODES):

@@ -400,8 +400,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     returns 2; so does an rcl error while starting (``[<node>] cannot start: <first line>``,
     e.g. a bad ``--ros-args`` or DDS security requested but unavailable).  SIGINT and SIGTERM
     are taken by the :class:`~invpend_ros.nodes.shutdown.SignalWatcher` (not by rclpy's
-    signal thread, which races with the teardown: see that module): either shuts the context down,
-    which wakes the executor and ends the spin with ``ExternalShutdownException``, and the
+    signal thread, which races with the teardown: see that module): either makes the spin
+    return, then this thread destroys the executor and the node and shuts rclpy down, and the
     node exits with 0.  Meant as a process's main (it keeps the watcher's signal handlers).
     """
     if os.environ.get("INVPEND_TIMER_SLACK", "1") != "default":
@@ -409,51 +409,66 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         tighten_timer_slack()   # before rclpy.init: the DDS threads inherit it
     name = getattr(node_factory, "NODE_NAME", getattr(node_factory, "__name__", "node"))
     watcher = install_signal_watcher()  # normally done already by the console script
+    watcher.arm()
     context = rclpy.get_default_context()
     try:
-        with watcher.starting():
-            rclpy.init(args=args, context=context,
-                       signal_handler_options=SignalHandlerOptions.NO)
-            watcher.attach(context)
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:  # malformed --ros-args, security enabled without a keystore…
         print(f"[{name}] cannot start: {_first_line(exc)}", file=sys.stderr, flush=True)
         return 2
     node = None
-    executor = None
+    executor: Any = None
     code = 0
     try:
-        try:
-            node = node_factory()
-        except RCLError as exc:  # e.g. ROS_SECURITY_ENABLE with a DDS built without security
-            if not context.ok():  # a signal came while the node was being built
-                raise ExternalShutdownException() from None
-            raise ConfigError(f"cannot start: {_first_line(exc)}") from None
-        node._logger = ThrottledLogger(node.get_logger())   # what get_logger() returns
-        if os.environ.get("INVPEND_EXECUTOR", "lean") == "rclpy":
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-        else:  # the same semantics, without rclpy's per-callback overhead (docs/benchmarks.md)
-            from invpend_ros.nodes.executor import LeanExecutor
-            executor = LeanExecutor(node)
-        executor.spin()
+        if watcher.received is None:
+            try:
+                node = node_factory()
+            except RCLError as exc:  # e.g. ROS_SECURITY_ENABLE with a DDS without security
+                raise ConfigError(f"cannot start: {_first_line(exc)}") from None
+        if watcher.received is None:
+            node._logger = ThrottledLogger(node.get_logger())   # what get_logger() returns
+            if os.environ.get("INVPEND_EXECUTOR", "lean") == "rclpy":
+                executor = _RclpyExecutor(context)
+                executor.add_node(node)
+            else:  # the same semantics, without rclpy's per-callback overhead (benchmarks.md)
+                from invpend_ros.nodes.executor import LeanExecutor
+                executor = LeanExecutor(node)
+            watcher.attach(executor.request_stop)
+            executor.spin()
     except ConfigError as exc:
         print(f"[{name}] {exc}", file=sys.stderr, flush=True)
         code = 2
     except ExternalShutdownException:
         pass
-    except Exception:  # noqa: B902 - an RCLError raised because a signal shut the context down
-        if context.ok():
-            raise
     finally:
-        # Shut down here first (under the context's lock, like the watcher): from then on the
-        # watcher has nothing left to touch, and the executor's guard conditions and the node
-        # are torn down by this thread alone.
-        rclpy.try_shutdown(context=context)
-        if executor is not None:
+        if executor is not None:  # its guard conditions go before the node and the context
             _quiet_shutdown(executor)
         if node is not None:
             node.destroy_node()
+        rclpy.try_shutdown(context=context)
     return code
+
+
+class _RclpyExecutor(SingleThreadedExecutor):
+    """rclpy's SingleThreadedExecutor with :meth:`request_stop` (``INVPEND_EXECUTOR=rclpy``)."""
+
+    def __init__(self, context: Any) -> None:
+        super().__init__(context=context)
+        self._stop = False
+
+    def request_stop(self) -> None:
+        """Make :meth:`spin` return after the current wait (thread-safe)."""
+        self._stop = True
+        self.wake()
+
+    def spin(self) -> None:
+        """Spin until :meth:`request_stop` or the end of the context.
+
+        (rclpy's wait goes on waiting when only its wake guard condition fired, so the stop
+        flag is polled every 0.1 s.)
+        """
+        while not self._stop and self.context.ok():
+            self.spin_once(timeout_sec=0.1)
 
 
 def _quiet_shutdown(executor: Any) -> None:

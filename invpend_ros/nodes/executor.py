@@ -10,8 +10,9 @@ per callback, which wakes the next wait at once for another full rebuild that fi
 
 * the wait set holds *every* entity of the node (subscriptions, timers, services, clients,
   guard conditions, waitables such as QoS event handlers) plus a guard condition of its own
-  that the context's on-shutdown callback triggers (as rclpy's executors do), so nothing is
-  starved and a shutdown from another thread (:mod:`invpend_ros.nodes.shutdown`) wakes it;
+  that :meth:`LeanExecutor.request_stop` (from the signal watcher,
+  :mod:`invpend_ros.nodes.shutdown`) and the context's on-shutdown callback trigger, so
+  nothing is starved and a stop request from another thread wakes it;
 * ready **subscriptions** and **timers** are taken and their callbacks called directly (as
   rclpy's ``_take_subscription`` / ``_take_timer`` do, without the Task);
 * anything else that is ready (a service request such as a parameter change or a reset, a
@@ -49,7 +50,8 @@ class LeanExecutor:
         self.fallback = SingleThreadedExecutor(context=self.context)
         self.fallback.add_node(node)
         self._wake_gc: GuardCondition | None = GuardCondition(None, None, self.context)
-        self._wake_lock = threading.Lock()   # _wake runs in the shutting-down thread
+        self._wake_lock = threading.Lock()   # _wake runs in the signal watcher's thread
+        self._stop = False
         self.context.on_shutdown(self._wake)
         self._key: tuple | None = None
         self._ws: Any = None
@@ -153,11 +155,17 @@ class LeanExecutor:
             if self._wake_gc is not None:
                 self._wake_gc.trigger()
 
+    def request_stop(self) -> None:
+        """Make :meth:`spin` return after the current wait (thread-safe)."""
+        self._stop = True
+        self._wake()
+
     def spin(self) -> None:
-        """Spin until the context is shut down (see :mod:`invpend_ros.nodes.shutdown`)."""
-        while self.context.ok():
+        """Spin until :meth:`request_stop`; ExternalShutdownException if the context ends."""
+        while not self._stop:
+            if not self.context.ok():
+                raise ExternalShutdownException()
             self.spin_once()
-        raise ExternalShutdownException()
 
     def remove_node(self, node: Node) -> None:
         """Stop spinning ``node`` (the only one): later spins only wait for their timeout."""

@@ -1,4 +1,4 @@
-"""SIGINT/SIGTERM for the nodes: one watcher thread shuts the context down, nothing else races.
+"""SIGINT/SIGTERM for the nodes: a watcher thread asks the main thread to stop, nothing more.
 
 Why not rclpy's own handlers (``SignalHandlerOptions.ALL``): in rclpy 7 the C signal handler
 wakes a C++ thread that, without the GIL or a lock, walks the global list of SIGINT guard
@@ -11,13 +11,18 @@ under CPU load as nodes that never saw a SIGINT sent during start-up and spun on
 Here :func:`install` gives both signals a no-op Python handler and points Python's wakeup fd
 at a socket pair.  CPython's C handler, in whichever thread the kernel picked (numpy and DDS
 start threads of their own), writes the signal number to that socket; the watcher thread,
-blocked reading the other end, wakes and shuts the attached context down with
-``Context.try_shutdown``, which runs under the context's lock (the same lock ``Context.ok()``
-takes) and calls the on-shutdown callbacks through which the executors wake up.  After that the
-watcher touches nothing.  A signal before a context is attached (during the imports, which take
-a second or more) ends the process at once with 0: nothing has been started that needs
-cleaning up.  A second signal ends the process at once with ``128 + signum`` (an impatient
-second Ctrl-C).  The console scripts install it first thing (:mod:`invpend_ros.nodes.entry`).
+blocked reading the other end, wakes and calls the stop callback that the main thread
+attached (the executor's ``request_stop``: set a flag, trigger a guard condition).  The main
+thread then leaves its spin and tears everything down itself, in rclpy's usual order (executor,
+node, then ``rclpy.try_shutdown``): no other thread touches rclpy during the teardown.
+
+Before the main thread has :meth:`~SignalWatcher.arm`-ed the watcher (i.e. during the imports,
+which take a second or more), a signal ends the process at once with 0: nothing has been
+started that needs cleaning up.  After that and before a callback is attached (``rclpy.init``,
+the node's construction), the signal is remembered and the main thread checks
+:attr:`~SignalWatcher.received`.  A second signal ends the process at once with
+``128 + signum`` (an impatient second Ctrl-C).  The console scripts install the watcher first
+thing (:mod:`invpend_ros.nodes.entry`).
 
 This module imports nothing heavy (not even rclpy), so that it can be installed before the
 node modules are imported.
@@ -25,12 +30,11 @@ node modules are imported.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import socket
 import threading
-from typing import Any, Iterator
+from typing import Any, Callable
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -40,7 +44,7 @@ def _noop(signum: int, frame: Any) -> None:
 
 
 class SignalWatcher:
-    """Take SIGINT/SIGTERM in a daemon thread; the first shuts the attached context down.
+    """Take SIGINT/SIGTERM in a daemon thread and pass the first to the attached callback.
 
     Create it in the main thread (``signal.set_wakeup_fd`` requires that), through
     :func:`install`.
@@ -49,7 +53,8 @@ class SignalWatcher:
     def __init__(self) -> None:
         """Install the handlers and start the watcher thread."""
         self.received: int | None = None
-        self._context: Any = None
+        self._armed = False
+        self._callback: Callable[[], None] | None = None
         self._lock = threading.Lock()
         self._rx, tx = socket.socketpair()
         tx.setblocking(False)       # CPython's C handler must never block
@@ -61,21 +66,19 @@ class SignalWatcher:
                                         daemon=True)
         self._thread.start()
 
-    @contextlib.contextmanager
-    def starting(self) -> Iterator[None]:
-        """Hold a signal's handling back while the context is initialised (``rclpy.init``)."""
+    def arm(self) -> None:
+        """From now on a signal is handled by the main thread (no immediate exit)."""
         with self._lock:
-            yield
+            self._armed = True
 
-    def attach(self, context: Any) -> None:
-        """Shut ``context`` (an ``rclpy.context.Context``) down on the first signal.
-
-        Call it inside :meth:`starting`, right after the context was initialised; if a
-        signal came before, the context is shut down at once.
-        """
-        self._context = context
-        if self.received is not None:
-            context.try_shutdown()
+    def attach(self, callback: Callable[[], None]) -> None:
+        """Call ``callback`` (from the watcher thread) on the first signal; at once if it came."""
+        with self._lock:
+            self._armed = True
+            self._callback = callback
+            fire = self.received is not None
+        if fire:
+            callback()
 
     def _next(self) -> int:
         """Block until a watched signal arrives; return its number."""
@@ -85,12 +88,14 @@ class SignalWatcher:
                 return data[0]
 
     def _watch(self) -> None:
-        self.received = self._next()
+        sig = self._next()
         with self._lock:
-            context = self._context
-        if context is None:
+            self.received = sig
+            armed, callback = self._armed, self._callback
+        if not armed:
             os._exit(0)             # still importing: nothing to clean up
-        context.try_shutdown()
+        if callback is not None:
+            callback()
         os._exit(128 + self._next())
 
 
