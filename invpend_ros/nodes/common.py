@@ -401,8 +401,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     e.g. a bad ``--ros-args`` or DDS security requested but unavailable).  SIGINT and SIGTERM
     are taken by the :class:`~invpend_ros.nodes.shutdown.SignalWatcher` (not by rclpy's
     signal thread, which races with the teardown: see that module): either makes the spin
-    return, then this thread destroys the executor and the node and shuts rclpy down, and the
-    node exits with 0.  Meant as a process's main (it keeps the watcher's signal handlers).
+    return, then this thread shuts the context down and destroys the executor and the node,
+    and the node exits with 0.  Meant as a process's main (it keeps the watcher's signal handlers).
     """
     if os.environ.get("INVPEND_TIMER_SLACK", "1") != "default":
         from invpend_ros.nodes.executor import tighten_timer_slack
@@ -441,11 +441,14 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except ExternalShutdownException:
         pass
     finally:
-        if executor is not None:  # its guard conditions go before the node and the context
+        # This thread alone tears down, context first: destroying the node on a live context
+        # had rmw update the graph, and once (after a peer was SIGKILLed) it spun there for
+        # more than 20 s; after rcl_shutdown the node is finalised locally, at once.
+        rclpy.try_shutdown(context=context)
+        if executor is not None:  # its guard conditions go before the node
             _quiet_shutdown(executor)
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown(context=context)
     return code
 
 

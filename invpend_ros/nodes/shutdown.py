@@ -13,8 +13,8 @@ at a socket pair.  CPython's C handler, in whichever thread the kernel picked (n
 start threads of their own), writes the signal number to that socket; the watcher thread,
 blocked reading the other end, wakes and calls the stop callback that the main thread
 attached (the executor's ``request_stop``: set a flag, trigger a guard condition).  The main
-thread then leaves its spin and tears everything down itself, in rclpy's usual order (executor,
-node, then ``rclpy.try_shutdown``): no other thread touches rclpy during the teardown.
+thread then leaves its spin and tears everything down itself (context, executor, node — the
+order rclpy's own signal handling produced): no other thread touches rclpy meanwhile.
 
 Before the main thread has :meth:`~SignalWatcher.arm`-ed the watcher (i.e. during the imports,
 which take a second or more), a signal ends the process at once with 0: nothing has been
