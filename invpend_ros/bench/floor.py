@@ -81,13 +81,8 @@ EXECUTOR = os.environ.get('INVPEND_FLOOR_EXECUTOR', 'rclpy')
 
 def make_executor(node):
     """Return the executor spinning ``node`` (see :data:`EXECUTOR`)."""
-    if EXECUTOR == 'lean':
-        from invpend_ros.nodes.executor import LeanExecutor
-        return LeanExecutor(node)
-    from rclpy.executors import SingleThreadedExecutor
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    return executor
+    from invpend_ros.nodes.executor import make_executor as make
+    return make(node, EXECUTOR)
 
 
 def percentiles(values_us: Sequence[float]) -> Dict[str, float]:

@@ -46,7 +46,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -427,12 +427,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
                 raise ConfigError(f"cannot start: {_first_line(exc)}") from None
         if watcher.received is None:
             node._logger = ThrottledLogger(node.get_logger())   # what get_logger() returns
-            if os.environ.get("INVPEND_EXECUTOR", "lean") == "rclpy":
-                executor = _RclpyExecutor(context)
-                executor.add_node(node)
-            else:  # the same semantics, without rclpy's per-callback overhead (benchmarks.md)
-                from invpend_ros.nodes.executor import LeanExecutor
-                executor = LeanExecutor(node)
+            from invpend_ros.nodes.executor import make_executor
+            executor = make_executor(node)   # rclpy's semantics, less overhead (benchmarks.md)
             watcher.attach(executor.request_stop)
             executor.spin()
     except ConfigError as exc:
@@ -450,28 +446,6 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
     return code
-
-
-class _RclpyExecutor(SingleThreadedExecutor):
-    """rclpy's SingleThreadedExecutor with :meth:`request_stop` (``INVPEND_EXECUTOR=rclpy``)."""
-
-    def __init__(self, context: Any) -> None:
-        super().__init__(context=context)
-        self._stop = False
-
-    def request_stop(self) -> None:
-        """Make :meth:`spin` return after the current wait (thread-safe)."""
-        self._stop = True
-        self.wake()
-
-    def spin(self) -> None:
-        """Spin until :meth:`request_stop` or the end of the context.
-
-        (rclpy's wait goes on waiting when only its wake guard condition fired, so the stop
-        flag is polled every 0.1 s.)
-        """
-        while not self._stop and self.context.ok():
-            self.spin_once(timeout_sec=0.1)
 
 
 def _quiet_shutdown(executor: Any) -> None:

@@ -21,20 +21,21 @@ per callback, which wakes the next wait at once for another full rebuild that fi
 * the entity lists are compared each iteration (a few list comparisons) and the wait set is
   rebuilt only when the node created or destroyed something.
 
-Single-threaded only; callback groups are irrelevant there.  ``INVPEND_EXECUTOR=rclpy`` in the
-environment makes :func:`invpend_ros.nodes.common.run` use the plain ``SingleThreadedExecutor``
-instead (for comparisons).
+Single-threaded only; callback groups are irrelevant there.  :func:`make_executor` is how the
+nodes, the harness's recorder and the benchmark floor get theirs; ``INVPEND_EXECUTOR=rclpy`` in
+the environment gives them rclpy's ``SingleThreadedExecutor`` instead (for comparisons).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 from typing import Any
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.guard_condition import GuardCondition
 from rclpy.subscription import Subscription
 
 _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
@@ -150,7 +151,7 @@ class LeanExecutor:
             self.fallback.spin_once(timeout_sec=0)
 
     def _wake(self) -> None:
-        """Wake the wait (the on-shutdown callback; runs in the thread that shuts down)."""
+        """Wake the wait (from :meth:`request_stop` or the context's on-shutdown callback)."""
         with self._wake_lock:
             if self._wake_gc is not None:
                 self._wake_gc.trigger()
@@ -194,6 +195,40 @@ class _NoEntities:
     """What a removed node leaves: nothing to wait on."""
 
     subscriptions = timers = services = clients = guards = waitables = ()
+
+
+class RclpyExecutor(SingleThreadedExecutor):
+    """rclpy's SingleThreadedExecutor with :meth:`request_stop` (``INVPEND_EXECUTOR=rclpy``)."""
+
+    def __init__(self, context: Any) -> None:
+        """Executor in ``context``."""
+        super().__init__(context=context)
+        self._stop = False
+
+    def request_stop(self) -> None:
+        """Make :meth:`spin` return within 0.1 s (thread-safe)."""
+        self._stop = True
+
+    def spin(self) -> None:
+        """Spin until :meth:`request_stop` or the end of the context.
+
+        (rclpy's wait goes on waiting when only its wake guard condition fired, so the stop
+        flag is polled every 0.1 s.)
+        """
+        while not self._stop and self.context.ok():
+            self.spin_once(timeout_sec=0.1)
+
+
+def make_executor(node: Node, kind: str | None = None) -> LeanExecutor | RclpyExecutor:
+    """Return the executor spinning ``node``: ``lean`` (default) or ``rclpy``.
+
+    ``kind`` None reads ``INVPEND_EXECUTOR`` from the environment.
+    """
+    if (kind or os.environ.get("INVPEND_EXECUTOR", "lean")) == "rclpy":
+        executor = RclpyExecutor(node.context)
+        executor.add_node(node)
+        return executor
+    return LeanExecutor(node)
 
 
 def tighten_timer_slack(ns: int = 1) -> bool:

@@ -434,8 +434,9 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
     """Start the nodes, record until done (or failed), stop everything."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+
+    from invpend_ros.nodes.executor import make_executor
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     overrides = out / "overrides.yaml"
@@ -447,12 +448,8 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
     rclpy.init(context=ctx, domain_id=sc.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
     rec = record.make_recorder(ctx, mode, sc.namespace)
-    if os.environ.get("INVPEND_EXECUTOR", "lean") == "rclpy":
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(rec)
-    else:  # the recorder takes 5 loop messages a period: a third of a core less (benchmarks.md)
-        from invpend_ros.nodes.executor import LeanExecutor
-        executor = LeanExecutor(rec)
+    # the recorder takes 5 loop messages a period: the lean executor saves a third of a core
+    executor = make_executor(rec)
     procs: list[NodeProcess] = []
     failure, interrupted, wall_start = None, False, time.monotonic()
     cpu_start: tuple[float, dict] | None = None
