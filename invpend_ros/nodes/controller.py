@@ -58,9 +58,9 @@ class ControllerConfig:
     timing: Timing
     settings: ControllerSettings
     design: Design
+    reset_gap_ns: int      # ``reset_gap``
     model: CartPendulum | None = None
     swingup: SwingUpSettings | None = None   # mode swingup, with the catch set resolved
-    reset_gap: float = 0.05
 
 
 def build(values: Mapping[str, Any]) -> ControllerConfig:
@@ -79,8 +79,8 @@ def build(values: Mapping[str, Any]) -> ControllerConfig:
             raise ConfigError(f"mode: swingup needs model single (no reliable catch for more "
                               f"links), got {values.get('model')!r}")
         swingup = resolve_catch(model, design, settings.force_limit, swingup_from_params(values))
-    return ControllerConfig(timing, settings, design, model, swingup,
-                            gap_threshold("reset_gap", values["reset_gap"], timing.period))
+    gap = gap_threshold("reset_gap", values["reset_gap"], timing.period)
+    return ControllerConfig(timing, settings, design, round(1e9 * gap), model, swingup)
 
 
 def make_controller(c: ControllerConfig) -> Controller | SwingUpController:
@@ -101,7 +101,6 @@ class ControllerNode(Node):
         super().__init__(self.NODE_NAME)
         self.live = LiveConfig(self, PARAMS, build)
         c = self.live.active
-        self._gap_ns = int(round(1e9 * c.reset_gap))
         self.ctl = make_controller(c)
         self.reader = StateReader(model_from_params(self.live.values).joint_names())
         self._force_out = ForceWriter()
@@ -139,7 +138,7 @@ class ControllerNode(Node):
         if last is not None and ns <= last:
             self.n["out_of_order"] += 1
             return
-        if last is None or ns - last > self._gap_ns:
+        if last is None or ns - last > self.live.active.reset_gap_ns:
             if from_future(self, ns):  # accepted, it would block every later estimate
                 self.n["future_stamp"] += 1
                 self.get_logger().warning("estimate refused: stamped in the future",
@@ -153,7 +152,6 @@ class ControllerNode(Node):
         if new is not None:
             extra = () if new.swingup is None else (new.swingup,)
             self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit, *extra)
-            self._gap_ns = int(round(1e9 * new.reset_gap))
         u = self.ctl.step(x)
         self.n["steps"] += 1
         self.n["saturated"] += self.ctl.saturated

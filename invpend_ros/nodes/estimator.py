@@ -53,8 +53,8 @@ class EstimatorConfig:
     model: CartPendulum
     timing: Timing
     settings: EstimatorSettings
+    reinit_gap_ns: int      # ``reinit_gap``
     prior: np.ndarray | None = None
-    reinit_gap: float = 0.1
 
 
 def build(values: Mapping[str, Any]) -> EstimatorConfig:
@@ -64,8 +64,9 @@ def build(values: Mapping[str, Any]) -> EstimatorConfig:
     settings = estimator_from_params(model, values)
     A, _ = model.linearize()
     check_observable(A, settings.C, settings.channels)
-    return EstimatorConfig(model, timing, settings, initial_estimate_from_params(model, values),
-                           gap_threshold("reinit_gap", values["reinit_gap"], timing.period))
+    gap = gap_threshold("reinit_gap", values["reinit_gap"], timing.period)
+    return EstimatorConfig(model, timing, settings, round(1e9 * gap),
+                           initial_estimate_from_params(model, values))
 
 
 class EstimatorNode(Node):
@@ -80,7 +81,6 @@ class EstimatorNode(Node):
         c = self.live.active
         self.lockstep = c.timing.time_mode == "lockstep"
         self.period_ns = int(round(1e9 * c.timing.period))
-        self._gap_ns = int(round(1e9 * c.reinit_gap))
         self.kf = make_estimator(c.model, c.settings, c.timing.period)
         self.reader = MeasurementReader(MeasurementLayout(c.settings.channels, c.model.n_links))
         self._est_out = StateWriter(c.model.joint_names())
@@ -118,7 +118,8 @@ class EstimatorNode(Node):
         if newest is not None and ns <= newest:
             self.n["out_of_order"] += 1
             return
-        if (newest is None or ns - newest > self._gap_ns) and self._future(ns, "measurement"):
+        if (newest is None or ns - newest > self.live.active.reinit_gap_ns) \
+                and self._future(ns, "measurement"):
             return
         if self._pending is not None:
             self.n["force_missing"] += 1
@@ -136,7 +137,7 @@ class EstimatorNode(Node):
         if ns < self.u_ns:
             self.n["stale_force"] += 1
             return
-        if ns - self.u_ns > self._gap_ns and self._future(ns, "force"):
+        if ns - self.u_ns > self.live.active.reinit_gap_ns and self._future(ns, "force"):
             return
         if reason is None:
             self.u = u
@@ -161,7 +162,6 @@ class EstimatorNode(Node):
         new = self.live.take()
         if new is not None:
             self.kf.retune(new.settings)
-            self._gap_ns = int(round(1e9 * new.reinit_gap))
         kf = self.kf
         finite = bool(np.all(np.isfinite(y)))
         if not finite:
@@ -169,7 +169,7 @@ class EstimatorNode(Node):
             self.get_logger().warning("non-finite measurement: predicting only",
                                       throttle_duration_sec=5.0)
         gap = 0 if self.last_ns is None else ns - self.last_ns
-        if not kf.initialised or gap > self._gap_ns:
+        if not kf.initialised or gap > self.live.active.reinit_gap_ns:
             if not finite:
                 return
             self.n["reinit"] += kf.initialised
