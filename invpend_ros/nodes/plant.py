@@ -19,7 +19,6 @@ A NaN/inf or |u| > 1e6 N force is refused and the last good force is held.
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -87,11 +86,11 @@ class PlantNode(Node):
         self.latency_run = RunHistogram()
         # realtime: (monotonic, system) ns of slot 0 and the current slot; see _take_slots
         self._slot0, self._slot, self.skipped_periods = (0, 0), 0, 0
-        self.k, self.t_ns, self._pub_wall = 0, 0, 0.0
+        self.k, self.t_ns = 0, 0
         # publish time (perf_counter) of the last PUB_LOG samples by stamp: the latency of a
         # force that comes after the next sample is measured too, not only of those in time
         self._pub_log: dict[int, float] = {}
-        self.u_good, self.u_stamp, self.u_wall = 0.0, -1, -math.inf
+        self.u_good, self.u_stamp = 0.0, -1
         self._watchdog_since: float | None = None
         self._diag_last, self._diag_faults = (0, 0), 0
         Diagnostics(self, self._report)
@@ -146,9 +145,8 @@ class PlantNode(Node):
         else:
             self.t_ns = self._slot0[1] + self._slot * self.period_ns
         y = self.sim.sample()
-        self._pub_wall = time.perf_counter()
         log = self._pub_log
-        log[self.t_ns] = self._pub_wall
+        log[self.t_ns] = time.perf_counter()
         if len(log) > PUB_LOG:
             del log[next(iter(log))]   # the oldest (dicts keep insertion order)
         self._meas_pub.publish(self._meas_out.fill(y, self.t_ns))
@@ -185,11 +183,12 @@ class PlantNode(Node):
         if stale:
             self.n["stale_force"] += 1
             return
-        self.u_good, self.u_stamp, self.u_wall = u, ns, time.perf_counter()
+        self.u_good, self.u_stamp = u, ns
         published = self._pub_log.get(ns)
         if published is not None:
-            self.latency.add(self.u_wall - published)
-            self.latency_run.add(self.u_wall - published)
+            latency = time.perf_counter() - published
+            self.latency.add(latency)
+            self.latency_run.add(latency)
         if self.lockstep:
             self._advance(self.u_good)
 
