@@ -57,7 +57,7 @@ class NodeProcess:
         self.name = name
         self.log = Path(log_dir) / f'{namespace.strip("/")}_{name}{tag}.err'
         module = f'invpend_ros.nodes.{name}'
-        run = (['-c', 'import sys; from invpend_ros.nodes.shutdown import install; install(); '
+        run = (['-c', 'import sys; from invpend_ros.nodes.entry import prepare; prepare(); '
                 f'import {module} as m; sys.stdin.readline(); m.main()']
                if standby else ['-m', 'invpend_ros.nodes.entry', name])
         cmd = [sys.executable, *run, *args, '--ros-args', '-r', f'__ns:={namespace}']

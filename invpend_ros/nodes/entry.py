@@ -34,10 +34,15 @@ def single_thread_blas(environ: MutableMapping[str, str]) -> None:
         environ.setdefault(name, "1")
 
 
-def _run(node: str) -> None:
-    """Install the signal watcher, then import and run ``invpend_ros.nodes.<node>``."""
+def prepare() -> None:
+    """Ready a node process before its module is imported: signal watcher, one BLAS thread."""
     install()
     single_thread_blas(os.environ)
+
+
+def _run(node: str) -> None:
+    """Prepare, then import and run ``invpend_ros.nodes.<node>``."""
+    prepare()
     sys.exit(importlib.import_module(f"invpend_ros.nodes.{node}").main())
 
 
