@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from invpend_ros.tools import harness, record
+from invpend_ros.tools import harness, record, summary
 
 ROOT = Path(__file__).resolve().parents[2]
 LOCKSTEP_CONFIGS = {"single": "single.yaml", "double": "double.yaml"}
@@ -82,17 +82,6 @@ def _num(v: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return f if math.isfinite(f) else None
-
-
-def _clean(obj: Any) -> Any:
-    """NaN/inf → None, recursively (strict JSON)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
 
 
 def _pcts(values: Sequence[float]) -> dict[str, float | None]:
@@ -319,7 +308,7 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
     result["machine"]["loadavg_end"] = list(os.getloadavg())
     result["wall_s"] = time.monotonic() - t0
     derive(result)
-    return _clean(result)
+    return summary.json_ready(result)
 
 
 # ---------------------------------------------------------------------- tables

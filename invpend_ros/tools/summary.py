@@ -179,12 +179,12 @@ def real_time_factor(sim_t: np.ndarray, wall_t: np.ndarray) -> float | None:
     return float((sim_t[-1] - sim_t[0]) / (wall_t[-1] - wall_t[0]))
 
 
-def _clean(value: Any) -> Any:
+def json_ready(value: Any) -> Any:
     """JSON-friendly: NaN/inf → None, numpy scalars → Python numbers."""
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [json_ready(v) for v in value]
     if isinstance(value, (np.floating, float)):
         return float(value) if math.isfinite(value) else None
     if isinstance(value, np.integer):
@@ -216,7 +216,7 @@ def summarize(t: np.ndarray, true: np.ndarray, estimate: np.ndarray, force: np.n
         reason = f"the plant reported a failure: {plant_failure}"
     rms = rms_error(np.asarray(estimate, dtype=float).reshape(true.shape), true)
     p50, p99 = (percentiles(latency_ms) if latency_ms is not None else [None, None])
-    return _clean({
+    return json_ready({
         "stabilised": ok,
         "stabilised_reason": reason,
         "fell": fell,
