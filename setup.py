@@ -14,6 +14,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/rviz', glob('viewers/*.rviz')),
+        ('share/' + package_name + '/foxglove', glob('viewers/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -32,6 +34,7 @@ setup(
             'plot = invpend_ros.tools.plot:main',
             'roa = invpend_ros.tools.roa:main',
             'bench = invpend_ros.bench.run:main',
+            'urdf = invpend_ros.tools.urdf:main',
         ],
     },
 )

@@ -1,0 +1,150 @@
+"""The pendulum's frames, joints and drawn shapes in 3-D (ROS-free; URDF, markers, Foxglove).
+
+World frame (REP 103): ``x`` along the track (the model's x), ``z`` up (the model's vertical
+``y``), ``y`` out of the plane of motion.  The frame ``cart`` sits on the cart's pivot, at
+height 0, so a point of the model's plane (x, y) is the world point (x, 0, y).
+
+A rotation by θ about +y maps the up vector (0, 0, 1) to (sin θ, 0, cos θ): the link's top
+moves towards +x for θ > 0, as in ``model.py``.  The end of link i is therefore
+
+    p_0 = (x_cart, 0, 0),   p_i = p_{i−1} + L_i (sin θ_i, 0, cos θ_i)        (model.py, x_i, y_i)
+
+The model's angles are absolute; a serial chain of joints adds them up, so the frame at the
+end of link i−1 is first turned back by −θ_{i−1} (joint ``pole<i>_level``, a mimic of
+``pole<i−1>`` with multiplier −1) before joint ``pole<i>`` turns it by θ_i.  Every joint's
+position is then the JointState value of its name (``cart``, ``pole1`` …) and the levelling
+joints follow from them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from invpend_ros.model import CartPendulum
+
+#: Cart travel bound used where no ``track_limit`` is set (a URDF prismatic joint needs one), m.
+UNBOUNDED_TRACK = 1000.0
+
+
+@dataclass(frozen=True)
+class Shapes:
+    """Sizes drawn for the cart (box) and the links (cylinders), in m, scaled to the model."""
+
+    cart_size: tuple[float, float, float]
+    pole_radius: float
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One joint of the kinematic chain (the URDF's ``<joint>``).
+
+    ``kind`` is ``fixed``, ``prismatic`` (along +x) or ``continuous`` (about +y);
+    ``origin`` the child's offset in the parent frame at joint position 0; ``mimic`` the
+    joint whose position, times −1, this one takes (``None``: its own JointState value).
+    """
+
+    name: str
+    kind: str
+    parent: str
+    child: str
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mimic: str | None = None
+
+
+@dataclass(frozen=True)
+class Body:
+    """A drawn solid in the world frame: ``box`` or ``cylinder`` (axis along its local z)."""
+
+    name: str
+    kind: str
+    position: np.ndarray
+    quaternion: tuple[float, float, float, float]
+    size: tuple[float, float, float]
+
+
+def shapes(model: CartPendulum) -> Shapes:
+    """Cart box and link radius proportional to the total link length Σ L_i."""
+    s = float(sum(model.link_lengths))
+    return Shapes(cart_size=(0.3 * s, 0.15 * s, 0.1 * s), pole_radius=0.02 * s)
+
+
+def pitch_quaternion(theta: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a rotation by θ about +y: (0, sin θ/2, 0, cos θ/2)."""
+    return (0.0, math.sin(theta / 2.0), 0.0, math.cos(theta / 2.0))
+
+
+def link_ends(model: CartPendulum, q: Sequence[float]) -> np.ndarray:
+    """World positions p_0 (pivot) … p_N (end of link N), shape ``(N + 1, 3)``."""
+    q = np.asarray(q, dtype=float)
+    th = q[1:model.n_q]
+    L = np.asarray(model.link_lengths)
+    steps = np.stack([L * np.sin(th), np.zeros_like(th), L * np.cos(th)], axis=-1)
+    start = np.array([[q[0], 0.0, 0.0]])
+    return np.concatenate([start, start + np.cumsum(steps, axis=0)])
+
+
+def bodies(model: CartPendulum, q: Sequence[float]) -> list[Body]:
+    """The cart box (top face at the pivot) and one cylinder per link, in the world frame."""
+    ends = link_ends(model, q)
+    look = shapes(model)
+    cart = Body("cart", "box", ends[0] - [0.0, 0.0, look.cart_size[2] / 2],
+                (0.0, 0.0, 0.0, 1.0), look.cart_size)
+    d = 2 * look.pole_radius
+    poles = [Body(f"pole{i + 1}", "cylinder", (ends[i] + ends[i + 1]) / 2,
+                  pitch_quaternion(float(q[i + 1])), (d, d, float(model.link_lengths[i])))
+             for i in range(model.n_links)]
+    return [cart] + poles
+
+
+def force_arrow(model: CartPendulum, q: Sequence[float], u: float,
+                scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end of the force arrow: from the cart's centre along x by ``scale`` · u.
+
+    ``scale`` in m/N; by default Σ L_i / 20 N (a 20 N force is as long as the pendulum).
+    """
+    if scale is None:
+        scale = sum(model.link_lengths) / 20.0
+    start = link_ends(model, q)[0] - [0.0, 0.0, shapes(model).cart_size[2] / 2]
+    return start, start + [scale * float(u), 0.0, 0.0]
+
+
+def rail_height(model: CartPendulum) -> float:
+    """Height of the track (the cart's bottom face) in the world frame, m."""
+    return -shapes(model).cart_size[2]
+
+
+def chain(model: CartPendulum) -> list[Joint]:
+    """Joints from ``world`` to every ``pole<K>_tip`` frame (see the module docstring)."""
+    joints = [Joint("base", "fixed", "world", "base_link"),
+              Joint("cart", "prismatic", "base_link", "cart")]
+    parent = "cart"
+    for k in range(1, model.n_links + 1):
+        if k > 1:
+            joints.append(Joint(f"pole{k}_level", "continuous", parent, f"pole{k}_level",
+                                mimic=f"pole{k - 1}"))
+            parent = f"pole{k}_level"
+        joints.append(Joint(f"pole{k}", "continuous", parent, f"pole{k}"))
+        joints.append(Joint(f"pole{k}_tip", "fixed", f"pole{k}", f"pole{k}_tip",
+                            origin=(0.0, 0.0, float(model.link_lengths[k - 1]))))
+        parent = f"pole{k}_tip"
+    return joints
+
+
+def joint_transforms(model: CartPendulum, q: Sequence[float]
+                     ) -> list[tuple[Joint, np.ndarray, tuple[float, float, float, float]]]:
+    """Each joint of :func:`chain` with its child's translation and rotation in the parent."""
+    value = dict(zip(model.joint_names(), np.asarray(q, dtype=float).tolist()))
+    out = []
+    for joint in chain(model):
+        t = np.array(joint.origin)
+        rot = (0.0, 0.0, 0.0, 1.0)
+        if joint.kind == "prismatic":
+            t = t + [value[joint.name], 0.0, 0.0]
+        elif joint.kind == "continuous":
+            rot = pitch_quaternion(-value[joint.mimic] if joint.mimic else value[joint.name])
+        out.append((joint, t, rot))
+    return out

@@ -1,0 +1,105 @@
+"""URDF robot description of the cart-pendulum model (ROS-free).
+
+The kinematic chain is :func:`invpend_ros.geometry.chain`: ``world`` → ``base_link`` (fixed)
+→ ``cart`` (prismatic along x, limits ±``track_limit``) → ``pole1`` (continuous about y, θ1
+from the upward vertical, positive towards +x) → ``pole1_tip`` (fixed, at L1) → ``pole2_level``
+(mimic of ``pole1``, multiplier −1, which undoes θ1 because the model's angles are absolute)
+→ ``pole2`` → … → ``poleN_tip``.  The joints ``cart``, ``pole1`` … ``poleN`` carry the names and
+values of the ``true_state`` JointState, so ``robot_state_publisher`` drives it directly.
+
+Link ``poleK`` has mass m_K, its centre of mass at l_K along the link and the inertia I_K about
+the axis of rotation (y) and about x, ~0 about the link's own axis (a thin rod); the cart has
+m_0 and the inertia of a solid box of the drawn size.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+from invpend_ros.geometry import UNBOUNDED_TRACK, Joint, chain, shapes
+from invpend_ros.model import CartPendulum
+
+_BLUE = ("blue", "0.2 0.4 0.8 1")
+_ORANGE = ("orange", "0.9 0.5 0.1 1")
+#: Effort limit written where no ``force_limit`` is known, N (URDF needs one).
+UNBOUNDED_EFFORT = 1e6
+
+
+def _xyz(values: tuple[float, ...] | list[float]) -> str:
+    return " ".join(f"{float(v):.9g}" for v in values)
+
+
+def _inertial(link: ET.Element, mass: float, com: tuple[float, float, float],
+              diag: tuple[float, float, float]) -> None:
+    node = ET.SubElement(link, "inertial")
+    ET.SubElement(node, "origin", xyz=_xyz(com), rpy="0 0 0")
+    ET.SubElement(node, "mass", value=f"{mass:.9g}")
+    ixx, iyy, izz = (f"{v:.9g}" for v in diag)
+    ET.SubElement(node, "inertia", ixx=ixx, ixy="0", ixz="0", iyy=iyy, iyz="0", izz=izz)
+
+
+def _visual(link: ET.Element, xyz: tuple[float, float, float], shape: str,
+            colour: tuple[str, str], **size: str) -> None:
+    node = ET.SubElement(link, "visual")
+    ET.SubElement(node, "origin", xyz=_xyz(xyz), rpy="0 0 0")
+    ET.SubElement(ET.SubElement(node, "geometry"), shape, **size)
+    ET.SubElement(ET.SubElement(node, "material", name=colour[0]), "color", rgba=colour[1])
+
+
+def _links(robot: ET.Element, model: CartPendulum, joints: list[Joint]) -> None:
+    look = shapes(model)
+    a, b, c = look.cart_size
+    cart = ET.SubElement(robot, "link", name="cart")
+    m0 = model.cart_mass
+    _inertial(cart, m0, (0.0, 0.0, -c / 2),
+              (m0 * (b * b + c * c) / 12, m0 * (a * a + c * c) / 12, m0 * (a * a + b * b) / 12))
+    _visual(cart, (0.0, 0.0, -c / 2), "box", _BLUE, size=_xyz(look.cart_size))
+    for k in range(model.n_links):
+        link = ET.SubElement(robot, "link", name=f"pole{k + 1}")
+        L, inertia = model.link_lengths[k], model.link_inertias[k]
+        _inertial(link, model.link_masses[k], (0.0, 0.0, model.link_com[k]),
+                  (inertia, inertia, 0.0))
+        _visual(link, (0.0, 0.0, L / 2), "cylinder", _ORANGE,
+                radius=f"{look.pole_radius:.9g}", length=f"{L:.9g}")
+    drawn = {"cart"} | {f"pole{k + 1}" for k in range(model.n_links)}
+    for name in ["world"] + [j.child for j in joints if j.child not in drawn]:
+        ET.SubElement(robot, "link", name=name)
+
+
+def _joint(robot: ET.Element, joint: Joint, track: float, effort: float) -> None:
+    node = ET.SubElement(robot, "joint", name=joint.name, type=joint.kind)
+    ET.SubElement(node, "parent", link=joint.parent)
+    ET.SubElement(node, "child", link=joint.child)
+    ET.SubElement(node, "origin", xyz=_xyz(joint.origin), rpy="0 0 0")
+    if joint.kind == "prismatic":
+        ET.SubElement(node, "axis", xyz="1 0 0")
+        ET.SubElement(node, "limit", lower=f"{-track:.9g}", upper=f"{track:.9g}",
+                      effort=f"{effort:.9g}", velocity="1e3")
+    elif joint.kind == "continuous":
+        ET.SubElement(node, "axis", xyz="0 1 0")
+    if joint.mimic:
+        ET.SubElement(node, "mimic", joint=joint.mimic, multiplier="-1", offset="0")
+
+
+def urdf_xml(model: CartPendulum, track_limit: float = 0.0, force_limit: float = 0.0,
+             name: str = "invpend") -> str:
+    """URDF of ``model`` as an XML string (robot ``name``; see the module docstring).
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The plant's model (``config.model_from_params``).
+    track_limit : float
+        Cart travel bound ±track_limit in m; 0 writes ±:data:`geometry.UNBOUNDED_TRACK`.
+    force_limit : float
+        Effort limit of the cart joint in N; 0 writes :data:`UNBOUNDED_EFFORT`.
+    """
+    track = track_limit if track_limit > 0 else UNBOUNDED_TRACK
+    effort = force_limit if force_limit > 0 else UNBOUNDED_EFFORT
+    robot = ET.Element("robot", name=name)
+    joints = chain(model)
+    _links(robot, model, joints)
+    for joint in joints:
+        _joint(robot, joint, track, effort)
+    ET.indent(robot)
+    return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
