@@ -73,7 +73,7 @@ def shapes(model: CartPendulum) -> Shapes:
 
 
 def pitch_quaternion(theta: float) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a rotation by θ about +y: (0, sin θ/2, 0, cos θ/2)."""
+    """Return the quaternion (x, y, z, w) of a turn by θ about +y: (0, sin θ/2, 0, cos θ/2)."""
     return (0.0, math.sin(theta / 2.0), 0.0, math.cos(theta / 2.0))
 
 
@@ -88,7 +88,7 @@ def link_ends(model: CartPendulum, q: Sequence[float]) -> np.ndarray:
 
 
 def bodies(model: CartPendulum, q: Sequence[float]) -> list[Body]:
-    """The cart box (top face at the pivot) and one cylinder per link, in the world frame."""
+    """Return the cart box (top face at the pivot) and one cylinder per link (world frame)."""
     ends = link_ends(model, q)
     look = shapes(model)
     cart = Body("cart", "box", ends[0] - [0.0, 0.0, look.cart_size[2] / 2],

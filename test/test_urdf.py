@@ -43,7 +43,8 @@ def _coms(model, q):
 
 def _configurations(n):
     rng = np.random.default_rng(n)
-    fixed = [np.zeros(n + 1), np.r_[0.3, np.full(n, math.pi / 2)], np.r_[-0.2, np.full(n, math.pi)]]
+    fixed = [np.zeros(n + 1), np.r_[0.3, np.full(n, math.pi / 2)],
+             np.r_[-0.2, np.full(n, math.pi)]]
     return fixed + [np.r_[rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi, n)] for _ in range(5)]
 
 
