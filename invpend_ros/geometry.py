@@ -28,6 +28,10 @@ from invpend_ros.model import CartPendulum
 
 #: Cart travel bound used where no ``track_limit`` is set (a URDF prismatic joint needs one), m.
 UNBOUNDED_TRACK = 1000.0
+#: RGBA colours shared by the URDF, the RViz markers and the Foxglove scene.
+COLOURS = {"cart": (0.2, 0.4, 0.8, 1.0), "pole": (0.9, 0.5, 0.1, 1.0),
+           "force": (0.85, 0.1, 0.1, 1.0), "track": (0.5, 0.5, 0.5, 1.0),
+           "setpoint": (0.1, 0.7, 0.2, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,23 @@ def force_arrow(model: CartPendulum, q: Sequence[float], u: float,
 def rail_height(model: CartPendulum) -> float:
     """Height of the track (the cart's bottom face) in the world frame, m."""
     return -shapes(model).cart_size[2]
+
+
+def track_lines(model: CartPendulum, track_limit: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Segments of the track ±track_limit and of its two end stops (up to the pivot height).
+
+    Empty for ``track_limit`` ≤ 0 (no limit: nothing to draw).
+    """
+    if track_limit <= 0:
+        return []
+    z = rail_height(model)
+    ends = [np.array([s * track_limit, 0.0, z]) for s in (-1.0, 1.0)]
+    return [(ends[0], ends[1])] + [(e, e + [0.0, 0.0, -z]) for e in ends]
+
+
+def setpoint_position(model: CartPendulum, setpoint: float) -> np.ndarray:
+    """Where the cart's setpoint is drawn: on the track at x = setpoint."""
+    return np.array([float(setpoint), 0.0, rail_height(model)])
 
 
 def chain(model: CartPendulum) -> list[Joint]:

@@ -16,11 +16,9 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from invpend_ros.geometry import UNBOUNDED_TRACK, Joint, chain, shapes
+from invpend_ros.geometry import COLOURS, UNBOUNDED_TRACK, Joint, chain, shapes
 from invpend_ros.model import CartPendulum
 
-_BLUE = ("blue", "0.2 0.4 0.8 1")
-_ORANGE = ("orange", "0.9 0.5 0.1 1")
 #: Effort limit written where no ``force_limit`` is known, N (URDF needs one).
 UNBOUNDED_EFFORT = 1e6
 
@@ -38,12 +36,13 @@ def _inertial(link: ET.Element, mass: float, com: tuple[float, float, float],
     ET.SubElement(node, "inertia", ixx=ixx, ixy="0", ixz="0", iyy=iyy, iyz="0", izz=izz)
 
 
-def _visual(link: ET.Element, xyz: tuple[float, float, float], shape: str,
-            colour: tuple[str, str], **size: str) -> None:
+def _visual(link: ET.Element, xyz: tuple[float, float, float], shape: str, colour: str,
+            **size: str) -> None:
     node = ET.SubElement(link, "visual")
     ET.SubElement(node, "origin", xyz=_xyz(xyz), rpy="0 0 0")
     ET.SubElement(ET.SubElement(node, "geometry"), shape, **size)
-    ET.SubElement(ET.SubElement(node, "material", name=colour[0]), "color", rgba=colour[1])
+    ET.SubElement(ET.SubElement(node, "material", name=colour), "color",
+                  rgba=_xyz(COLOURS[colour]))
 
 
 def _links(robot: ET.Element, model: CartPendulum, joints: list[Joint]) -> None:
@@ -53,13 +52,13 @@ def _links(robot: ET.Element, model: CartPendulum, joints: list[Joint]) -> None:
     m0 = model.cart_mass
     _inertial(cart, m0, (0.0, 0.0, -c / 2),
               (m0 * (b * b + c * c) / 12, m0 * (a * a + c * c) / 12, m0 * (a * a + b * b) / 12))
-    _visual(cart, (0.0, 0.0, -c / 2), "box", _BLUE, size=_xyz(look.cart_size))
+    _visual(cart, (0.0, 0.0, -c / 2), "box", "cart", size=_xyz(look.cart_size))
     for k in range(model.n_links):
         link = ET.SubElement(robot, "link", name=f"pole{k + 1}")
         L, inertia = model.link_lengths[k], model.link_inertias[k]
         _inertial(link, model.link_masses[k], (0.0, 0.0, model.link_com[k]),
                   (inertia, inertia, 0.0))
-        _visual(link, (0.0, 0.0, L / 2), "cylinder", _ORANGE,
+        _visual(link, (0.0, 0.0, L / 2), "cylinder", "pole",
                 radius=f"{look.pole_radius:.9g}", length=f"{L:.9g}")
     drawn = {"cart"} | {f"pole{k + 1}" for k in range(model.n_links)}
     for name in ["world"] + [j.child for j in joints if j.child not in drawn]:
