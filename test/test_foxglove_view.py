@@ -161,3 +161,44 @@ def test_binds_loopback_only():
     finally:
         view.close()
     assert listening == ['0100007F:' + port]
+
+
+def test_feed_from_ros_messages():
+    """FoxgloveFeed turns the monitor's ROS messages into the view's channels."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from invpend_ros.nodes.foxglove_feed import FoxgloveFeed
+
+    model = default_model(1)
+    view = FoxgloveView(model, port=0)
+    feed = FoxgloveFeed(view)
+    true = JointState(name=model.joint_names(), position=[0.1, 0.2], velocity=[0.3, 0.4],
+                      effort=[5.0, 0.0])
+    true.header.stamp.sec, true.header.stamp.nanosec = 3, 500_000_000
+    P = np.diag([0.01, 0.04, 0.09, 0.16])
+    est = JointState(name=model.joint_names(), position=[0.11, 0.19], velocity=[0.3, 0.4])
+    force = WrenchStamped()
+    force.wrench.force.x = -1.5
+    status = DiagnosticStatus(name='plant: loop', level=DiagnosticStatus.WARN, message='w',
+                              values=[KeyValue(key='latency_p50_us', value='150.5'),
+                                      KeyValue(key='latency_p99_us', value='900')])
+
+    def run():
+        feed.true_state(true)
+        feed.state_covariance(Float64MultiArray(data=P.ravel().tolist()))
+        feed.state_estimate(est)
+        feed.force(force)
+        feed.diagnostics(DiagnosticArray(status=[status]))
+
+    _, data = _run(view, run)
+    assert data['/true_state']['position'] == [0.1, 0.2]
+    assert data['/true_state']['effort'][0] == 5.0
+    assert data['/state_estimate']['sigma'] == pytest.approx([0.1, 0.2, 0.3, 0.4])
+    assert data['/state_estimate']['position_upper'] == pytest.approx([0.31, 0.59])
+    assert data['/force']['wrench']['force']['x'] == -1.5
+    assert data['/diagnostics']['status'][0]['level'] == 1
+    assert data['/latency'] == {**data['/latency'], 'p50_us': 150.5, 'p99_us': 900.0}
+    assert data['/latency']['header']['stamp'] == {'sec': 3, 'nanosec': 500000000}

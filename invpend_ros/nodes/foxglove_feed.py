@@ -1,0 +1,78 @@
+"""Feed a :class:`FoxgloveView` from the ROS messages the monitor receives.
+
+One method per topic of ``docs/interface.md``; the monitor's subscription callbacks call them
+with the message as received (``monitor --foxglove PORT``).  The estimate is published with
+the σ of the newest ``state_covariance`` (NaN until one has arrived); the plant's
+``latency_p50_us`` / ``latency_p99_us`` diagnostic values feed ``/latency``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from invpend_ros.nodes.foxglove_view import FoxgloveView
+
+PLANT_STATUS = "plant: loop"
+
+
+def _seconds(msg: JointState | WrenchStamped) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _level(level: bytes | int) -> int:
+    """DiagnosticStatus.level (a ``byte``: rclpy gives a 1-byte ``bytes``) as an int."""
+    return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+class FoxgloveFeed:
+    """ROS messages → :class:`FoxgloveView` calls."""
+
+    def __init__(self, view: FoxgloveView) -> None:
+        """Feed ``view``; σ is unknown (NaN) until the first covariance."""
+        self.view = view
+        self.sigma = np.full(view.model.n_x, math.nan)
+        self.t = 0.0
+
+    def true_state(self, msg: JointState) -> None:
+        """``true_state``: x = [position, velocity], u = effort[0]."""
+        self.t = _seconds(msg)
+        u = msg.effort[0] if len(msg.effort) else math.nan
+        self.view.on_true_state(self.t, np.r_[msg.position, msg.velocity], u)
+
+    def state_covariance(self, msg: Float64MultiArray) -> None:
+        """``state_covariance``: keep σ = √diag(P) for the next estimate."""
+        n = self.view.model.n_x
+        if len(msg.data) == n * n:
+            P = np.asarray(msg.data, dtype=float).reshape(n, n)
+            self.sigma = np.sqrt(np.clip(np.diag(P), 0.0, None))
+
+    def state_estimate(self, msg: JointState) -> None:
+        """``state_estimate``: x̂ with the newest σ."""
+        self.view.on_estimate(_seconds(msg), np.r_[msg.position, msg.velocity], self.sigma)
+
+    def force(self, msg: WrenchStamped) -> None:
+        """``force``: u = wrench.force.x."""
+        self.view.on_force(_seconds(msg), msg.wrench.force.x)
+
+    def diagnostics(self, msg: DiagnosticArray) -> None:
+        """``/diagnostics``: every status, and the plant's latency percentiles."""
+        statuses = {s.name: (_level(s.level), s.message, {kv.key: kv.value for kv in s.values})
+                    for s in msg.status}
+        self.view.on_diagnostics(self.t, statuses)
+        if PLANT_STATUS in statuses:
+            values = statuses[PLANT_STATUS][2]
+            self.view.on_latency(self.t, _number(values.get("latency_p50_us", "nan")),
+                                 _number(values.get("latency_p99_us", "nan")))
