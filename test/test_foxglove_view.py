@@ -139,7 +139,7 @@ def test_channels_and_values(n):
 
 
 def test_non_finite_values_become_null():
-    """NaN is not JSON: a NaN velocity arrives as null, the finite rest unchanged."""
+    """A NaN is not JSON: a NaN velocity arrives as null, the finite rest unchanged."""
     model = default_model(1)
     view = FoxgloveView(model, port=0)
     x = np.array([0.1, 0.2, math.nan, 0.0])
@@ -164,7 +164,7 @@ def test_binds_loopback_only():
 
 
 def test_feed_from_ros_messages():
-    """FoxgloveFeed turns the monitor's ROS messages into the view's channels."""
+    """The feed turns the monitor's ROS messages into the view's channels."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState

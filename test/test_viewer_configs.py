@@ -40,7 +40,7 @@ def _displays():
 
 
 def test_rviz_config_parses_and_names_package_topics():
-    """RobotModel on robot_description (reliable, transient local), TF, MarkerArray."""
+    """Displays RobotModel on robot_description (reliable, transient local), TF, MarkerArray."""
     config, displays = _displays()
     assert {'RobotModel', 'TF', 'MarkerArray'} <= set(displays)
     known = {**_interface_topics(), **PLANNED}
