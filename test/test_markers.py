@@ -88,3 +88,16 @@ def test_header_ids_and_actions():
         assert m.action == Marker.ADD and m.ns == 'invpend'
         o = m.pose.orientation
         assert o.x ** 2 + o.y ** 2 + o.z ** 2 + o.w ** 2 == pytest.approx(1.0)
+
+
+def test_throttle_follows_stamps():
+    """At 30 Hz over a 100 Hz loop: every 4th sample (≥ 1/30 s of stamps since the last)."""
+    from invpend_ros.nodes.markers import Throttle
+
+    throttle = Throttle(30.0)
+    period = 10_000_000
+    due = [k for k in range(13) if throttle.due(k * period)]
+    assert due == [0, 4, 8, 12]
+    assert not any(Throttle(0.0).due(k * period) for k in range(5))
+    with pytest.raises(ValueError, match='^visualization_rate: must be >= 0'):
+        Throttle(-1.0)

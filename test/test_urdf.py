@@ -143,3 +143,14 @@ def test_executable_bad_input_one_line_exit_2(content, words, tmp_path):
     assert proc.returncode == 2
     assert proc.stdout == ''
     assert len(proc.stderr.strip().splitlines()) == 1 and words in proc.stderr, proc.stderr
+
+
+def test_new_core_and_view_modules_import_no_rclpy():
+    """geometry, urdf, the urdf tool and the Foxglove view load no rclpy / ROS messages."""
+    code = ('import sys; import invpend_ros.geometry, invpend_ros.urdf, invpend_ros.tools.urdf, '
+            'invpend_ros.nodes.foxglove_view, invpend_ros.nodes.foxglove_layout; '
+            "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs', "
+            "'visualization_msgs'))]; print(bad); sys.exit(1 if bad else 0)")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr

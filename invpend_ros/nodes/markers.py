@@ -24,6 +24,30 @@ from invpend_ros.model import CartPendulum
 NAMESPACE = "invpend"
 
 
+class Throttle:
+    """Decide by sample stamps when to publish at ``rate`` Hz (0: never).
+
+    Stamps, not the wall clock, so in lockstep the markers follow simulated time: a sample is
+    due once ``1/rate`` s of stamps have passed since the last published one.
+    """
+
+    def __init__(self, rate: float) -> None:
+        """Publish at most ``rate`` times per second of stamps; 0 turns publishing off."""
+        if not rate >= 0:
+            raise ValueError(f"visualization_rate: must be >= 0 Hz, got {rate}")
+        self.period_ns = round(1e9 / rate) if rate > 0 else None
+        self.last_ns: int | None = None
+
+    def due(self, stamp_ns: int) -> bool:
+        """Return whether the sample stamped ``stamp_ns`` is to be published (and note it)."""
+        if self.period_ns is None:
+            return False
+        if self.last_ns is not None and stamp_ns - self.last_ns < self.period_ns:
+            return False
+        self.last_ns = stamp_ns
+        return True
+
+
 def _point(p: Sequence[float]) -> Point:
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
