@@ -102,3 +102,43 @@ def urdf_xml(model: CartPendulum, track_limit: float = 0.0, force_limit: float =
         _joint(robot, joint, track, effort)
     ET.indent(robot)
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def _read_inertial(link: ET.Element) -> tuple[float, float, float]:
+    """(mass, centre-of-mass height along the link, inertia about y) of a URDF link."""
+    node = link.find("inertial")
+    z = float(node.find("origin").get("xyz").split()[2])
+    return float(node.find("mass").get("value")), z, float(node.find("inertia").get("iyy"))
+
+
+def model_from_urdf(xml: str) -> CartPendulum:
+    """Read back the masses and geometry of a URDF written by :func:`urdf_xml`.
+
+    Friction and gravity are not in a URDF: the model has none and standard gravity (for a
+    viewer that only draws it, such as the monitor's Foxglove view fed ``robot_description``).
+
+    Raises
+    ------
+    ValueError
+        If ``xml`` is not such a URDF (no links ``cart``, ``pole1`` … with inertials and
+        ``poleK_tip`` joints).
+    """
+    try:
+        robot = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        raise ValueError(f"robot_description: not XML ({exc})") from None
+    links = {e.get("name"): e for e in robot.iter("link")}
+    joints = {e.get("name"): e for e in robot.iter("joint")}
+    n = 0
+    while f"pole{n + 1}" in links:
+        n += 1
+    if n == 0 or "cart" not in links:
+        raise ValueError("robot_description: no links cart and pole1 (not an invpend URDF)")
+    try:
+        m, lc, inertia = zip(*(_read_inertial(links[f"pole{k}"]) for k in range(1, n + 1)))
+        lengths = tuple(float(joints[f"pole{k}_tip"].find("origin").get("xyz").split()[2])
+                        for k in range(1, n + 1))
+        cart_mass = _read_inertial(links["cart"])[0]
+    except (KeyError, AttributeError, IndexError, ValueError) as exc:
+        raise ValueError(f"robot_description: incomplete invpend URDF ({exc!r})") from None
+    return CartPendulum(cart_mass, m, lengths, lc, inertia)

@@ -11,7 +11,7 @@ import yourdfpy
 
 from invpend_ros.model import default_model, point_masses
 from invpend_ros.tools.urdf import main as urdf_main
-from invpend_ros.urdf import urdf_xml
+from invpend_ros.urdf import model_from_urdf, urdf_xml
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = {1: 'single.yaml', 2: 'double.yaml', 3: 'triple.yaml'}
@@ -154,3 +154,25 @@ def test_new_core_and_view_modules_import_no_rclpy():
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.mark.parametrize('n', [1, 2, 3])
+def test_model_from_urdf_round_trip(n):
+    """Masses, lengths, centres of mass and inertias survive URDF and back."""
+    base = default_model(n)
+    model = base.with_parameters(link_com=tuple(0.45 * L for L in base.link_lengths),
+                                 link_inertias=tuple(0.003 * (k + 1) for k in range(n)))
+    back = model_from_urdf(urdf_xml(model, track_limit=1.0))
+    for field in ('cart_mass', 'link_masses', 'link_lengths', 'link_com', 'link_inertias'):
+        assert getattr(back, field) == pytest.approx(getattr(model, field)), field
+
+
+@pytest.mark.parametrize('xml, words', [
+    ('<robot', 'not XML'),
+    ('<robot name="r"><link name="cart"/></robot>', 'no links cart and pole1'),
+    ('<robot name="r"><link name="cart"/><link name="pole1"/></robot>', 'incomplete'),
+])
+def test_model_from_urdf_rejects_other_urdfs(xml, words):
+    """Not XML, not this package's URDF, or missing inertials: ValueError naming it."""
+    with pytest.raises(ValueError, match=f'^robot_description: {words}'):
+        model_from_urdf(xml)
