@@ -32,7 +32,7 @@ def _decoder(channel):
 
 
 async def _session(view, feed):
-    """Connect, read the advertisements, subscribe to all, call feed(), collect one per topic."""
+    """Connect, read the advertisements, subscribe to all, call feed(), keep each topic's first."""
     url = f'ws://127.0.0.1:{view.port}'
     async with websockets.connect(url, subprotocols=SUBPROTOCOLS) as ws:
         channels = {}
@@ -54,7 +54,7 @@ async def _session(view, feed):
             if isinstance(raw, bytes) and raw[0] == 0x01:  # opcode 1: message data
                 sub, _ = struct.unpack_from('<IQ', raw, 1)
                 channel = by_sub[sub]
-                data[channel['topic']] = _decoder(channel)(raw[13:])
+                data.setdefault(channel['topic'], _decoder(channel)(raw[13:]))
         return channels, data
 
 
@@ -168,13 +168,17 @@ def test_feed_from_ros_messages():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Float64MultiArray, String
 
     from invpend_ros.nodes.foxglove_feed import FoxgloveFeed
+    from invpend_ros.urdf import urdf_xml
 
-    model = default_model(1)
-    view = FoxgloveView(model, port=0)
+    model = default_model(1).with_parameters(link_lengths=(1.5,))
+    view = FoxgloveView(None, port=0)
     feed = FoxgloveFeed(view)
+    assert feed.robot_description(String(data='<robot name="x"/>')).startswith(
+        'robot_description: no links')
+    assert feed.robot_description(String(data=urdf_xml(model))) is None
     true = JointState(name=model.joint_names(), position=[0.1, 0.2], velocity=[0.3, 0.4],
                       effort=[5.0, 0.0])
     true.header.stamp.sec, true.header.stamp.nanosec = 3, 500_000_000
@@ -202,3 +206,25 @@ def test_feed_from_ros_messages():
     assert data['/diagnostics']['status'][0]['level'] == 1
     assert data['/latency'] == {**data['/latency'], 'p50_us': 150.5, 'p99_us': 900.0}
     assert data['/latency']['header']['stamp'] == {'sec': 3, 'nanosec': 500000000}
+    (pole,) = data['/scene'].entities[0].cylinders  # the model from robot_description
+    assert pole.size.z == pytest.approx(1.5)
+    assert pole.pose.position.z == pytest.approx(0.75 * math.cos(0.2))
+
+
+def test_without_model_no_scene_until_set():
+    """Before the model is known the state flows but /scene and /tf stay silent."""
+    view = FoxgloveView(None, port=0)
+    x = np.array([0.1, 0.2, 0.0, 0.0])
+
+    def feed():
+        view.on_true_state(0.0, x, 0.0)
+        view.set_model(default_model(1))
+        view.on_true_state(0.01, x, 0.0)
+        view.on_estimate(0.01, x, np.zeros(4))
+        view.on_force(0.01, 0.0)
+        view.on_latency(0.01, 1.0, 2.0)
+        view.on_diagnostics(0.01, {})
+
+    _, data = _run(view, feed)
+    assert data['/true_state']['header']['stamp']['nanosec'] == 0  # the first, before the model
+    assert data['/scene'].entities[0].timestamp.nanos == 10_000_000

@@ -1,7 +1,9 @@
 """Feed a :class:`FoxgloveView` from the ROS messages the monitor receives.
 
 One method per topic of ``docs/interface.md``; the monitor's subscription callbacks call them
-with the message as received (``monitor --foxglove PORT``).  The estimate is published with
+with the message as received (``monitor --foxglove PORT``).  ``robot_description`` (the
+plant's URDF, TRANSIENT_LOCAL) gives the view its model, so the monitor needs no parameters
+file to draw the scene.  The estimate is published with
 the σ of the newest ``state_covariance`` (NaN until one has arrived); the plant's
 ``latency_p50_us`` / ``latency_p99_us`` diagnostic values feed ``/latency``.
 """
@@ -14,9 +16,10 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 from invpend_ros.nodes.foxglove_view import FoxgloveView
+from invpend_ros.urdf import model_from_urdf
 
 PLANT_STATUS = "plant: loop"
 
@@ -43,8 +46,16 @@ class FoxgloveFeed:
     def __init__(self, view: FoxgloveView) -> None:
         """Feed ``view``; σ is unknown (NaN) until the first covariance."""
         self.view = view
-        self.sigma = np.full(view.model.n_x, math.nan)
+        self.sigma: np.ndarray | None = None
         self.t = 0.0
+
+    def robot_description(self, msg: String) -> str | None:
+        """``robot_description``: give the view its model; return why not, if it cannot."""
+        try:
+            self.view.set_model(model_from_urdf(msg.data))
+        except ValueError as exc:
+            return str(exc)
+        return None
 
     def true_state(self, msg: JointState) -> None:
         """``true_state``: x = [position, velocity], u = effort[0]."""
@@ -54,14 +65,17 @@ class FoxgloveFeed:
 
     def state_covariance(self, msg: Float64MultiArray) -> None:
         """``state_covariance``: keep σ = √diag(P) for the next estimate."""
-        n = self.view.model.n_x
-        if len(msg.data) == n * n:
+        n = math.isqrt(len(msg.data))
+        if n > 0 and n * n == len(msg.data):
             P = np.asarray(msg.data, dtype=float).reshape(n, n)
             self.sigma = np.sqrt(np.clip(np.diag(P), 0.0, None))
 
     def state_estimate(self, msg: JointState) -> None:
-        """``state_estimate``: x̂ with the newest σ."""
-        self.view.on_estimate(_seconds(msg), np.r_[msg.position, msg.velocity], self.sigma)
+        """``state_estimate``: x̂ with the newest σ (NaN while none of its size has come)."""
+        x = np.r_[msg.position, msg.velocity]
+        sigma = self.sigma if self.sigma is not None and len(self.sigma) == len(x) \
+            else np.full(len(x), math.nan)
+        self.view.on_estimate(_seconds(msg), x, sigma)
 
     def force(self, msg: WrenchStamped) -> None:
         """``force``: u = wrench.force.x."""

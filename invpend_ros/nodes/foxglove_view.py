@@ -83,6 +83,11 @@ def _floats(values: Any) -> list[float | None]:
     return [float(v) if math.isfinite(v) else None for v in np.asarray(values, dtype=float)]
 
 
+def _joint_names(n_q: int) -> list[str]:
+    """``cart``, ``pole1`` … for a state of n_q coordinates (``CartPendulum.joint_names``)."""
+    return ["cart"] + [f"pole{i}" for i in range(1, n_q)]
+
+
 def _vec(p: Sequence[float]) -> Vector3:
     return Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
@@ -110,8 +115,10 @@ class FoxgloveView:
 
     Parameters
     ----------
-    model : CartPendulum
-        The plant's model (shapes and joint names of the scene).
+    model : CartPendulum or None
+        The plant's model (shapes of the scene).  ``None`` until it is known
+        (:meth:`set_model`, e.g. from ``robot_description``): the state, estimate, force,
+        latency and diagnostics channels work without it, ``/scene`` and ``/tf`` stay silent.
     port : int
         TCP port; 0 picks a free one (read it back from :attr:`port`).
     host : str
@@ -120,14 +127,13 @@ class FoxgloveView:
         Drawn in the scene (m); ``track_limit`` ≤ 0 draws no track.
     """
 
-    def __init__(self, model: CartPendulum, port: int = 8765, host: str = "127.0.0.1",
+    def __init__(self, model: CartPendulum | None, port: int = 8765, host: str = "127.0.0.1",
                  track_limit: float = 0.0, setpoint: float = 0.0,
                  name: str = "invpend_ros") -> None:
         """Create the channels on a private context and start the server."""
         self.model = model
         self.track_limit = float(track_limit)
         self.setpoint = float(setpoint)
-        self.names = model.joint_names()
         self._context = foxglove.Context()
         self._json = {topic: foxglove.Channel(topic, schema=schema, context=self._context)
                       for topic, schema in SCHEMAS.items()}
@@ -135,6 +141,10 @@ class FoxgloveView:
         self._tf = FrameTransformsChannel("/tf", context=self._context)
         self._server = foxglove.start_server(name=name, host=host, port=port,
                                              context=self._context)
+
+    def set_model(self, model: CartPendulum) -> None:
+        """Draw ``model`` from the next true state on."""
+        self.model = model
 
     @property
     def port(self) -> int:
@@ -159,19 +169,19 @@ class FoxgloveView:
     def on_true_state(self, t: float, x: Sequence[float], u: float) -> None:
         """Publish the true state x = [q, q̇] at t (s), applied force u (N); move the scene."""
         x = np.asarray(x, dtype=float)
-        n = self.model.n_q
+        n = len(x) // 2
         effort = [float(u)] + [0.0] * (n - 1)
-        self._log("/true_state", t, name=self.names, position=_floats(x[:n]),
+        self._log("/true_state", t, name=_joint_names(n), position=_floats(x[:n]),
                   velocity=_floats(x[n:]), effort=_floats(effort))
-        if np.all(np.isfinite(x[:n])):
+        if self.model is not None and self.model.n_q == n and np.all(np.isfinite(x[:n])):
             self._log_scene(t, x[:n], float(u))
 
     def on_estimate(self, t: float, x: Sequence[float], sigma: Sequence[float]) -> None:
         """Publish the estimate x̂ = [q, q̇] with σ = √diag(P) (both of length 2(N+1))."""
         x, s = np.asarray(x, dtype=float), np.asarray(sigma, dtype=float)
-        n = self.model.n_q
+        n = len(x) // 2
         lower, upper = x - 2 * s, x + 2 * s
-        self._log("/state_estimate", t, name=self.names, position=_floats(x[:n]),
+        self._log("/state_estimate", t, name=_joint_names(n), position=_floats(x[:n]),
                   velocity=_floats(x[n:]), sigma=_floats(s),
                   position_lower=_floats(lower[:n]), position_upper=_floats(upper[:n]),
                   velocity_lower=_floats(lower[n:]), velocity_upper=_floats(upper[n:]))
