@@ -4,6 +4,7 @@ Draw a run: states vs estimates with ±2σ bands, the force with its limits, lat
 Headless (matplotlib's Agg backend).  The ``plot`` CLI redraws a figure from a run's CSV::
 
     python -m invpend_ros.tools.plot runs/X/run.csv -o fig.png
+    python -m invpend_ros.tools.plot runs/X/run.csv --animate -o run.gif
 
 The force limit comes from ``--force-limit``, else from the ``summary.json`` next to the CSV.
 """
@@ -157,6 +158,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--force-limit", type=float,
                     help="draw ±limit on the force plot (default: from summary.json)")
     ap.add_argument("--title", help="figure title (default: the CSV path and the verdict)")
+    anim = ap.add_argument_group("animation (tools/animate.py)")
+    anim.add_argument("--animate", action="store_true",
+                      help="write an animation (-o run.gif, or .mp4 where ffmpeg exists)")
+    anim.add_argument("--speed", type=float, default=1.0, help="run seconds per second (1)")
+    anim.add_argument("--fps", type=float, default=25.0, help="frames per second (25)")
+    anim.add_argument("--dpi", type=float, default=80.0, help="animation dpi (80)")
+    anim.add_argument("--size", type=float, nargs=2, default=(6.0, 3.6), metavar=("W", "H"),
+                      help="animation frame size in inches (6 3.6)")
+    anim.add_argument("--link-lengths", type=float, nargs="+", metavar="L",
+                      help="link lengths in m (default: the default model's)")
+    anim.add_argument("--start", type=float, help="first run time shown, s")
+    anim.add_argument("--end", type=float, help="last run time shown, s")
     args = ap.parse_args(argv)
     try:
         table = read_csv(args.csv)
@@ -166,6 +179,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not table_state_names(table):
         print(f"plot: {args.csv}: no true_* columns (not a run CSV?)", file=sys.stderr)
         return 1
+    if args.animate:
+        return _animate(args, table)
     summary = _summary(args.csv)
     limit = args.force_limit
     if limit is None:
@@ -179,6 +194,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         if "stabilised" in summary:
             title += f" — {'stabilised' if summary['stabilised'] else 'not stabilised'}"
     out = plot_table(table, args.output or args.csv.with_name("run.png"), limit, title)
+    print(out)
+    return 0
+
+
+def _animate(args: argparse.Namespace, table: Mapping[str, np.ndarray]) -> int:
+    """Write the ``--animate`` output; a bad option is one line and exit code 2."""
+    from invpend_ros.tools.animate import animate, AnimationError
+    try:
+        out = animate(table, args.output or args.csv.with_name("run.gif"), fps=args.fps,
+                      speed=args.speed, lengths=args.link_lengths, dpi=args.dpi,
+                      size=tuple(args.size), start=args.start, end=args.end)
+    except AnimationError as exc:
+        print(f"plot: {exc}", file=sys.stderr)
+        return 2
     print(out)
     return 0
 

@@ -1,0 +1,100 @@
+"""Animations of recorded runs (tools/animate.py, ``plot --animate``) from a simulated CSV."""
+
+import math
+
+import numpy as np
+from PIL import Image
+import pytest
+
+from invpend_ros.integrate import simulate
+from invpend_ros.model import default_double
+from invpend_ros.tools import plot
+from invpend_ros.tools.animate import frame_rows, RunAnimation
+from invpend_ros.tools.record import read_csv, state_names, write_csv
+
+PERIOD = 0.01  # 100 Hz rows
+STEPS = 150    # 1.5 s of run
+
+
+def _table(steps=STEPS):
+    """Simulate 1.5 s of the default double pendulum, pushed, as a run's CSV table."""
+    model = default_double()
+    x0 = np.array([0.1, 0.2, -0.1, 0.0, 0.0, 0.0])
+    xs, us = simulate(model.dynamics, x0, lambda x, k: 5.0 * math.sin(0.2 * k), PERIOD, steps,
+                      substeps=4)
+    xs = xs[:-1]
+    table = {'t': np.arange(steps) * PERIOD, 'stamp_ns': np.arange(steps) * 10_000_000}
+    for i, name in enumerate(state_names(model.joint_names())):
+        table[f'true_{name}'] = xs[:, i]
+        table[f'est_{name}'] = xs[:, i] + 0.01
+    table['force'] = us
+    return table
+
+
+@pytest.fixture
+def run_csv(tmp_path):
+    return write_csv(tmp_path / 'run.csv', _table())
+
+
+def test_gif_has_one_frame_per_25th_second_at_40_ms(run_csv, tmp_path):
+    """1.49 s of run at 25 frames/s, speed 1: frames at 0, 0.04, … 1.48 s → 38, 40 ms each."""
+    out = tmp_path / 'run.gif'
+    assert plot.main([str(run_csv), '--animate', '-o', str(out), '--dpi', '40']) == 0
+    with Image.open(out) as gif:
+        assert gif.n_frames == math.floor((STEPS - 1) * PERIOD * 25 + 1e-9) + 1 == 38
+        durations = []
+        for k in range(gif.n_frames):
+            gif.seek(k)
+            durations.append(gif.info['duration'])
+    assert set(durations) == {40}
+
+
+def test_speed_two_halves_the_frames(run_csv, tmp_path):
+    """Twice real time: a frame every 0.08 s of run → 19 frames for 1.49 s."""
+    out = tmp_path / 'fast.gif'
+    assert plot.main([str(run_csv), '--animate', '-o', str(out), '--dpi', '40',
+                      '--speed', '2']) == 0
+    with Image.open(out) as gif:
+        assert gif.n_frames == 19
+
+
+def test_frame_shows_the_model_kinematics(run_csv):
+    """Frame k draws the joints of the row at t = k/25 s, against the link geometry by hand."""
+    table = read_csv(run_csv)
+    anim = RunAnimation(table)
+    rows = frame_rows(anim.t, 25.0, 1.0)
+    assert list(rows[:4]) == [0, 4, 8, 12]
+    L1, L2 = default_double().link_lengths
+    for k in (5, 20, 37):
+        anim.draw(rows[k])
+        r = 4 * k
+        x, th1, th2 = (table[f'true_{n}'][r] for n in ('cart_position', 'pole1_angle',
+                                                       'pole2_angle'))
+        # Absolute angles from the upward vertical, positive towards +x (docs/physics.md):
+        # elbow = pivot + L1·(sin θ1, cos θ1), tip = elbow + L2·(sin θ2, cos θ2).
+        elbow = (x + L1 * math.sin(th1), L1 * math.cos(th1))
+        tip = (elbow[0] + L2 * math.sin(th2), elbow[1] + L2 * math.cos(th2))
+        xs, ys = anim.poles.get_data()
+        np.testing.assert_allclose(np.c_[xs, ys], [(x, 0.0), elbow, tip], atol=1e-12)
+        assert anim.clock.get_text().startswith(f't = {0.04 * k:6.2f} s')
+        ux, _ = anim.arrow.U[0], anim.arrow.V[0]
+        assert math.copysign(1.0, ux) == math.copysign(1.0, table['force'][r]) or ux == 0.0
+        gx, _ = anim.ghost.get_data()
+        assert gx[0] == pytest.approx(x + 0.01)
+
+
+@pytest.mark.parametrize('args, reason', [
+    (['--speed', '0'], 'speed: must be a positive number'),
+    (['--link-lengths', '1.0'], 'link-lengths: expected 2 positive numbers'),
+    (['--start', '1.0', '--end', '0.5'], 'end: must not be before start'),
+])
+def test_bad_options_are_one_line_and_exit_2(run_csv, tmp_path, capsys, args, reason):
+    out = tmp_path / 'x.gif'
+    assert plot.main([str(run_csv), '--animate', '-o', str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert reason in err and err.count('\n') == 1 and not out.exists()
+
+
+def test_unknown_format_is_refused(run_csv, tmp_path, capsys):
+    assert plot.main([str(run_csv), '--animate', '-o', str(tmp_path / 'x.avi')]) == 2
+    assert 'expected a .gif or .mp4' in capsys.readouterr().err
