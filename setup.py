@@ -10,6 +10,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_data={'invpend_ros.dashboard': ['page.html']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -32,6 +33,7 @@ setup(
             'plot = invpend_ros.tools.plot:main',
             'roa = invpend_ros.tools.roa:main',
             'bench = invpend_ros.bench.run:main',
+            'dashboard = invpend_ros.dashboard.server:main',
         ],
     },
 )

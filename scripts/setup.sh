@@ -49,6 +49,14 @@ if [ "$(id -u)" = 0 ] && ! command -v ip >/dev/null 2>&1 && command -v apt-get >
     >/dev/null 2>&1 || echo "[setup] iproute2 could not be installed: test_netns.py will skip" >&2
 fi
 
+# test/test_dashboard.py drives the system Chromium through Playwright (no browser download).
+# Install it only when we are root and it is missing; otherwise that test skips with the reason.
+if [ "$(id -u)" = 0 ] && ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
+  echo "[setup] installing chromium (for test/test_dashboard.py)"
+  { apt-get install -y -q chromium || { apt-get update -q && apt-get install -y -q chromium; }; } \
+    >/dev/null 2>&1 || echo "[setup] chromium could not be installed: test_dashboard.py will skip" >&2
+fi
+
 # shellcheck source=/dev/null
 source "$ROOT/scripts/env.sh" --no-install-check
 

@@ -1,0 +1,254 @@
+"""
+The ``dashboard`` executable: a live web page of the loop, served by aiohttp.
+
+``ros2 run invpend_ros dashboard [--host 127.0.0.1] [--port 8080] [--rate 25] [--push-force F]
+[--ros-args …]`` serves one page (``page.html``, shipped in the package) at ``/`` and a
+WebSocket at ``/ws``: the node's snapshot goes out ``--rate`` times a second, the page's
+requests come in, are validated by :mod:`invpend_ros.dashboard.commands`, and are answered
+with ``{"type": "result", "op": …, "ok": …, "reason": …}``.  It binds to loopback unless
+``--host`` says otherwise (then with a one-line warning).  See docs/dashboard.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import ipaddress
+import json
+import signal
+import sys
+from typing import Any, Awaitable, Callable, Sequence
+from urllib.parse import urlsplit
+
+from aiohttp import web, WSMsgType
+
+from invpend_ros.dashboard.commands import Command, CommandError, PARAMS, parse
+from invpend_ros.dashboard.page import page_html
+
+CALL_TIMEOUT = 5.0   # s, for a node's service to answer
+
+
+def _ros_future(future: Any) -> asyncio.Future:
+    """Return an asyncio future completed (in the running loop) with the rclpy ``future``."""
+    loop = asyncio.get_running_loop()
+    out = loop.create_future()
+
+    def done(f: Any) -> None:
+        def settle() -> None:
+            if out.done():
+                return
+            if f.exception() is not None:
+                out.set_exception(f.exception())
+            else:
+                out.set_result(f.result())
+        loop.call_soon_threadsafe(settle)
+    future.add_done_callback(done)
+    return out
+
+
+async def _answer(future: Any, what: str) -> Any:
+    """Await an rclpy future with a timeout; raise CommandError when there is no service."""
+    if future is None:
+        raise CommandError(f"{what}: service not available")
+    try:
+        return await asyncio.wait_for(_ros_future(future), CALL_TIMEOUT)
+    except asyncio.TimeoutError:
+        raise CommandError(f"{what}: no answer within {CALL_TIMEOUT:g} s") from None
+
+
+class Dashboard:
+    """The aiohttp application around one :class:`~invpend_ros.dashboard.node.DashboardNode`."""
+
+    def __init__(self, node: Any, rate: float) -> None:
+        """Serve ``node``'s snapshot ``rate`` times per second to every page."""
+        self.node = node
+        self.period = 1.0 / rate
+        self.app = web.Application()
+        self.app.add_routes([web.get("/", self.index), web.get("/ws", self.websocket)])
+
+    async def index(self, request: web.Request) -> web.Response:
+        """Serve the page (no external assets: scripts and styles are inline)."""
+        return web.Response(text=page_html(), content_type="text/html",
+                            headers={"Cache-Control": "no-store",
+                                     "Content-Security-Policy": "default-src 'self'; "
+                                     "script-src 'unsafe-inline'; style-src 'unsafe-inline'; "
+                                     "connect-src 'self'"})
+
+    async def websocket(self, request: web.Request) -> web.WebSocketResponse:
+        """Stream snapshots; take requests (another site's page is refused: Origin check)."""
+        origin = request.headers.get("Origin")
+        if origin is not None and urlsplit(origin).netloc != request.host:
+            raise web.HTTPForbidden(text="dashboard: cross-origin WebSocket refused")
+        ws = web.WebSocketResponse(max_msg_size=1 << 16)
+        await ws.prepare(request)
+        sender = asyncio.create_task(self._stream(ws))
+        params = asyncio.create_task(self._send_params(ws))
+        try:
+            async for msg in ws:
+                if msg.type == WSMsgType.TEXT:
+                    await ws.send_str(json.dumps(await self.handle(msg.data)))
+                elif msg.type == WSMsgType.BINARY:
+                    await ws.send_str(json.dumps(_result("?", "message: expected text")))
+        finally:
+            for task in (sender, params):
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+        return ws
+
+    async def current_params(self) -> dict[str, list[float]]:
+        """Read the live parameters the page edits from the nodes (absent: left out)."""
+        out = {}
+        for key, (node, name) in PARAMS.items():
+            try:
+                answer = await _answer(self.node.get_parameters(node, [name]), node)
+            except CommandError:
+                continue
+            out[key] = list(answer.values[0].double_array_value)
+        return out
+
+    async def _send_params(self, ws: web.WebSocketResponse) -> None:
+        """Send the page the current parameter values, once every node has answered."""
+        values: dict[str, list[float]] = {}
+        while not ws.closed and len(values) < len(PARAMS):
+            values = await self.current_params()
+            if values:
+                await ws.send_str(json.dumps({"type": "params", "values": values}))
+            await asyncio.sleep(1.0)
+
+    async def _stream(self, ws: web.WebSocketResponse) -> None:
+        loop = asyncio.get_running_loop()
+        next_t = loop.time()
+        while not ws.closed:
+            snap = self.node.snapshot()
+            snap["type"] = "state"
+            await ws.send_str(json.dumps(snap, allow_nan=False))
+            next_t += self.period
+            await asyncio.sleep(max(0.0, next_t - loop.time()))
+
+    async def handle(self, raw: str) -> dict[str, Any]:
+        """Validate and carry out one page request; return the result for the page."""
+        op = "?"
+        try:
+            command = parse(raw)
+            op = command.op
+            handler: Callable[[Command], Awaitable[str]] = getattr(self, f"_do_{op}")
+            return _result(op, None, await handler(command))
+        except CommandError as exc:
+            return _result(op if exc.op == "?" else exc.op, str(exc))
+
+    async def _do_setpoint(self, c: Command) -> str:
+        self.node.publish_setpoint(c.value)
+        return f"setpoint {c.value:g} m published"
+
+    async def _do_push(self, c: Command) -> str:
+        self.node.push(c.direction)
+        return f"disturbance {c.direction * self.node.push_force:+g} N published"
+
+    async def _do_reset(self, c: Command) -> str:
+        response = await _answer(self.node.reset(), "plant/reset")
+        if not response.success:
+            raise CommandError(f"plant/reset: {response.message}")
+        return response.message or "reset"
+
+    async def _do_params(self, c: Command) -> str:
+        refused, applied = [], []
+        by_node: dict[str, list[tuple[str, list[float]]]] = {}
+        for (node, name), values in c.params.items():
+            by_node.setdefault(node, []).append((name, values))
+        for node, values in by_node.items():
+            answer = await _answer(self.node.set_parameters(node, values), f"{node} parameters")
+            for (name, _), result in zip(values, answer.results):
+                if result.successful:
+                    applied.append(f"{node}.{name}")
+                else:
+                    refused.append(f"{node}.{name}: {result.reason}")
+        if refused:
+            raise CommandError("; ".join(refused) + (f" (applied: {', '.join(applied)})"
+                                                     if applied else ""))
+        return "applied " + ", ".join(applied)
+
+
+def _result(op: str, error: str | None, detail: str = "") -> dict[str, Any]:
+    return {"type": "result", "op": op, "ok": error is None, "reason": error or detail}
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def parse_args(argv: Sequence[str]) -> argparse.Namespace:
+    """Parse the dashboard's options (the ``--ros-args`` part is rclpy's)."""
+    ap = argparse.ArgumentParser(prog="dashboard", description=__doc__.strip().splitlines()[0])
+    ap.add_argument("--host", default="127.0.0.1",
+                    help="address to bind (default 127.0.0.1; another host is reachable by "
+                         "anyone on its network)")
+    ap.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0: any)")
+    ap.add_argument("--rate", type=float, default=25.0, help="page updates per s (20-60)")
+    ap.add_argument("--push-force", type=float, default=20.0,
+                    help="force of a push-left/right disturbance, N (default 20)")
+    args = ap.parse_args(argv)
+    if not 0 <= args.port <= 65535:
+        ap.exit(2, f"dashboard: --port: must be 0-65535, got {args.port}\n")
+    if not 20.0 <= args.rate <= 60.0:
+        ap.exit(2, f"dashboard: --rate: must be 20-60 per s, got {args.rate:g}\n")
+    if not 0.0 < args.push_force <= 1000.0:
+        ap.exit(2, f"dashboard: --push-force: must be in (0, 1000] N, got {args.push_force:g}\n")
+    return args
+
+
+async def serve(dashboard: Dashboard, host: str, port: int) -> None:
+    """Serve until SIGINT or SIGTERM."""
+    runner = web.AppRunner(dashboard.app, handle_signals=False)
+    await runner.setup()
+    site = web.TCPSite(runner, host, port)
+    await site.start()
+    bound = runner.addresses[0] if runner.addresses else (host, port)
+    print(f"dashboard: http://{bound[0]}:{bound[1]}/", flush=True)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        await stop.wait()
+    finally:
+        await runner.cleanup()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``dashboard``."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import remove_ros_args
+
+    from invpend_ros.dashboard.node import DashboardNode
+
+    argv = list(sys.argv if argv is None else argv)
+    args = parse_args(remove_ros_args(argv)[1:])
+    if not _is_loopback(args.host):
+        print(f"dashboard: warning: binding {args.host}: anyone who reaches it can move the "
+              "pendulum and change the gains", file=sys.stderr, flush=True)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = DashboardNode(args.push_force)
+    node.start()
+    try:
+        asyncio.run(serve(Dashboard(node, args.rate), args.host, args.port))
+    except OSError as exc:
+        print(f"dashboard: --host/--port: cannot listen on {args.host}:{args.port}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
