@@ -3,6 +3,7 @@
 import asyncio
 import json
 import math
+from pathlib import Path
 
 from aiohttp.test_utils import TestClient, TestServer
 import pytest
@@ -165,3 +166,12 @@ def test_bad_options_exit_2_with_one_line(argv, reason, capsys):
     assert done.value.code == 2
     err = capsys.readouterr().err
     assert reason in err and err.count('\n') == 1
+
+
+def test_installed_package_ships_the_page():
+    """The colcon install tree has page.html beside the dashboard modules (package_data)."""
+    ament = pytest.importorskip('ament_index_python')
+    prefix = Path(ament.get_package_prefix('invpend_ros'))
+    pages = list(prefix.glob('lib/python*/site-packages/invpend_ros/dashboard/page.html'))
+    assert pages, f'no page.html under {prefix} (rerun scripts/setup.sh)'
+    assert (prefix / 'lib' / 'invpend_ros' / 'dashboard').is_file()
