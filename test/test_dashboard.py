@@ -218,6 +218,11 @@ def test_no_request_leaves_loopback(live, page):
     assert any(u.startswith('ws://127.0.0.1:') for u in page.requests)
 
 
+PENDING = ('PENDING (issue 13): needs the plant to subscribe to `disturbance` (the robustness '
+           'work, merged separately); remove this skip after that merge')
+
+
+@pytest.mark.skip(reason=PENDING)
 def test_pending_push_deflects_the_true_state(live, page):
     """PENDING until the plant subscribes to ``disturbance``: a push moves the true state.
 
@@ -227,6 +232,8 @@ def test_pending_push_deflects_the_true_state(live, page):
     and pole Δẋ ≈ 50 N · 0.01 s / 6 kg ≈ 0.08 m/s before the controller answers.
     """
     loop = live[0]
+    assert loop.spin_until(lambda: loop.node.count_subscribers(f'{loop.ns}/disturbance') > 0,
+                           20.0), 'nobody subscribes to disturbance (the plant should)'
 
     def settled():
         return len(loop.states) > 50 and all(abs(r[2]) < 0.01 for r in loop.states[-50:])

@@ -11,7 +11,7 @@ import pytest
 from invpend_ros.dashboard import commands
 from invpend_ros.dashboard.commands import CommandError, parse
 from invpend_ros.dashboard.page import page_html
-from invpend_ros.dashboard.server import Dashboard, parse_args
+from invpend_ros.dashboard.server import _is_loopback, Dashboard, parse_args
 
 
 @pytest.mark.parametrize('raw, reason', [
@@ -175,3 +175,10 @@ def test_installed_package_ships_the_page():
     pages = list(prefix.glob('lib/python*/site-packages/invpend_ros/dashboard/page.html'))
     assert pages, f'no page.html under {prefix} (rerun scripts/setup.sh)'
     assert (prefix / 'lib' / 'invpend_ros' / 'dashboard').is_file()
+
+
+@pytest.mark.parametrize('host, loopback', [('127.0.0.1', True), ('::1', True),
+                                            ('localhost', True), ('0.0.0.0', False),
+                                            ('192.168.1.4', False), ('example.org', False)])
+def test_only_loopback_hosts_bind_without_a_warning(host, loopback):
+    assert _is_loopback(host) is loopback
