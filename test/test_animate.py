@@ -98,3 +98,15 @@ def test_bad_options_are_one_line_and_exit_2(run_csv, tmp_path, capsys, args, re
 def test_unknown_format_is_refused(run_csv, tmp_path, capsys):
     assert plot.main([str(run_csv), '--animate', '-o', str(tmp_path / 'x.avi')]) == 2
     assert 'expected a .gif or .mp4' in capsys.readouterr().err
+
+
+def test_mp4_needs_ffmpeg(run_csv, tmp_path, capsys):
+    """.mp4 is written with ffmpeg where it is installed, else refused in one line."""
+    from matplotlib import animation
+    out = tmp_path / 'run.mp4'
+    code = plot.main([str(run_csv), '--animate', '-o', str(out), '--dpi', '40'])
+    if animation.writers.is_available('ffmpeg'):
+        assert code == 0 and out.stat().st_size > 0
+    else:
+        assert code == 2 and not out.exists()
+        assert '.mp4 needs ffmpeg, which is not installed' in capsys.readouterr().err
