@@ -194,6 +194,18 @@ def test_good_q_is_applied(live, page):
     assert page.text('last_error') == ''
 
 
+def test_setpoint_slider_moves_the_controller_setpoint(live, page):
+    """The slider publishes ``setpoint``; the controller takes it as its parameter."""
+    loop = live[0]
+    page.number('t')
+    page.page.fill('[data-control="setpoint"]', '0.5')
+    page.wait_text('last_result', 'setpoint: ok setpoint 0.5 m published')
+    assert loop.spin_until(lambda: loop.probe.get('controller', ['setpoint'])['setpoint'] == 0.5,
+                           20.0, every=0.5)
+    page.page.fill('[data-control="setpoint"]', '0')
+    page.wait_text('last_result', 'setpoint: ok setpoint 0 m published')
+
+
 def test_reset_restores_the_initial_state(live, page):
     """After the loop settles, reset puts the pendulum back at initial_state θ = 0.1 rad."""
     loop = live[0]

@@ -108,6 +108,8 @@ class DashboardNode(Node):
             ctrl.get_parameters(["setpoint"]).add_done_callback(self._on_setpoint_param)
 
     def _on_geometry(self, future: Any) -> None:
+        if future.exception() is not None:
+            return   # asked again at the next timer tick
         model, lengths = (v for v in future.result().values)
         n_links = {"single": 1, "double": 2, "triple": 3}.get(model.string_value, 0)
         found = list(lengths.double_array_value)
@@ -118,6 +120,8 @@ class DashboardNode(Node):
                 self._state["lengths"] = found
 
     def _on_setpoint_param(self, future: Any) -> None:
+        if future.exception() is not None:
+            return
         value = future.result().values[0].double_value
         with self._lock:
             if self._state["setpoint"] is None:
