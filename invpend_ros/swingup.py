@@ -57,6 +57,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from invpend_ros.angles import wrap_angle
 from invpend_ros.config import ConfigError, non_negative, positive
 from invpend_ros.design import Design
 from invpend_ros.feedback import Controller
@@ -79,11 +80,6 @@ PARAMETER_DOCS = {
     "track_limit": "cart bound in m for the automatic catch set's region of attraction "
                    "(0: none)",
 }
-
-
-def wrap_angle(theta: np.ndarray | float) -> np.ndarray | float:
-    """Wrap to (−π, π]: π − ((π − θ) mod 2π)."""
-    return math.pi - np.mod(math.pi - np.asarray(theta, dtype=float), 2.0 * math.pi)
 
 
 def pivot_energy(model: CartPendulum, x: np.ndarray) -> np.ndarray:

@@ -22,7 +22,8 @@ Definitions (the defaults are the fields of :class:`Thresholds`):
 * **peak |θ|**, **peak |force|** — maxima of the absolute values over the run (all links).
 * **RMS estimation error** — per state, ``sqrt(mean((x̂ − x)²))`` over the steps where both the
   estimate and the true state (joined by stamp) exist; angle errors wrapped to (−π, π].
-* **latency p50 / p99** — percentiles of the per-step latencies in ms.
+* **latency p50 / p99** — percentiles (:func:`invpend_ros.stats.percentiles`) of the per-step
+  latencies in ms.
 * **real-time factor** — simulated seconds covered / wall seconds it took.
 """
 
@@ -33,6 +34,9 @@ from dataclasses import asdict, dataclass
 from typing import Any, Sequence
 
 import numpy as np
+
+from invpend_ros.angles import wrap_angle
+from invpend_ros.stats import percentiles
 
 
 @dataclass(frozen=True)
@@ -58,11 +62,6 @@ def angles(states: np.ndarray) -> np.ndarray:
     states = np.atleast_2d(np.asarray(states, dtype=float))
     n = n_links_of(states.shape[1])
     return states[:, 1:n + 1]
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to (−π, π]."""
-    return -((-np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi)
 
 
 def wrap_states(states: np.ndarray) -> np.ndarray:
@@ -157,15 +156,6 @@ def rms_error(estimate: np.ndarray, true: np.ndarray) -> np.ndarray:
     sq = np.where(ok, err, 0.0) ** 2
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(count > 0, np.sqrt(sq.sum(axis=0) / np.maximum(count, 1)), np.nan)
-
-
-def percentiles(values: np.ndarray, qs: Sequence[float] = (50.0, 99.0)) -> list[float | None]:
-    """Percentiles of the finite values (``None`` each when there are none)."""
-    a = np.asarray(values, dtype=float)
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return [None for _ in qs]
-    return [float(v) for v in np.percentile(a, list(qs))]
 
 
 def real_time_factor(sim_t: np.ndarray, wall_t: np.ndarray) -> float | None:
