@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
-from invpend_ros.tools import harness as h
-from invpend_ros.tools import record
+from invpend_ros import paramfile
+from invpend_ros.tools import analysis, mcap_io, processes, record, report, scenario, summary
+from invpend_ros.tools import table as run_table
 
 ROOT = Path(__file__).resolve().parents[1]
 SINGLE = ROOT / "config" / "single.yaml"
@@ -22,7 +23,7 @@ def _scenario(tmp_path, text=None, **kw):
     if text is not None:
         path = tmp_path / "p.yaml"
         path.write_text(text)
-    return h.Scenario(params_file=path, **kw)
+    return scenario.Scenario(params_file=path, **kw)
 
 
 PARAMS = """
@@ -30,7 +31,7 @@ PARAMS = """
   ros__parameters: {model: single, time_mode: realtime, control_rate: 100.0}
 /**/plant:
   ros__parameters: {seed: 2, initial_state: [0.0, 0.1, 0.0, 0.0]}
-controller:
+/**/controller:
   ros__parameters: {Q: [1.0, 10.0, 10.0, 100.0], setpoint: 0.5}
 /ns/controller:
   ros__parameters: {setpoint: 0.7}
@@ -40,24 +41,25 @@ controller:
 def test_node_params_merge_wildcards_and_namespace():
     """Wildcard sections first, then the node's own; a namespaced section wins inside it."""
     doc = yaml.safe_load(PARAMS)
-    assert h.node_params(doc, "plant") == {"model": "single", "time_mode": "realtime",
-                                           "control_rate": 100.0, "seed": 2,
-                                           "initial_state": [0.0, 0.1, 0.0, 0.0]}
-    assert h.node_params(doc, "controller")["setpoint"] == 0.5
-    assert h.node_params(doc, "controller", "/ns")["setpoint"] == 0.7
-    assert h.node_params(doc, "estimator") == {"model": "single", "time_mode": "realtime",
-                                               "control_rate": 100.0}
+    assert paramfile.node_params(doc, "plant") == {"model": "single", "time_mode": "realtime",
+                                                   "control_rate": 100.0, "seed": 2,
+                                                   "initial_state": [0.0, 0.1, 0.0, 0.0]}
+    assert paramfile.node_params(doc, "controller")["setpoint"] == 0.5
+    assert paramfile.node_params(doc, "controller", "/ns")["setpoint"] == 0.7
+    assert paramfile.node_params(doc, "estimator") == {"model": "single",
+                                                       "time_mode": "realtime",
+                                                       "control_rate": 100.0}
 
 
 def test_parse_set():
     """NODE.PARAM=VALUE with YAML values; bad forms are one-line HarnessErrors."""
-    assert h.parse_set("controller.Q=[1.0,2.0]") == ("controller", "Q", [1.0, 2.0])
-    assert h.parse_set("plant.seed=3") == ("plant", "seed", 3)
-    assert h.parse_set("all.time_mode=lockstep") == ("*", "time_mode", "lockstep")
-    assert h.parse_set("plant.a.b=x") == ("plant", "a.b", "x")
+    assert scenario.parse_set("controller.Q=[1.0,2.0]") == ("controller", "Q", [1.0, 2.0])
+    assert scenario.parse_set("plant.seed=3") == ("plant", "seed", 3)
+    assert scenario.parse_set("all.time_mode=lockstep") == ("*", "time_mode", "lockstep")
+    assert scenario.parse_set("plant.a.b=x") == ("plant", "a.b", "x")
     for bad in ("controller.Q", "Q=1", "monitor.x=1", "plant.x=[1,"):
-        with pytest.raises(h.HarnessError):
-            h.parse_set(bad)
+        with pytest.raises(scenario.HarnessError):
+            scenario.parse_set(bad)
 
 
 def test_overrides_and_yaml(tmp_path):
@@ -73,15 +75,15 @@ def test_overrides_and_yaml(tmp_path):
     assert all(type(v) is float for v in ov["controller"]["Q"])
     assert ov["estimator"] == {"time_mode": "lockstep", "use_sim_time": True,
                                "control_rate": 50.0}
-    doc = yaml.safe_load(h.override_yaml(sc))
+    doc = yaml.safe_load(scenario.override_yaml(sc))
     assert set(doc) == {"/ns/plant", "/ns/estimator", "/ns/controller"}
     assert doc["/ns/plant"]["ros__parameters"]["seed"] == 9
     assert sc.params()["controller"]["setpoint"] == 0.7
     realtime = _scenario(tmp_path, PARAMS).overrides()
     assert realtime["plant"] == {"time_mode": "realtime", "observers": 1}
-    with pytest.raises(h.HarnessError):
+    with pytest.raises(scenario.HarnessError):
         _scenario(tmp_path, PARAMS, time_mode="fast").overrides()
-    with pytest.raises(h.HarnessError):
+    with pytest.raises(scenario.HarnessError):
         _scenario(tmp_path, "[1, 2]").overrides()
 
 
@@ -89,18 +91,19 @@ def test_last_error_line():
     """The node's ConfigError line beats ERROR logs, which beat exceptions and the last line."""
     text = ("[INFO] [1.0] [controller]: starting\n\x1b[31m[ERROR] [1.1] [controller]: boom"
             "\x1b[0m\n[controller] Q: expected 4 numbers\nbye\n")
-    assert h.last_error_line(text) == "[controller] Q: expected 4 numbers"
-    assert h.last_error_line("[ERROR] [1.1] [plant]: boom\nbye") == "[ERROR] [1.1] [plant]: boom"
+    assert processes.last_error_line(text) == "[controller] Q: expected 4 numbers"
+    assert processes.last_error_line("[ERROR] [1.1] [plant]: boom\nbye") == \
+        "[ERROR] [1.1] [plant]: boom"
     tb = "Traceback (most recent call last):\n  File x\nValueError: bad thing\n"
-    assert h.last_error_line(tb) == "ValueError: bad thing"
-    assert h.last_error_line("a\n\nlast\n\n") == "last"
-    assert h.last_error_line("") == "(no output)"
+    assert processes.last_error_line(tb) == "ValueError: bad thing"
+    assert processes.last_error_line("a\n\nlast\n\n") == "last"
+    assert processes.last_error_line("") == "(no output)"
 
 
 def test_node_command_falls_back_to_module(monkeypatch):
     """Without an installed package: ``python -m invpend_ros.nodes.entry <exe>``."""
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(ROOT / "no-such-prefix"))
-    cmd, installed = h.node_command("plant")
+    cmd, installed = processes.node_command("plant")
     assert not installed and cmd == [sys.executable, "-m", "invpend_ros.nodes.entry", "plant"]
 
 
@@ -113,18 +116,18 @@ def test_format_report_and_plant_diagnostics():
                 KeyValue(key="latency_p99_us", value="4000"),
                 KeyValue(key="failure", value="none")])])
     samples = [record.Sample(1, 1, d)]
-    assert h._plant_latency(samples, "") == (1.5, 4.0)
-    assert h._plant_latency(samples, "other") == (None, None)
-    assert h._plant_failure(samples, "") == ""
+    assert analysis.plant_latency(samples, "") == (1.5, 4.0)
+    assert analysis.plant_latency(samples, "other") == (None, None)
+    assert analysis.plant_failure(samples, "") == ""
     d.status[0].values[2].value = "fell"
-    assert h._plant_failure(samples, "") == "fell"
+    assert analysis.plant_failure(samples, "") == "fell"
     t = np.arange(0, 3.0, 0.01)
     true = np.zeros((t.size, 4))
-    s = h.metrics.summarize(t, true, true, np.zeros(t.size), wall_t=t)
+    s = summary.summarize(t, true, true, np.zeros(t.size), wall_t=t)
     s.update(time_mode="lockstep", missing_steps=0, exit_codes={"plant": 0},
              stop_signals={"plant": "SIGINT"}, force_limit=None)
     s["latency_ms"].update(p50=1.5, p99=4.0, source="plant diagnostics")
-    text = h.format_report(s, Path("runs/x"))
+    text = report.format_report(s, Path("runs/x"))
     for word in ("stabilised: yes", "settling time: 0.000 s", "peak |θ|", "peak |force|",
                  "RMS estimation error", "1.5 / 4 ms [plant diagnostics]", "real-time factor: 1",
                  "exit codes: plant 0"):
@@ -175,12 +178,12 @@ def test_lockstep_run_end_to_end(tmp_path):
     assert s["rms_estimation_error"]["cart_position"] < 0.01
     for name in ("run.csv", "run.mcap", "run.png", "summary.json", "overrides.yaml"):
         assert (out / name).stat().st_size > 0, name
-    table = record.read_csv(out / "run.csv")
+    table = run_table.read_csv(out / "run.csv")
     assert table["t"].size == s["steps"] and table["t"][-1] == pytest.approx(10.0)
     assert np.allclose(table["t"], np.round(table["t"] / 0.01) * 0.01)  # on the 100 Hz grid
     assert (np.diff(table["t"]) > 0).all()
     topics = {}
-    for topic, _log, _pub, msg in record.read_mcap(out / "run.mcap"):
+    for topic, _log, _pub, msg in mcap_io.read_mcap(out / "run.mcap"):
         topics[topic] = topics.get(topic, 0) + 1
     assert {"/true_state", "/measurement", "/state_estimate", "/state_covariance", "/force",
             "/diagnostics"} <= set(topics)

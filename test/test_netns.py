@@ -9,7 +9,8 @@ with the reason, where namespaces cannot be made.
 import os
 import subprocess
 
-from invpend_ros.tools import netns, record
+from invpend_ros.tools import netns_link, netns_sweep
+from invpend_ros.tools import table as run_table
 from nodes_util import CONFIG
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ def namespaces():
 
 @pytest.fixture(scope='module')
 def available():
-    reason = netns.unavailable()
+    reason = netns_link.unavailable()
     if reason:
         pytest.skip(reason)
 
@@ -35,21 +36,21 @@ def test_tolerance_bookkeeping():
              'peak_abs_theta_rad': 0.1, 'latency_p50_ms': 2.0 * d, 'latency_p99_ms': 3.0 * d}
             for d, v in ((0, 'balanced'), (2, 'balanced'), (2, 'balanced'), (5, 'balanced'),
                          (5, 'fell'), (10, 'balanced'))]
-    assert netns.tolerated(rows) == 2
-    assert netns.tolerated(rows[4:5]) is None
-    g = netns.grouped(rows)
+    assert netns_sweep.tolerated(rows) == 2
+    assert netns_sweep.tolerated(rows[4:5]) is None
+    g = netns_sweep.grouped(rows)
     assert [(r['delay_ms'], r['balanced'], r['runs'], r['failures']) for r in g] == [
         (0, 1, 1, []), (2, 2, 2, []), (5, 1, 2, ['fell']), (10, 1, 1, [])]
-    assert '1/2 balanced (fell)' in netns.format_table(g)
-    assert netns.verdict({'completed': True, 'fell': False, 'stabilised': False}) == 'unsettled'
-    assert netns.verdict({'completed': False}) == 'error'
+    assert '1/2 balanced (fell)' in netns_sweep.format_table(g)
+    assert netns_sweep.verdict({'completed': True, 'fell': False, 'stabilised': False}) == 'unsettled'
+    assert netns_sweep.verdict({'completed': False}) == 'error'
 
 
 @pytest.mark.usefixtures('available')
 def test_link_is_removed_even_when_the_run_fails():
     before = namespaces()
     with pytest.raises(RuntimeError, match='boom'):
-        with netns.SplitLink(1.0) as link:
+        with netns_link.SplitLink(1.0) as link:
             made = namespaces() - before
             assert {link.plant_ns, link.control_ns} <= made
             raise RuntimeError('boom')
@@ -69,13 +70,13 @@ def test_split_loop_balances_across_a_delayed_link(tmp_path):
     measured stood 80 ms (docs/deployment.md).
     """
     before = namespaces()
-    s = netns.run_split(CONFIG / 'single_full_state.yaml', DELAY_MS, 8.0, tmp_path / 'run',
+    s = netns_sweep.run_split(CONFIG / 'single_full_state.yaml', DELAY_MS, 8.0, tmp_path / 'run',
                         domain_id=int(os.environ['ROS_DOMAIN_ID']), nice=-10)
     assert namespaces() == before, 'namespaces left behind'
     assert s['completed'], (s.get('error'), (tmp_path / 'run' / 'harness.stderr.log').read_text()
                             [-3000:] if (tmp_path / 'run' / 'harness.stderr.log').exists()
                             else '')
-    table = record.read_csv(tmp_path / 'run' / 'run.csv')
+    table = run_table.read_csv(tmp_path / 'run' / 'run.csv')
     th = table['true_pole1_angle']
     late = table['t'] >= table['t'][-1] - 2.0
     assert not s['fell'], s['stabilised_reason']
@@ -86,4 +87,4 @@ def test_split_loop_balances_across_a_delayed_link(tmp_path):
           f"{lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms; settled at {s['settling_time_s']} s")
     # sensor-to-actuation latency on the plant's clock: at least the round trip 2 × 2 ms
     assert lat['p50'] >= 2 * DELAY_MS, lat
-    assert s['link']['plant'].endswith(netns.PLANT_ADDR)
+    assert s['link']['plant'].endswith(netns_link.PLANT_ADDR)

@@ -14,7 +14,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
+from invpend_ros.tools import mcap_io
 from invpend_ros.tools import record as r
+from invpend_ros.tools import table as tb
 
 T_NS = 10_000_000  # 100 Hz
 
@@ -69,8 +71,8 @@ def test_table_joins_by_stamp():
     # out-of-order arrival and a duplicate must not matter
     samples["state_estimate"].reverse()
     samples["true_state"].append(samples["true_state"][3])
-    table = r.build_table(samples, setpoint=0.0)
-    assert r.table_state_names(table) == ["cart_position", "pole1_angle", "cart_velocity",
+    table = tb.build_table(samples, setpoint=0.0)
+    assert tb.table_state_names(table) == ["cart_position", "pole1_angle", "cart_velocity",
                                           "pole1_velocity"]
     assert np.allclose(table["t"], np.arange(20) * 0.01)
     assert np.allclose(table["true_pole1_angle"], 0.1 - 0.004 * np.arange(20))
@@ -88,16 +90,16 @@ def test_table_joins_by_stamp():
 
 
 def test_table_origin_for_wall_stamps_and_empty():
-    table = r.build_table(_samples(origin=1_700_000_000_000_000_000))
+    table = tb.build_table(_samples(origin=1_700_000_000_000_000_000))
     assert table["t"][0] == 0.0 and table["t"][-1] == pytest.approx(0.19)
-    empty = r.build_table({})
+    empty = tb.build_table({})
     assert empty["t"].size == 0 and "true_pole1_angle" in empty
 
 
 def test_csv_round_trip(tmp_path):
-    table = r.build_table(_samples(origin=1_700_000_000_123_456_789))
-    path = r.write_csv(tmp_path / "run.csv", table)
-    back = r.read_csv(path)
+    table = tb.build_table(_samples(origin=1_700_000_000_123_456_789))
+    path = tb.write_csv(tmp_path / "run.csv", table)
+    back = tb.read_csv(path)
     assert list(back) == list(table)
     assert back["stamp_ns"].dtype == np.int64
     assert np.array_equal(back["stamp_ns"], table["stamp_ns"])
@@ -109,11 +111,11 @@ def test_csv_round_trip(tmp_path):
 def test_msgdef_encodes_like_rclpy(use_files):
     samples = _samples()
     for key, msg_type in r.message_types().items():
-        name, text = r.msgdef_text(msg_type, use_files=use_files)
+        name, text = mcap_io.msgdef_text(msg_type, use_files=use_files)
         assert name.count("/") == 2
         encode = serialize_dynamic(name, text)[name]
         for s in samples[key][:3]:
-            data = encode(r.to_plain(s.msg))
+            data = encode(mcap_io.to_plain(s.msg))
             # byte-identical up to CDR padding: rclpy decodes it back to an equal message
             assert len(data) <= len(serialize_message(s.msg))
             back = deserialize_message(data, msg_type)
@@ -133,8 +135,8 @@ def _same(a, b):
 def test_mcap_round_trip(tmp_path):
     samples = _samples()
     names = {"true_state": "/ns/true_state"}
-    path = r.write_mcap(tmp_path / "run.mcap", samples, names, {"time_mode": "lockstep"})
-    got = list(r.read_mcap(path))
+    path = mcap_io.write_mcap(tmp_path / "run.mcap", samples, names, {"time_mode": "lockstep"})
+    got = list(mcap_io.read_mcap(path))
     assert len(got) == sum(len(v) for v in samples.values())
     logs = [g[1] for g in got]
     assert logs == sorted(logs)
@@ -156,13 +158,6 @@ def test_mcap_round_trip(tmp_path):
     with open(path, "rb") as f:
         meta = list(make_reader(f).iter_metadata())
     assert meta[0].metadata == {"time_mode": "lockstep"}
-
-
-def test_diagnostic_values():
-    samples = _samples()
-    vals = r.diagnostic_values(samples["/diagnostics"], "plant: loop")
-    assert vals == [{"latency_p50_us": "812.5", "_level": "0", "_message": "ok"}]
-    assert r.diagnostic_values(samples["/diagnostics"], "controller: loop") == []
 
 
 def test_recorder_node_receives_in_process(monkeypatch):
@@ -204,8 +199,8 @@ def test_recorder_node_receives_in_process(monkeypatch):
 def test_plot_cli_redraws_from_csv(tmp_path, capsys):
     """``plot run.csv -o fig.png`` draws a PNG (force limit and verdict from summary.json)."""
     from invpend_ros.tools import plot
-    table = r.build_table(_samples(steps=300))
-    csv_path = r.write_csv(tmp_path / "run.csv", table)
+    table = tb.build_table(_samples(steps=300))
+    csv_path = tb.write_csv(tmp_path / "run.csv", table)
     (tmp_path / "summary.json").write_text(json.dumps({"force_limit": 50.0, "stabilised": True}))
     assert plot.main([str(csv_path), "-o", str(tmp_path / "fig.png")]) == 0
     assert (tmp_path / "fig.png").read_bytes()[:4] == b"\x89PNG"

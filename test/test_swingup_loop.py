@@ -16,7 +16,8 @@ from pathlib import Path
 import subprocess
 import sys
 
-from invpend_ros.tools import record
+from invpend_ros.tools import mcap_io
+from invpend_ros.tools import table as run_table
 from nodes_util import CONFIG, node_lines, run_config_error
 import numpy as np
 import pytest
@@ -44,9 +45,9 @@ def run(tmp_path_factory):
                        capture_output=True, text=True, timeout=150, env=env, cwd=ROOT)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
     summary = json.loads(p.stdout)
-    table = record.read_csv(out / 'run.csv')
+    table = run_table.read_csv(out / 'run.csv')
     diag = [(m, {kv.key: kv.value for kv in s.values})
-            for topic, _t, _p, m in record.read_mcap(out / 'run.mcap') if topic == '/diagnostics'
+            for topic, _t, _p, m in mcap_io.read_mcap(out / 'run.mcap') if topic == '/diagnostics'
             for s in m.status if s.name == 'controller: loop']
     return summary, table, [d for _m, d in diag]
 

@@ -31,7 +31,8 @@ import sys
 
 from invpend_ros.integrate import rk4_step
 from invpend_ros.model import CartPendulum, default_triple
-from invpend_ros.tools import record
+from invpend_ros.tools import mcap_io
+from invpend_ros.tools import table as run_table
 import numpy as np
 import pytest
 
@@ -152,7 +153,7 @@ def test_lockstep_triple_balances_in_the_nodes(tmp_path):
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
     s = json.loads(p.stdout)
     assert s['completed'] and s['stabilised'], s['stabilised_reason']
-    table = record.read_csv(out / 'run.csv')
+    table = run_table.read_csv(out / 'run.csv')
     th = np.stack([table[f'true_pole{i}_angle'] for i in (1, 2, 3)], axis=1)
     assert np.allclose(th[0], 0.05)
     assert np.abs(th).max() < 0.2
@@ -160,7 +161,7 @@ def test_lockstep_triple_balances_in_the_nodes(tmp_path):
     assert np.abs(th[late]).max() < 0.02
     assert s['rms_estimation_error']['pole3_angle'] < 1e-3
     names = {}
-    for topic, _t, _p, msg in record.read_mcap(out / 'run.mcap'):
+    for topic, _t, _p, msg in mcap_io.read_mcap(out / 'run.mcap'):
         if topic in ('/measurement', '/true_state', '/state_estimate') and topic not in names:
             names[topic] = list(msg.name)
     joints = ['cart', 'pole1', 'pole2', 'pole3']

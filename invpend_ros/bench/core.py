@@ -15,6 +15,7 @@ import time
 from typing import Any, Callable
 
 import numpy as np
+from filterpy.kalman import KalmanFilter
 
 from invpend_ros.config import controller_from_params, estimator_from_params
 from invpend_ros.design import design_controller
@@ -22,15 +23,17 @@ from invpend_ros.estimation import KalmanEstimator
 from invpend_ros.feedback import Controller
 from invpend_ros.integrate import rk4_step
 from invpend_ros.model import default_double, default_model
+from invpend_ros.stats import percentiles
 
 PERIOD = 0.01
 MEASURED = {1: ["cart_position"], 2: ["cart_position", "pole1_angle", "pole2_angle"],
             3: ["cart_position", "pole1_angle", "pole2_angle", "pole3_angle"]}
 
 
-def _percentiles(samples_ns: np.ndarray) -> dict[str, float]:
-    us = samples_ns / 1e3
-    return {"p50_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99))}
+def step_percentiles(samples_ns: np.ndarray) -> dict[str, float | None]:
+    """Median and 99th percentile of per-step times, in µs."""
+    p50, p99 = percentiles(samples_ns / 1e3, (50.0, 99.0))
+    return {"p50_us": p50, "p99_us": p99}
 
 
 def time_steps(step: Callable[[int], Any], steps: int,
@@ -55,8 +58,9 @@ def time_steps(step: Callable[[int], Any], steps: int,
 def loop_step_times(n_links: int, baseline: bool, steps: int) -> np.ndarray:
     """Per-step ns of KF predict+update plus the LQI control law for one model.
 
-    ``baseline``: call filterpy's ``KalmanFilter.predict``/``update`` directly with column
-    vectors instead of going through :class:`KalmanEstimator`.
+    ``baseline``: a filterpy ``KalmanFilter`` set up by hand from the estimator's matrices,
+    its ``predict``/``update`` called directly with column vectors instead of going through
+    :class:`KalmanEstimator`.
     """
     model = default_model(n_links)
     channels = MEASURED[n_links]
@@ -69,7 +73,9 @@ def loop_step_times(n_links: int, baseline: bool, steps: int) -> np.ndarray:
     state = {"u": 0.0, "x": np.full(model.n_x, 0.01)}
 
     est.step(C @ state["x"], 0.0)
-    kf = est._kf
+    kf = KalmanFilter(dim_x=model.n_x, dim_z=len(channels), dim_u=1)
+    kf.F, kf.B, kf.H, kf.Q, kf.R = est.Ad, est.Bd.reshape(-1, 1), est.C, est.Qd, est.Vn
+    kf.x, kf.P = est.x.reshape(-1, 1).copy(), est.P.copy()
 
     def step(k: int) -> None:
         state["u"] = ctl.step(est.step(C @ state["x"] + noise[k], state["u"]))
@@ -109,8 +115,8 @@ def run(steps: int = 5000, sizes: list[int] | None = None, links: tuple = (1, 2,
     """All core measurements as a JSON-ready dict."""
     result: dict[str, Any] = {"step": [], "batch": []}
     for n in links:
-        fast = _percentiles(loop_step_times(n, False, steps))
-        base = _percentiles(loop_step_times(n, True, steps))
+        fast = step_percentiles(loop_step_times(n, False, steps))
+        base = step_percentiles(loop_step_times(n, True, steps))
         result["step"].append({"links": n, "ours": fast, "filterpy_baseline": base,
                                "overhead_p50": fast["p50_us"] / base["p50_us"]})
     result["batch"] = batch_throughput(sizes or [1, 10, 100, 1000, 10000, 100000], repeats,

@@ -27,7 +27,10 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
+
+from invpend_ros import stats
+from invpend_ros.tools.processes import stdout_to_stderr
 
 PING_TOPIC = 'invpend_bench/floor/ping'
 PONG_TOPIC = 'invpend_bench/floor/pong'
@@ -85,18 +88,10 @@ def make_executor(node):
     return make(node, EXECUTOR)
 
 
-def percentiles(values_us: Sequence[float]) -> Dict[str, float]:
-    """Return p50 / p99 / max of a sample (µs), or NaNs for an empty sample."""
-    if not values_us:
-        nan = float('nan')
-        return {'p50': nan, 'p99': nan, 'max': nan}
-    s = sorted(values_us)
-    n = len(s)
-
-    def pick(q: float) -> float:
-        return round(s[min(n - 1, int(q * (n - 1) + 0.5))], 1)
-
-    return {'p50': pick(0.50), 'p99': pick(0.99), 'max': round(s[-1], 1)}
+def percentiles(values_us: Sequence[float]) -> Dict[str, Optional[float]]:
+    """Return p50 / p99 / max of a sample (µs, to 0.1 µs), ``None`` each for an empty one."""
+    qs = stats.percentiles(values_us, (50.0, 99.0, 100.0))
+    return dict(zip(('p50', 'p99', 'max'), (None if v is None else round(v, 1) for v in qs)))
 
 
 def run_echo() -> int:
@@ -299,6 +294,20 @@ def measure(rates: Sequence[float], duration_s: float = 5.0, warmup_s: float = 0
     return results
 
 
+def measure_in_child(rates: Sequence[float], seconds: float, closed_loop_s: float,
+                     env: Dict[str, str], log: Callable[[str], None]) -> Dict[str, object]:
+    """Run :func:`measure` in a child process (its own rclpy context and signal handling)."""
+    cmd = [sys.executable, "-m", "invpend_ros.bench.floor", "--rates",
+           *[f"{r:g}" for r in rates], "--duration", f"{seconds:g}",
+           "--closed-loop", f"{closed_loop_s:g}"]
+    log(f"bench: floor {' '.join(cmd[3:])}")
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL,
+                          timeout=120 + len(rates) * (seconds + 20) + closed_loop_s)
+    if proc.returncode != 0:
+        return {"error": (proc.stderr.strip().splitlines() or ["floor failed"])[-1]}
+    return json.loads(proc.stdout)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     """Command-line entry point; prints the results as JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -321,18 +330,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     EXECUTOR = args.executor or EXECUTOR
     if args.role == 'echo':
         return run_echo()
-    # FastDDS logs (e.g. shared-memory port warnings) go to the C-level stdout: send them to
-    # stderr so that stdout carries only the JSON result.
-    sys.stdout.flush()
-    json_fd = os.dup(1)
-    os.dup2(2, 1)
-    try:
+    with stdout_to_stderr():   # Fast DDS logs go to the C stdout: keep it for the JSON
         results = measure(args.rates, args.duration, args.warmup,
                           closed_loop_s=args.closed_loop)
-    finally:
-        sys.stdout.flush()
-        os.dup2(json_fd, 1)
-        os.close(json_fd)
     print(json.dumps(results, indent=2), flush=True)
     return 0
 

@@ -6,10 +6,11 @@ r"""Region-of-attraction sweep of the balancing loop: JSON summary and a heat-ma
         [--params-file config/single.yaml] [--estimator [--noise-seed 1]] --out roa.png
 
 Without ``--params-file`` the core defaults are used (:func:`config.model_from_params` etc.
-on an empty mapping).  With one, the ``/**`` section is merged with the node's section
-(``controller``, and ``estimator`` for ``--estimator``; ``/**/controller`` and
-``/ns/controller`` match too); the plant section supplies ``physics_rate`` (RK4 substeps),
-``track_limit`` and ``fall_angle``.  Command-line values override the file.  No rclpy.
+on an empty mapping).  With one, the ``controller`` (and for ``--estimator`` the
+``estimator``) of the root namespace gets its parameters as ROS 2 gives them
+(:mod:`invpend_ros.paramfile`: ``/**``, ``/**/controller``, ``/controller``); the plant's
+supply ``physics_rate`` (RK4 substeps), ``track_limit`` and ``fall_angle``.  Command-line
+values override the file.  No rclpy.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from invpend_ros import paramfile  # noqa: E402
 from invpend_ros.config import (controller_from_params, estimator_from_params,  # noqa: E402
                                 model_from_params, timing_from_params)
 from invpend_ros.design import design_controller  # noqa: E402
@@ -38,40 +40,11 @@ from invpend_ros.roa import (BatchKalman, ClosedLoop, Criteria, RoaGrid,  # noqa
 _LABELS = {"theta1": "θ1 [rad]", "theta2": "θ2 [rad]", "theta1_dot": "θ̇1 [rad/s]"}
 
 
-# ------------------------------------------------------------------ params
-def _node_of(key: str) -> str:
-    """Node name a top-level YAML key addresses: ``/**/controller`` → ``controller``."""
-    return str(key).rstrip("/").rsplit("/", 1)[-1]
-
-
-def load_sections(path: str | None) -> dict[str, dict[str, Any]]:
-    """``ros__parameters`` of each section of a ROS 2 params file, keyed by node name.
-
-    The wildcard section ``/**`` is keyed ``**``; a missing file name gives ``{}``.
-    """
-    if not path:
-        return {}
-    import yaml
-
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    out: dict[str, dict[str, Any]] = {}
-    for key, body in data.items():
-        params = (body or {}).get("ros__parameters") or {}
-        out.setdefault(_node_of(key), {}).update(params)
-    return out
-
-
-def node_params(sections: Mapping[str, Mapping[str, Any]], node: str) -> dict[str, Any]:
-    """Overlay the ``/**`` parameters with those of ``node``."""
-    return {**sections.get("**", {}), **sections.get(node, {})}
-
-
 def build_loop(args: argparse.Namespace) -> tuple[ClosedLoop, Criteria, dict[str, Any]]:
     """Model, design, optional estimator and criteria from the file and the command line."""
-    sections = load_sections(args.params_file)
-    ctl = node_params(sections, "controller")
-    plant = node_params(sections, "plant")
+    docs = [paramfile.load(args.params_file)] if args.params_file else []
+    ctl = paramfile.node_params(docs, "controller")
+    plant = paramfile.node_params(docs, "plant")
     if args.model:
         ctl["model"] = plant["model"] = args.model
     if args.force_limit is not None:
@@ -82,7 +55,7 @@ def build_loop(args: argparse.Namespace) -> tuple[ClosedLoop, Criteria, dict[str
     design = design_controller(model, settings, timing.period)
     estimator, channels = None, None
     if args.estimator:
-        est_settings = estimator_from_params(model, node_params(sections, "estimator"))
+        est_settings = estimator_from_params(model, paramfile.node_params(docs, "estimator"))
         estimator = BatchKalman(model, est_settings, timing.period, args.noise_seed)
         channels = list(est_settings.channels)
     track = args.track_limit if args.track_limit is not None else \
@@ -187,7 +160,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     """Run the sweep, print the JSON summary on stdout and write the PNG."""
     args = parse_args(argv)
-    loop, criteria, info = build_loop(args)
+    try:
+        loop, criteria, info = build_loop(args)
+    except paramfile.ParamFileError as exc:
+        print(f"roa: {exc}", file=sys.stderr)
+        return 2
     spans = tuple(args.span) if args.span else default_ranges(loop.model)
     t0 = time.monotonic()
     grid = region_of_attraction(loop, criteria, args.grid, spans, ProgressBar(), chunk=1024)

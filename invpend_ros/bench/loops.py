@@ -1,0 +1,141 @@
+"""
+The benchmark's harness sections: the realtime loop at each rate, and lockstep speed.
+
+Each row is one :func:`invpend_ros.tools.session.run` of ``config/single.yaml`` (lockstep:
+``single`` or ``double``) with ``control_rate`` and ``physics_rate`` overridden; what is taken
+from its summary and diagnostics is listed in :mod:`invpend_ros.bench.run`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from invpend_ros.paramfile import config_file
+from invpend_ros.stats import percentiles
+from invpend_ros.tools.scenario import NODES, HarnessError, Scenario
+from invpend_ros.tools.session import run
+from invpend_ros.tools.table import read_csv
+
+LOCKSTEP_CONFIGS = {"single": "single.yaml", "double": "double.yaml"}
+#: The config files' physics step is 1/400 s; never coarser, and a multiple of the control rate.
+BASE_PHYSICS_RATE = 400.0
+#: Processes whose CPU is reported (the harness process holds the recorder).
+PROCS = ("plant", "estimator", "controller", "harness")
+
+
+def physics_rate(control_rate: float) -> float:
+    """Smallest multiple of ``control_rate`` that is at least 400 Hz."""
+    return control_rate * math.ceil(BASE_PHYSICS_RATE / control_rate - 1e-9)
+
+
+def number(v: Any) -> float | None:
+    """Parse a diagnostics value (a string) or a number; None when missing or not finite."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _scenario(params: Path, mode: str, rate: float, duration: float, domain: int | None,
+              out: Path, rt_priority: int = 0) -> Scenario:
+    sets = [f"all.control_rate={rate!r}", f"plant.physics_rate={physics_rate(rate)!r}"]
+    prefix = {n: ["chrt", "-f", str(rt_priority)] for n in NODES} if rt_priority else {}
+    return Scenario(params_file=params, duration=duration, time_mode=mode, sets=sets,
+                    domain_id=domain, out=out, plot=False, stall_timeout=10.0,
+                    launch_prefix=prefix)
+
+
+def _harness_run(sc: Scenario, log: Callable[[str], None]) -> dict[str, Any]:
+    """Run a scenario; the summary plus ``error`` (None when it completed)."""
+    t0 = time.monotonic()
+    try:
+        res = run(sc, log=log)
+    except HarnessError as exc:
+        return {"error": str(exc), "summary": {}, "bench_wall_s": time.monotonic() - t0}
+    return {"error": res.error, "summary": res.summary, "out": res.out,
+            "bench_wall_s": time.monotonic() - t0}
+
+
+def _recorder_latency_us(out: Path | None) -> dict[str, float | None]:
+    """Per-step latency as the recorder saw it (force arrival − measurement source time)."""
+    try:
+        table = read_csv(Path(out) / "run.csv")
+    except (OSError, TypeError, ValueError):
+        table = {"latency_ms": []}
+    p50, p99, top = percentiles([1e3 * v for v in table["latency_ms"]], (50.0, 99.0, 100.0))
+    return {"p50": p50, "p99": p99, "max": top}
+
+
+def run_realtime(rates: Sequence[float], seconds: float, domain: int | None, tmp: Path,
+                 log: Callable[[str], None], rt_priority: int = 0) -> list[dict[str, Any]]:
+    """One harness run per control rate; see the module docstring for what is taken.
+
+    ``rt_priority`` > 0 starts the three nodes under ``chrt -f <rt_priority>`` (SCHED_FIFO).
+    """
+    rows = []
+    tag = f"_fifo{rt_priority}" if rt_priority else ""
+    for rate in rates:
+        log(f"bench: realtime {rate:g} Hz for {seconds:g} s"
+            + (f" (SCHED_FIFO {rt_priority})" if rt_priority else ""))
+        r = _harness_run(_scenario(config_file("single.yaml"), "realtime", rate, seconds,
+                                   domain, tmp / f"realtime_{rate:g}{tag}", rt_priority), log)
+        s = r["summary"]
+        plant = s.get("last_diagnostics", {}).get("plant", {})
+        cpu = s.get("cpu_percent", {})
+        rows.append({
+            "control_rate_hz": rate, "physics_rate_hz": physics_rate(rate),
+            "duration_s": seconds, "error": r["error"],
+            "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority else "default",
+            "skipped_periods": number(plant.get("skipped_periods")),
+            "estimator_reinit": number(s.get("last_diagnostics", {}).get("estimator", {})
+                                       .get("reinit")),
+            "latency_us": {"p50": number(plant.get("latency_run_p50_us")),
+                           "p99": number(plant.get("latency_run_p99_us")),
+                           "max": number(plant.get("latency_max_us")),
+                           "samples": number(plant.get("latency_samples")),
+                           "source": "plant diagnostics, run-wide histogram: force receipt − "
+                                     "publish of the measurement it answers (plant "
+                                     "perf_counter), every accepted force, late ones too; "
+                                     "last 1 Hz report"},
+            "recorder_latency_us": _recorder_latency_us(r.get("out")),
+            "no_fresh_force_share": number(plant.get("no_fresh_force_share")),
+            "watchdog": number(plant.get("watchdog")),
+            "plant_steps": number(plant.get("step")),
+            "missing_steps": s.get("missing_steps"),
+            "cpu_percent": {k: cpu.get(k) for k in PROCS},
+            "stayed_up": bool(s.get("steps")) and not s.get("fell", True),
+            "stabilised": bool(s.get("stabilised")),
+            "stabilised_reason": s.get("stabilised_reason"),
+        })
+    return rows
+
+
+def run_lockstep(models: Sequence[str], rates: Sequence[float], steps: int,
+                 domain: int | None, tmp: Path, log: Callable[[str], None]) -> list[dict]:
+    """One lockstep harness run per model and rate, ``steps`` control steps each."""
+    rows = []
+    for model in models:
+        for rate in rates:
+            duration = steps / rate
+            log(f"bench: lockstep {model} {rate:g} Hz, {duration:g} s simulated")
+            r = _harness_run(_scenario(config_file(LOCKSTEP_CONFIGS[model]), "lockstep", rate,
+                                       duration, domain, tmp / f"lockstep_{model}_{rate:g}"),
+                             log)
+            s = r["summary"]
+            rtf = number(s.get("real_time_factor"))
+            cpu = s.get("cpu_percent", {})
+            rows.append({
+                "model": model, "control_rate_hz": rate, "physics_rate_hz": physics_rate(rate),
+                "sim_s": duration, "error": r["error"], "real_time_factor": rtf,
+                "steps_per_s": None if rtf is None else rtf * rate,
+                "wall_us_per_step": None if not rtf else 1e6 / (rtf * rate),
+                "timeouts": number(s.get("last_diagnostics", {}).get("plant", {})
+                                   .get("timeouts")),
+                "cpu_percent": {k: cpu.get(k) for k in PROCS},
+                "stabilised": bool(s.get("stabilised")),
+            })
+    return rows
