@@ -9,7 +9,8 @@ with the reason, where namespaces cannot be made.
 import os
 import subprocess
 
-from invpend_ros.tools import netns_link, netns_sweep
+from invpend_ros.tools import netns_link
+from invpend_ros.tools import netns_sweep as sweep
 from invpend_ros.tools import table as run_table
 from nodes_util import CONFIG
 import numpy as np
@@ -36,14 +37,14 @@ def test_tolerance_bookkeeping():
              'peak_abs_theta_rad': 0.1, 'latency_p50_ms': 2.0 * d, 'latency_p99_ms': 3.0 * d}
             for d, v in ((0, 'balanced'), (2, 'balanced'), (2, 'balanced'), (5, 'balanced'),
                          (5, 'fell'), (10, 'balanced'))]
-    assert netns_sweep.tolerated(rows) == 2
-    assert netns_sweep.tolerated(rows[4:5]) is None
-    g = netns_sweep.grouped(rows)
+    assert sweep.tolerated(rows) == 2
+    assert sweep.tolerated(rows[4:5]) is None
+    g = sweep.grouped(rows)
     assert [(r['delay_ms'], r['balanced'], r['runs'], r['failures']) for r in g] == [
         (0, 1, 1, []), (2, 2, 2, []), (5, 1, 2, ['fell']), (10, 1, 1, [])]
-    assert '1/2 balanced (fell)' in netns_sweep.format_table(g)
-    assert netns_sweep.verdict({'completed': True, 'fell': False, 'stabilised': False}) == 'unsettled'
-    assert netns_sweep.verdict({'completed': False}) == 'error'
+    assert '1/2 balanced (fell)' in sweep.format_table(g)
+    assert sweep.verdict({'completed': True, 'fell': False, 'stabilised': False}) == 'unsettled'
+    assert sweep.verdict({'completed': False}) == 'error'
 
 
 @pytest.mark.usefixtures('available')
@@ -70,7 +71,7 @@ def test_split_loop_balances_across_a_delayed_link(tmp_path):
     measured stood 80 ms (docs/deployment.md).
     """
     before = namespaces()
-    s = netns_sweep.run_split(CONFIG / 'single_full_state.yaml', DELAY_MS, 8.0, tmp_path / 'run',
+    s = sweep.run_split(CONFIG / 'single_full_state.yaml', DELAY_MS, 8.0, tmp_path / 'run',
                         domain_id=int(os.environ['ROS_DOMAIN_ID']), nice=-10)
     assert namespaces() == before, 'namespaces left behind'
     assert s['completed'], (s.get('error'), (tmp_path / 'run' / 'harness.stderr.log').read_text()
