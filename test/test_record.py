@@ -73,7 +73,7 @@ def test_table_joins_by_stamp():
     samples["true_state"].append(samples["true_state"][3])
     table = tb.build_table(samples, setpoint=0.0)
     assert tb.table_state_names(table) == ["cart_position", "pole1_angle", "cart_velocity",
-                                          "pole1_velocity"]
+                                           "pole1_velocity"]
     assert np.allclose(table["t"], np.arange(20) * 0.01)
     assert np.allclose(table["true_pole1_angle"], 0.1 - 0.004 * np.arange(20))
     assert np.allclose(table["est_cart_position"] - table["true_cart_position"], 0.002)

@@ -53,7 +53,7 @@ def plant_latency(diag: Sequence[Sample], ns: str) -> tuple[float | None, float 
 
 
 def to_ms(key: str, value: str) -> float | None:
-    """A diagnostics duration in ms: ``…ms`` keys in ms, ``…_s`` in s, others in µs."""
+    """Convert a diagnostics duration to ms: ``…ms`` keys are in ms, ``…_s`` in s, others µs."""
     try:
         v = float(value)
     except ValueError:
@@ -80,7 +80,7 @@ def trim(table: dict, duration: float) -> dict:
 
 
 def missing_steps(t: Any, period: float) -> int:
-    """Steps of ``period`` between the first and last ``t`` that have no row."""
+    """Count the steps of ``period`` between the first and last ``t`` that have no row."""
     if len(t) < 2:
         return 0
     return max(0, int(round((t[-1] - t[0]) / period)) + 1 - len(t))

@@ -3,7 +3,8 @@ The node processes of a run: their command, environment, logs, CPU use and a cle
 
 Each node runs as the executable ``ros2 run invpend_ros <exe>`` starts when the package is
 installed, else as ``python -m invpend_ros.nodes.entry <exe>``, in its own session so that a
-stop signal reaches it and any child.  No rclpy.
+stop signal reaches it and any child.  :func:`stdout_to_stderr` keeps this process's own
+stdout for results while DDS prints.  No rclpy.
 """
 
 from __future__ import annotations

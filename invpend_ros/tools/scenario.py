@@ -108,12 +108,10 @@ class Scenario:
 
     def resolved_time_mode(self) -> str:
         """``--time-mode``, else the plant's ``time_mode`` from the file, else ``realtime``."""
-        if self.time_mode is not None:
-            mode = self.time_mode
-        else:
-            doc = load_params(self.params_file)
-            mode = paramfile.node_params(doc, "plant", self.namespace).get("time_mode",
-                                                                           "realtime")
+        mode = self.time_mode
+        if mode is None:
+            plant = paramfile.node_params(load_params(self.params_file), "plant", self.namespace)
+            mode = plant.get("time_mode", "realtime")
         if mode not in ("realtime", "lockstep"):
             raise HarnessError(f"time_mode: must be realtime or lockstep, got {mode!r}")
         return mode
