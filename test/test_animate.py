@@ -10,7 +10,7 @@ from invpend_ros.integrate import simulate
 from invpend_ros.model import default_double
 from invpend_ros.tools import plot
 from invpend_ros.tools.animate import frame_rows, RunAnimation
-from invpend_ros.tools.record import read_csv, state_names, write_csv
+from invpend_ros.tools.table import read_csv, state_names, write_csv
 
 PERIOD = 0.01  # 100 Hz rows
 STEPS = 150    # 1.5 s of run

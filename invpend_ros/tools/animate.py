@@ -1,7 +1,7 @@
 """
 Animate a recorded run: the cart and its poles, the force as an arrow, and the time.
 
-Drawn from a run's CSV alone (:func:`invpend_ros.tools.record.write_csv`): the joints come from
+Drawn from a run's CSV alone (:func:`invpend_ros.tools.table.write_csv`): the joints come from
 the ``true_*`` columns, the link lengths from ``--link-lengths`` or else the default model with
 that many links (:func:`invpend_ros.model.default_model`).  The estimate, where the CSV has
 it, is drawn as a translucent ghost.  Frames are sampled every ``speed / fps`` seconds of run
@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from invpend_ros.model import default_model  # noqa: E402
-from invpend_ros.tools.record import table_state_names  # noqa: E402
+from invpend_ros.tools.table import table_state_names  # noqa: E402
 
 #: Arrow length per newton, as a share of the total pole length.
 ARROW_PER_N = 0.02
