@@ -7,21 +7,16 @@ closed-loop eigenvalues.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import control
 import numpy as np
+import scipy.linalg
 
 from invpend_ros.config import ConfigError, ControllerSettings
+from invpend_ros.delay import delayed_zoh, discretize
 from invpend_ros.model import CartPendulum
-
-
-def discretize(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation A_d = e^{AT}, B_d = ∫₀ᵀ e^{Aτ} dτ B (``control.c2d``)."""
-    n = A.shape[0]
-    sys = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, B.shape[1]))), period, "zoh")
-    return np.asarray(sys.A), np.asarray(sys.B)
 
 
 def check_controllable(A: np.ndarray, B: np.ndarray, name: str = "model") -> None:
@@ -54,7 +49,9 @@ class Design:
     """State-feedback gains and what they achieve.
 
     ``u = −K (x − x̄) − K_I w`` (seed form, w = ∫(x − x̄)dt) or
-    ``u = −K (x − x̄) − k_z z`` (LQI, z = ∫(x_cart − x_sp)dt).
+    ``u = −K (x − x̄) − k_z z`` (LQI, z = ∫(x_cart − x_sp)dt), each minus ``K_u · p`` for
+    an input delay (``delay`` > 0 s): p = [u[k−1], …, u[k−N]] are the forces already sent
+    (:mod:`invpend_ros.delay`).  ``Ad``, ``Bd`` are the undelayed ZOH model.
     """
 
     K: np.ndarray
@@ -66,6 +63,8 @@ class Design:
     eigenvalues: np.ndarray
     Ad: np.ndarray
     Bd: np.ndarray
+    K_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    delay: float = 0.0
 
     @property
     def stable(self) -> bool:
@@ -92,10 +91,16 @@ def _lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
 
 
 def design_controller(model: CartPendulum, settings: ControllerSettings,
-                      period: float) -> Design:
-    """LQR (+ seed integral or LQI) at the upright equilibrium, discrete or continuous."""
+                      period: float, delay: float = 0.0) -> Design:
+    """LQR (+ seed integral or LQI) at the upright equilibrium, discrete or continuous.
+
+    ``delay`` (s, ≥ 0) is the total input delay the loop has; > 0 designs on the
+    augmented model of :func:`invpend_ros.delay.delayed_zoh` (discrete design only).
+    """
     A, B = model.linearize()
     check_controllable(A, B, "gravity" if model.gravity == 0.0 else "model")
+    if delay > 0.0:
+        return _design_delayed(A, B, settings, period, delay)
     Ad, Bd = discretize(A, B, period)
     discrete = settings.design == "discrete"
     n = model.n_x
@@ -103,29 +108,70 @@ def design_controller(model: CartPendulum, settings: ControllerSettings,
     k_z = 0.0
     K_I = np.zeros(n)
     if settings.integral == "lqi":
-        # Augment with z, ż = x_cart − x_sp (discrete: z⁺ = z + T (x_cart − x_sp)).
-        e0 = np.zeros((1, n))
-        e0[0, 0] = 1.0
         if discrete:
-            Aa = np.block([[Ad, np.zeros((n, 1))], [period * e0, np.ones((1, 1))]])
-            Ba = np.vstack([Bd, np.zeros((1, 1))])
+            Aa, Ba = _with_integrator(Ad, Bd, period)
         else:
-            Aa = np.block([[A, np.zeros((n, 1))], [e0, np.zeros((1, 1))]])
-            Ba = np.vstack([B, np.zeros((1, 1))])
-        Qa = np.block([[Q, np.zeros((n, 1))], [np.zeros((1, n)), settings.Qi * np.ones((1, 1))]])
+            Aa, Ba = _with_integrator(A, B, None)
+        Qa = scipy.linalg.block_diag(Q, settings.Qi)
         Ka, E = _lqr(Aa, Ba, Qa, R, discrete)
         K, k_z = Ka[:, :n], float(Ka[0, n])
     else:
         K, _ = _lqr(Ad, Bd, Q, R, True) if discrete else _lqr(A, B, Q, R, False)
-        if settings.integral == "seed":
-            K_I = np.asarray(settings.K_I, dtype=float)
-            if np.any(np.isnan(K_I)):
-                K_I = seed_integral_gain(K)
+        K_I = _seed_gains(settings, K)
         E = seed_closed_loop_eigenvalues(Ad, Bd, K, K_I, period) if discrete else \
             seed_closed_loop_eigenvalues_ct(A, B, K, K_I)
     return Design(K=K.reshape(1, n), K_I=K_I, k_z=k_z, integral=settings.integral,
                   design=settings.design, period=period, eigenvalues=np.sort_complex(E),
                   Ad=Ad, Bd=Bd)
+
+
+def _with_integrator(A: np.ndarray, B: np.ndarray,
+                     period: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Append z with z⁺ = z + T x_cart (discrete) or ż = x_cart (``period`` None)."""
+    n = A.shape[0]
+    e0 = np.zeros((1, n))
+    e0[0, 0] = 1.0
+    if period is None:
+        Aa = np.block([[A, np.zeros((n, 1))], [e0, np.zeros((1, 1))]])
+    else:
+        Aa = np.block([[A, np.zeros((n, 1))], [period * e0, np.ones((1, 1))]])
+    return Aa, np.vstack([B, np.zeros((1, 1))])
+
+
+def _seed_gains(settings: ControllerSettings, K: np.ndarray) -> np.ndarray:
+    """K_I of the seed integral form (zeros for any other mode)."""
+    if settings.integral != "seed":
+        return np.zeros(K.size)
+    K_I = np.asarray(settings.K_I, dtype=float)
+    return seed_integral_gain(K) if np.any(np.isnan(K_I)) else K_I
+
+
+def _design_delayed(A: np.ndarray, B: np.ndarray, settings: ControllerSettings,
+                    period: float, delay: float) -> Design:
+    """Discrete LQR/LQI on ξ = [x; u[k−1..k−N]] (+ z), cost Σ xᵀQx + uᵀRu (A&W §11.3)."""
+    if settings.design != "discrete":
+        raise ConfigError(f"design: continuous cannot compensate an input delay of "
+                          f"{delay:g} s; use design: discrete")
+    dm = delayed_zoh(A, B, period, delay)
+    Aa, Ba = dm.augmented()
+    n, N = A.shape[0], dm.n_past
+    Qa = scipy.linalg.block_diag(settings.Q, np.zeros((N, N)))
+    k_z = 0.0
+    if settings.integral == "lqi":
+        Ai, Bi = _with_integrator(Aa, Ba, period)
+        Ka, E = _lqr(Ai, Bi, scipy.linalg.block_diag(Qa, settings.Qi), settings.R, True)
+        k_z = float(Ka[0, n + N])
+    else:
+        Ka, E = _lqr(Aa, Ba, Qa, settings.R, True)
+    K, K_u = Ka[:, :n], Ka[0, n:n + N].copy()
+    K_I = _seed_gains(settings, K)
+    if np.any(K_I):
+        E = seed_closed_loop_eigenvalues(Aa, Ba, Ka[:, :n + N],
+                                         np.concatenate([K_I, np.zeros(N)]), period)
+    Ad, Bd = discretize(A, B, period)
+    return Design(K=K.reshape(1, n), K_I=K_I, k_z=k_z, integral=settings.integral,
+                  design="discrete", period=period, eigenvalues=np.sort_complex(E),
+                  Ad=Ad, Bd=Bd, K_u=K_u, delay=dm.delay)
 
 
 SEED_K_I = 0.1

@@ -9,7 +9,10 @@ Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
   ``Kf = lqr(A', C', Vd, Vn)'`` (:func:`continuous_gain`) must be given to compare.
 
 :class:`KalmanEstimator` runs the discrete filter on the ZOH model with the known force as
-input, through filterpy's ``KalmanFilter``.  A leaner hand-written numpy filter was tried and
+input, through filterpy's ``KalmanFilter``.  With an input delay (``delay`` > 0 s) the
+prediction uses the forces in effect over the period, Γ0 u[k−d] + Γ1 u[k−d−1]
+(:mod:`invpend_ros.delay`), from the forces it was given; the past forces are known, so
+the filter still estimates x only and its gain is the undelayed one.  A leaner hand-written numpy filter was tried and
 measured: it saved only ~10 % per step (numpy's per-call floor dominates at these sizes),
 so filterpy is used as is; ``bench.core`` keeps measuring our wrapper against bare filterpy
 calls.  :class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the
@@ -26,7 +29,7 @@ import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
 from invpend_ros.config import EstimatorSettings
-from invpend_ros.design import discretize
+from invpend_ros.delay import delayed_zoh
 from invpend_ros.integrate import zoh_step
 from invpend_ros.model import CartPendulum
 
@@ -75,22 +78,27 @@ class KalmanEstimator:
     """
 
     def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
-                 unmeasured_variance: float = 0.1) -> None:
-        """Discretise the upright linearisation at the control period."""
+                 unmeasured_variance: float = 0.1, delay: float = 0.0) -> None:
+        """Discretise the upright linearisation at the control period, input delay ``delay``."""
         self.model = model
         self.period = period
         self.unmeasured_variance = unmeasured_variance
         A, B = model.linearize()
         self.A = A
-        self.Ad, Bd = discretize(A, B, period)
+        self.delayed = delayed_zoh(A, B, period, delay)
+        self.Ad, Bd = self.delayed.Phi, self.delayed.Gamma0
         self.Bd = Bd[:, 0].copy()
+        self.u_past = np.zeros(self.delayed.n_past)
         self.retune(settings)
         self.reset()
 
     # ---------------------------------------------------------------- set-up
     def _filter(self) -> KalmanFilter:
-        kf = KalmanFilter(dim_x=self.model.n_x, dim_z=self.C.shape[0], dim_u=1)
-        kf.F, kf.B, kf.H = self.Ad, self.Bd.reshape(-1, 1), self.C
+        dim_u = 2 if self.delayed.tau_f > 0.0 else 1
+        kf = KalmanFilter(dim_x=self.model.n_x, dim_z=self.C.shape[0], dim_u=dim_u)
+        B = self.Bd.reshape(-1, 1)
+        kf.F, kf.H = self.Ad, self.C
+        kf.B = B if dim_u == 1 else np.hstack([B, self.delayed.Gamma1])
         return kf
 
     def retune(self, settings: EstimatorSettings) -> None:
@@ -124,6 +132,7 @@ class KalmanEstimator:
         self._kf.x = x.reshape(-1, 1)
         self._kf.P = initial_covariance(self.C, self.Vn, self.unmeasured_variance)
         self.initialised = finite
+        self.u_past[:] = 0.0
         self.innovation = np.zeros(self.C.shape[0])
         self.nis = 0.0
 
@@ -139,8 +148,22 @@ class KalmanEstimator:
 
     # ------------------------------------------------------------------ step
     def predict(self, u: float) -> None:
-        """Time update over one control period with the force u held (ZOH)."""
-        self._kf.predict(u=np.array([[u]]))
+        """Time update over one control period after the force u was sent (ZOH).
+
+        Without delay u is the force of the period; with one, the forces in effect come
+        from those sent before (``forces_in_effect``) and u joins them.
+        """
+        if not self.u_past.size:
+            self._kf.predict(u=np.array([[u]]))
+            return
+        u0, u1 = self._send(u)
+        self._kf.predict(u=np.array([[u0], [u1]])[:self._kf.dim_u])
+
+    def _send(self, u: float) -> tuple[float, float]:
+        """Record the force u just sent; return (u[k−d], u[k−d−1]) in effect until the next."""
+        in_effect = self.delayed.forces_in_effect(u, self.u_past)
+        self.u_past = np.concatenate([[u], self.u_past[:-1]])
+        return in_effect
 
     def update(self, y: np.ndarray) -> bool:
         """Measurement update; a non-finite y is skipped (predict only) and returns False."""
@@ -165,18 +188,30 @@ class KalmanEstimator:
 class _NonlinearEKF(ExtendedKalmanFilter):
     """filterpy EKF whose prediction integrates the nonlinear model (RK4, ZOH)."""
 
-    def __init__(self, model: CartPendulum, period: float, substeps: int, dim_z: int) -> None:
+    def __init__(self, model: CartPendulum, period: float, substeps: int, dim_z: int,
+                 tau_f: float = 0.0) -> None:
         super().__init__(dim_x=model.n_x, dim_z=dim_z, dim_u=1)
         self.model = model
         self.period = period
         self.substeps = substeps
+        self.tau_f = tau_f
         self._eps = 1e-6 * np.eye(model.n_x)
 
-    def predict_x(self, u: float = 0) -> None:
-        """x⁺ = φ(x, u); F = ∂φ/∂x by central differences, all 2n+1 states in one batch."""
+    def predict_x(self, u: float | tuple[float, float] = 0) -> None:
+        """x⁺ = φ(x, u); F = ∂φ/∂x by central differences, all 2n+1 states in one batch.
+
+        ``u`` = (u[k−d], u[k−d−1]) with a fractional delay τf: u[k−d−1] holds for the first
+        τf of the period, u[k−d] for the rest.
+        """
         x = self.x[:, 0]
         batch = np.concatenate([x[None], x + self._eps, x - self._eps])
-        out = zoh_step(self.model.dynamics, batch, float(u), self.period, self.substeps)
+        f = self.model.dynamics
+        if isinstance(u, tuple):
+            early = max(1, round(self.substeps * self.tau_f / self.period))
+            batch = zoh_step(f, batch, u[1], self.tau_f, early)
+            out = zoh_step(f, batch, u[0], self.period - self.tau_f, self.substeps)
+        else:
+            out = zoh_step(f, batch, float(u), self.period, self.substeps)
         n = self.model.n_x
         self.F = ((out[1:n + 1] - out[n + 1:]) / 2e-6).T
         self.x = out[0].reshape(-1, 1)
@@ -186,17 +221,23 @@ class ExtendedKalmanEstimator(KalmanEstimator):
     """EKF on the nonlinear model: same interface as :class:`KalmanEstimator`."""
 
     def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
-                 substeps: int = 1, unmeasured_variance: float = 0.1) -> None:
+                 substeps: int = 1, unmeasured_variance: float = 0.1,
+                 delay: float = 0.0) -> None:
         """Build the filterpy EKF; Q_d comes from the upright linearisation."""
         self.substeps = substeps
-        super().__init__(model, settings, period, unmeasured_variance)
+        super().__init__(model, settings, period, unmeasured_variance, delay)
 
     def _filter(self) -> ExtendedKalmanFilter:
-        return _NonlinearEKF(self.model, self.period, self.substeps, self.C.shape[0])
+        return _NonlinearEKF(self.model, self.period, self.substeps, self.C.shape[0],
+                             self.delayed.tau_f)
 
     def predict(self, u: float) -> None:
-        """Nonlinear time update."""
-        self._kf.predict(u=u)
+        """Nonlinear time update with the force(s) in effect (see the base class)."""
+        if not self.u_past.size:
+            self._kf.predict(u=u)
+            return
+        u0, u1 = self._send(u)
+        self._kf.predict(u=(u0, u1) if self.delayed.tau_f > 0.0 else u0)
 
     def update(self, y: np.ndarray) -> bool:
         """Linear measurement update y = C x + v (skipped for non-finite y)."""
@@ -211,11 +252,11 @@ class ExtendedKalmanEstimator(KalmanEstimator):
 
 
 def make_estimator(model: CartPendulum, settings: EstimatorSettings, period: float,
-                   substeps: int = 1) -> KalmanEstimator:
-    """Build the filter named by ``settings.filter`` (``kf`` or ``ekf``)."""
+                   substeps: int = 1, delay: float = 0.0) -> KalmanEstimator:
+    """Build the filter named by ``settings.filter`` (``kf`` or ``ekf``), input delay in s."""
     if settings.filter == "ekf":
-        return ExtendedKalmanEstimator(model, settings, period, substeps)
-    return KalmanEstimator(model, settings, period)
+        return ExtendedKalmanEstimator(model, settings, period, substeps, delay=delay)
+    return KalmanEstimator(model, settings, period, delay=delay)
 
 
 def channel_names(channels: Sequence[str]) -> list[str]:

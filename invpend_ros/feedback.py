@@ -4,6 +4,8 @@
 ``u = −K (x̂ − x̄) − k_z z`` with ``z⁺ = z + T (x̂_cart − x_sp)`` (LQI), where
 ``x̄ = [x_sp, 0, …]``.  Anti-windup is conditional integration: while the force is
 saturated, the integrator is not advanced in the direction that deepens the saturation.
+A design for an input delay adds ``−K_u · p``, p = [u[k−1], …, u[k−N]] the forces sent
+(after the limit), kept here newest first.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ class Controller:
         self.w = np.zeros(design.K.shape[1])
         self.z = 0.0
         self.saturated = False
+        self.u_past = np.zeros(design.K_u.size)
 
     def retune(self, design: Design, setpoint: float, force_limit: float) -> None:
         """Swap in a new design and limits, keeping the integrator state."""
@@ -34,18 +37,23 @@ class Controller:
             self.w[:] = 0.0
         if design.integral != "lqi":
             self.z = 0.0
+        if design.K_u.size != self.u_past.size:
+            self.u_past = np.zeros(design.K_u.size)
 
     def reset(self) -> None:
         """Clear the integrator (a re-acquired loop starts afresh)."""
         self.w[:] = 0.0
         self.z = 0.0
         self.saturated = False
+        self.u_past[:] = 0.0
 
     def step(self, x_hat: np.ndarray) -> float:
         """Force for this period from the state estimate; advances the integrator."""
         u, sat, self.w, z = step_batch(self.design, x_hat, self.w, self.z, self.setpoint,
-                                       self.force_limit)
+                                       self.force_limit, self.u_past)
         self.z = float(z)
+        if self.u_past.size:
+            self.u_past = np.concatenate([[float(u)], self.u_past[:-1]])
         self.saturated = bool(sat)
         return float(u)
 
@@ -64,14 +72,17 @@ def saturate_batch(u: np.ndarray, force_limit: float) -> np.ndarray:
 
 
 def step_batch(design: Design, x_hat: np.ndarray, w: np.ndarray, z: np.ndarray | float,
-               setpoint: float = 0.0, force_limit: float = 0.0
+               setpoint: float = 0.0, force_limit: float = 0.0,
+               u_past: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One period of the law above for a batch of estimates ``x_hat`` of shape ``(..., n)``.
 
     ``u = −K e − K_I w`` (seed) or ``u = −K e − k_z z`` (LQI), ``e = x̂ − x̄``, clipped to
     ±force_limit; the integrator advances by ``T e`` (seed) or ``T e_0`` (LQI) except where
     the force is saturated and advancing would push it further into saturation.  ``w`` has
-    shape ``(..., n)`` and ``z`` shape ``(...)``.  Pure: returns
+    shape ``(..., n)`` and ``z`` shape ``(...)``; a delay design (``design.K_u`` not empty)
+    also subtracts ``u_past @ K_u``, ``u_past`` of shape ``(..., N)`` the forces already sent,
+    newest first (the caller shifts it).  Pure: returns
     ``(u_sat, saturated, w_next, z_next)``.  :meth:`Controller.step` is this on one state.
     """
     err = np.array(x_hat, dtype=float)
@@ -81,6 +92,8 @@ def step_batch(design: Design, x_hat: np.ndarray, w: np.ndarray, z: np.ndarray |
         u = u - w @ design.K_I
     elif design.integral == "lqi":
         u = u - design.k_z * z
+    if design.K_u.size:
+        u = u - np.asarray(u_past, dtype=float) @ design.K_u
     u_sat = saturate_batch(u, force_limit)
     saturated = u_sat != u
     # advance unless saturated and the increment's effect on u has the sign of u (deepens it)
