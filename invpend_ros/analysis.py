@@ -87,8 +87,6 @@ def gain_margins(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
 def gain_crossovers(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
                     ) -> list[tuple[float, float]]:
     """(ω_c, ∠L(ω_c) + π wrapped to (−π, π]) at every |L| = 1."""
-    T = loop.period
-
     def L(om: float) -> complex:
         return complex(loop_response(loop, np.array([om]))[0])
 
@@ -160,7 +158,7 @@ def transmission_zeros(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarra
 
 
 def fundamental_bound(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> float:
-    """max over RHP transmission zeros z of ∏_p |z + p̄|/|z − p| (1 without one; docstring)."""
+    """Return max over RHP transmission zeros z of ∏_p |z + p̄|/|z − p| (1 without one)."""
     poles = [p for p in np.linalg.eigvals(A) if p.real > 1e-9]
     zeros = [z for z in transmission_zeros(A, B, C) if z.real > 1e-9]
     bound = 1.0

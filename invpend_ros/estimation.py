@@ -12,11 +12,12 @@ Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
 input, through filterpy's ``KalmanFilter``.  With an input delay (``delay`` > 0 s) the
 prediction uses the forces in effect over the period, Γ0 u[k−d] + Γ1 u[k−d−1]
 (:mod:`invpend_ros.delay`), from the forces it was given; the past forces are known, so
-the filter still estimates x only and its gain is the undelayed one.  A leaner hand-written numpy filter was tried and
-measured: it saved only ~10 % per step (numpy's per-call floor dominates at these sizes),
-so filterpy is used as is; ``bench.core`` keeps measuring our wrapper against bare filterpy
-calls.  :class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the
-nonlinear RK4 prediction.
+the filter still estimates x only and its gain is the undelayed one.
+
+A leaner hand-written numpy filter was tried and measured: it saved only ~10 % per step
+(numpy's per-call floor dominates at these sizes), so filterpy is used as is; ``bench.core``
+keeps measuring our wrapper against bare filterpy calls.  :class:`ExtendedKalmanEstimator`
+wraps filterpy's ``ExtendedKalmanFilter`` with the nonlinear RK4 prediction.
 """
 
 from __future__ import annotations

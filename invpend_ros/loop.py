@@ -50,7 +50,7 @@ def plant_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, period: float,
 
 def plant_system(A: np.ndarray, B: np.ndarray, C: np.ndarray, period: float,
                  delay: float) -> control.StateSpace:
-    """Sampled plant v → y with input delay ``delay`` s, state [x; past forces]."""
+    """Return the sampled plant v → y with input delay ``delay`` s, state [x; past forces]."""
     Aa, Ba, Ca = plant_matrices(A, B, C, period, delay)
     return control.ss(Aa, Ba, Ca, np.zeros((C.shape[0], 1)), period)
 
