@@ -31,6 +31,7 @@ setup(
             'harness = invpend_ros.tools.harness:main',
             'plot = invpend_ros.tools.plot:main',
             'roa = invpend_ros.tools.roa:main',
+            'robustness = invpend_ros.tools.robustness:main',
             'bench = invpend_ros.bench.run:main',
         ],
     },

@@ -1,0 +1,220 @@
+r"""Robustness of a configured loop: margins, sensitivity peaks and the fundamental limit.
+
+::
+
+    ros2 run invpend_ros robustness --params-file config/single.yaml \
+        [--time-mode lockstep] [--json] [--out DIR]
+
+Reads the params file as the nodes would (``/**`` merged with the estimator's and the
+controller's sections), designs the loop with the core (the delay the loop has from
+``actuation_delay``, ``time_mode`` and ``actuation``, :func:`invpend_ros.delay.design_delay`),
+and prints the margins of :func:`invpend_ros.analysis.analyse` with the loop broken at the
+plant input, then the fundamental |S| bound of the standard sensor sets.  ``--json`` prints
+one JSON object instead; ``--out DIR`` writes ``nyquist.png`` and ``sensitivity.png``.
+A ``filter: ekf`` estimator is analysed as its upright linearisation (the KF), a
+``mode: swingup`` controller by its balance law.  No rclpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any, Mapping, NoReturn, Sequence
+
+from invpend_ros.analysis import Robustness, analyse, fundamental_bound, loop_response
+from invpend_ros.config import (TIME_MODES, ConfigError, controller_from_params,
+                                estimator_from_params, measurement_matrix, model_from_params,
+                                timing_from_params)
+from invpend_ros.delay import design_delay
+from invpend_ros.design import check_observable, design_controller
+from invpend_ros.loop import SampledLoop, sampled_loop
+from invpend_ros.model import CartPendulum
+
+
+class UsageError(Exception):
+    """A user mistake: reported as one line, exit code 2."""
+
+
+# ------------------------------------------------------------------ params
+# TODO(lead): replace by invpend_ros.paramfile (engineer "tools") once it is merged.
+def node_values(path: str, node: str) -> dict[str, Any]:
+    """``/**`` parameters merged with those of the node's sections (``/**/node``, ``node``)."""
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh) or {}
+    except OSError as exc:
+        raise UsageError(f"--params-file: cannot read {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise UsageError(f"--params-file: {path} is not valid YAML "
+                         f"({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise UsageError(f"--params-file: {path} has no parameter sections")
+    values: dict[str, Any] = {}
+    for key in sorted(data, key=lambda k: k != "/**"):     # /** first, node sections over it
+        name = str(key).rstrip("/").rsplit("/", 1)[-1]
+        if key == "/**" or name == node:
+            values.update((data[key] or {}).get("ros__parameters") or {})
+    return values
+
+
+# ------------------------------------------------------------------ the loop
+@dataclass(frozen=True)
+class Configured:
+    """The analysed loop and what it was built from."""
+
+    model_name: str
+    model: CartPendulum
+    channels: tuple[str, ...]
+    time_mode: str
+    loop: SampledLoop
+
+
+def configured_loop(path: str, time_mode: str | None = None) -> Configured:
+    """Build the loop of a params file (ConfigError for an invalid configuration)."""
+    ctl = node_values(path, "controller")
+    est = node_values(path, "estimator")
+    if time_mode is not None:
+        ctl["time_mode"] = est["time_mode"] = time_mode
+    model = model_from_params(ctl)
+    timing = timing_from_params(ctl)
+    settings = controller_from_params(model, ctl)
+    estimator = estimator_from_params(model, est)
+    check_observable(model.linearize()[0], estimator.C, estimator.channels)
+    delay = design_delay(ctl.get("actuation_delay", 0.0), timing.time_mode,
+                         ctl.get("actuation", "on_arrival"), timing.period)
+    design = design_controller(model, settings, timing.period, delay)
+    if not design.stable:
+        raise ConfigError(f"Q: the designed closed loop is unstable "
+                          f"(eigenvalues {design.eigenvalues.round(4).tolist()})")
+    return Configured(str(ctl.get("model", "single")), model, estimator.channels,
+                      timing.time_mode, sampled_loop(model, estimator, design))
+
+
+def standard_sensor_sets(model: CartPendulum) -> list[list[str]]:
+    """Cart only; cart and every angle; the full state."""
+    angles = [f"pole{i}_angle" for i in range(1, model.n_links + 1)]
+    rates = ["cart_velocity"] + [f"pole{i}_velocity" for i in range(1, model.n_links + 1)]
+    return [["cart_position"], ["cart_position", *angles], ["cart_position", *angles, *rates]]
+
+
+def report(c: Configured, r: Robustness) -> dict[str, Any]:
+    """The JSON object (the keys of issue 10 §4, nothing else)."""
+    A, B = c.model.linearize()
+    sets = [{"measured": s, "fundamental_sensitivity_bound":
+             fundamental_bound(A, B, measurement_matrix(s, c.model.n_links))}
+            for s in standard_sensor_sets(c.model)]
+    return {"model": c.model_name, "measured": list(c.channels), "time_mode": c.time_mode,
+            "design_delay_s": c.loop.design_delay, "spectral_radius": r.spectral_radius,
+            "gain_margin": list(r.gain_margin), "phase_margin_deg": r.phase_margin_deg,
+            "delay_margin_s": r.delay_margin_s, "sensitivity_peak": r.sensitivity_peak,
+            "complementary_sensitivity_peak": r.complementary_sensitivity_peak,
+            "fundamental_sensitivity_bound": r.fundamental_sensitivity_bound,
+            "sensor_sets": sets}
+
+
+# ------------------------------------------------------------------ output
+def _num(v: float | None, fmt: str = ".4g") -> str:
+    return "inf" if v is None else format(v, fmt)
+
+
+def table(rep: Mapping[str, Any]) -> str:
+    """Human-readable report."""
+    lo, hi = rep["gain_margin"]
+    dm = rep["delay_margin_s"]
+    rho = rep["spectral_radius"]
+    lines = [
+        f"model {rep['model']}, measured {', '.join(rep['measured'])}, "
+        f"time_mode {rep['time_mode']}, design delay {rep['design_delay_s'] * 1e3:.4g} ms",
+        f"  closed-loop spectral radius   {rho:.6f}" + ("" if rho < 1 else "  UNSTABLE"),
+        f"  gain margin (actuator gain)   {_num(lo)} .. {_num(hi)}",
+        f"  phase margin                  {rep['phase_margin_deg']:.3g} deg",
+        f"  delay margin                  "
+        + ("inf" if dm is None else f"{dm * 1e3:.4g} ms of extra delay"),
+        f"  Ms = max|S|                   {rep['sensitivity_peak']:.4g}",
+        f"  Mt = max|T|                   {rep['complementary_sensitivity_peak']:.4g}",
+        f"  fundamental bound on Ms       {rep['fundamental_sensitivity_bound']:.4g}",
+        "sensor set -> fundamental bound on Ms (any controller)"]
+    for s in rep["sensor_sets"]:
+        lines.append(f"  {s['fundamental_sensitivity_bound']:8.4g}  {', '.join(s['measured'])}")
+    return "\n".join(lines)
+
+
+def plots(loop: SampledLoop, out: str) -> list[str]:
+    """Write nyquist.png and sensitivity.png into ``out``; return their paths."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from invpend_ros.analysis import frequency_grid
+
+    os.makedirs(out, exist_ok=True)
+    w = frequency_grid(loop.period)
+    Lw = loop_response(loop, w)
+    S = 1.0 / (1.0 + Lw)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for sign, style in ((1, "-"), (-1, "--")):
+        ax.plot(Lw.real, sign * Lw.imag, style, color="C0", lw=1)
+    ax.plot([-1], [0], "r+", ms=12, mew=2, label="−1")
+    ax.add_patch(plt.Circle((0, 0), 1, fill=False, ls=":", color="grey"))
+    r = max(3.0, 2.0 * float(np.abs(1.0 + Lw).min()) + 2.0)
+    ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", xlabel="Re L", ylabel="Im L",
+           title="Nyquist of L(z) = −K(z)P(z), broken at the plant input")
+    ax.legend()
+    paths = [os.path.join(out, "nyquist.png"), os.path.join(out, "sensitivity.png")]
+    fig.savefig(paths[0], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.loglog(w, np.abs(S), label="|S|")
+    ax.loglog(w, np.abs(Lw * S), label="|T|")
+    ax.axvline(math.pi / loop.period, color="grey", ls=":", label="Nyquist π/T")
+    ax.set(xlabel="ω [rad/s]", ylabel="magnitude", title="Sensitivity at the plant input")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.savefig(paths[1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+# ------------------------------------------------------------------ main
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    """Command line of the module docstring."""
+    p = _Parser(prog="robustness", description=__doc__.split("\n\n")[0])
+    p.add_argument("--params-file", required=True, help="ROS 2 params YAML (config/*.yaml)")
+    p.add_argument("--time-mode", choices=TIME_MODES, help="override time_mode of the file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", help="directory for nyquist.png and sensitivity.png")
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``robustness``; exit 2 with one line on a user mistake."""
+    try:
+        args = parse_args(argv)
+        c = configured_loop(args.params_file, args.time_mode)
+    except (UsageError, ConfigError) as exc:
+        print(f"robustness: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    rep = report(c, analyse(c.loop))
+    print(json.dumps(rep) if args.json else table(rep))
+    if args.out:
+        for path in plots(c.loop, args.out):
+            print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
