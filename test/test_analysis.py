@@ -1,0 +1,179 @@
+"""Margins and limits against independent computations.
+
+The reference loop here is built from the runtime objects the nodes run (``KalmanEstimator``
+in steady state, ``feedback.Controller``) and a plant written in this file (matrix
+exponentials over the two parts of each period), stepped once per basis vector to get its
+closed-loop matrix.  The margins ``analysis`` reports must be where that matrix's spectral
+radius crosses 1.
+"""
+
+import copy
+import math
+
+import control
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.optimize
+import yaml
+
+from invpend_ros.analysis import analyse, fundamental_bound, loop_response
+from invpend_ros.config import (controller_from_params, estimator_from_params,
+                                measurement_matrix, model_from_params)
+from invpend_ros.design import design_controller
+from invpend_ros.estimation import make_estimator
+from invpend_ros.feedback import Controller
+from invpend_ros.loop import sampled_loop
+
+T = 0.01
+
+
+def _values(name):
+    with open(f"config/{name}.yaml", encoding="utf-8") as fh:
+        data = yaml.safe_load(fh)
+    shared = data["/**"]["ros__parameters"]
+    return ({**shared, **data["/**/estimator"]["ros__parameters"]},
+            {**shared, **data["/**/controller"]["ros__parameters"]})
+
+
+class ReferenceLoop:
+    """Runtime estimator + controller + an independent delayed linear plant."""
+
+    def __init__(self, name, design_delay=0.0):
+        est, ctl = _values(name)
+        self.model = model_from_params(ctl)
+        A, B = self.model.linearize()
+        self.A, self.B = A, B.reshape(-1, 1)
+        self.settings = estimator_from_params(self.model, est)
+        self.design = design_controller(self.model, controller_from_params(self.model, ctl), T,
+                                        design_delay)
+        kf = make_estimator(self.model, self.settings, T, delay=design_delay)
+        kf.reset(np.zeros(len(self.settings.channels)))
+        for _ in range(4000):                      # the covariance converges (data-free)
+            kf.predict(0.0)
+            kf.update(np.zeros(len(self.settings.channels)))
+        self.kf = kf
+        self.ctl = Controller(self.design)
+
+    def _segment(self, x, f, t):
+        n = self.A.shape[0]
+        E = scipy.linalg.expm(np.block([[self.A, self.B], [np.zeros((1, n + 1))]]) * t)
+        return E[:n, :n] @ x + E[:n, n] * f
+
+    def matrix(self, gain=1.0, delay=0.0):
+        """Closed-loop matrix of the state [x; plant forces; x̂; filter forces; u_prev; z; p]."""
+        d = int(math.floor(delay / T + 1e-9))
+        tf = delay - d * T
+        if tf < 1e-12:
+            tf = 0.0
+        n, N = self.A.shape[0], self.kf.u_past.size
+        sizes = [n, d + 1, n, N, 1, 1, self.ctl.u_past.size]
+        cols = []
+        for i in range(sum(sizes)):
+            e = np.zeros(sum(sizes))
+            e[i] = 1.0
+            cols.append(self._step(np.split(e, np.cumsum(sizes)[:-1]), gain, d, tf))
+        return np.array(cols).T
+
+    def _step(self, parts, gain, d, tf):
+        x, hist, xh, kpast, u_prev, z, cpast = parts
+        kf, ctl = copy.deepcopy(self.kf), copy.deepcopy(self.ctl)
+        kf._kf.x = xh.reshape(-1, 1).copy()
+        kf.u_past = kpast.copy()
+        ctl.z, ctl.u_past = float(z[0]), cpast.copy()
+        xhat = kf.step(self.settings.C @ x, float(u_prev[0]))
+        u = ctl.step(xhat)
+        forces = np.concatenate([[gain * u], hist])          # v[k], v[k−1], …
+        x = self._segment(x, forces[d + 1], tf) if tf else x
+        x = self._segment(x, forces[d], T - tf)
+        return np.concatenate([x, forces[:-1], kf.x, kf.u_past, [u], [ctl.z], ctl.u_past])
+
+    def rho(self, gain=1.0, delay=0.0):
+        return float(np.abs(np.linalg.eigvals(self.matrix(gain, delay))).max())
+
+
+def _crossing(f, lo, hi):
+    """Root of f(v) = ρ − 1 between lo (stable) and hi (unstable)."""
+    return scipy.optimize.brentq(f, lo, hi, xtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def single_ref():
+    return ReferenceLoop("single")
+
+
+def _loop(ref, plant_delay=None):
+    return sampled_loop(ref.model, ref.settings, ref.design, plant_delay)
+
+
+def test_cart_only_bound_of_single_yaml():
+    est, _ = _values("single")
+    model = model_from_params(est)
+    A, B = model.linearize()
+    p = max(np.linalg.eigvals(A).real)
+    g, l_ = model.gravity, model.link_lengths[0]
+    z = math.sqrt(g / l_)                      # point mass bob: x/F vanishes at s² = g/l
+    assert p == pytest.approx(2.411, abs=1e-3) and z == pytest.approx(2.215, abs=1e-3)
+    bound = fundamental_bound(A, B, measurement_matrix(["cart_position"], 1))
+    assert bound == pytest.approx((p + z) / (p - z), rel=1e-6)
+    assert bound == pytest.approx(23.6, rel=0.02)
+    for channels in (["cart_position", "pole1_angle"], ["pole1_angle"],
+                     ["cart_position", "pole1_angle", "cart_velocity", "pole1_velocity"]):
+        assert fundamental_bound(A, B, measurement_matrix(channels, 1)) == 1.0
+
+
+def test_reference_loop_is_the_analysed_loop(single_ref):
+    loop = _loop(single_ref)
+    assert loop.spectral_radius() == pytest.approx(single_ref.rho(), abs=1e-9)
+
+
+@pytest.mark.parametrize("name", ["single", "double", "single_full_state"])
+def test_gain_and_delay_margins_are_where_the_spectral_radius_crosses_1(name, single_ref):
+    ref = single_ref if name == "single" else ReferenceLoop(name)
+    r = analyse(_loop(ref))
+    assert ref.rho() < 1.0
+    lo, hi = r.gain_margin
+    g_hi = _crossing(lambda g: ref.rho(gain=g) - 1.0, 1.0, hi * 1.05)
+    g_lo = _crossing(lambda g: ref.rho(gain=g) - 1.0, 1.0, lo * 0.95)
+    assert hi == pytest.approx(g_hi, rel=1e-5)
+    assert lo == pytest.approx(g_lo, rel=1e-5)
+    tau = _crossing(lambda t: ref.rho(delay=t) - 1.0, 0.0, r.delay_margin_s * 1.2)
+    assert r.delay_margin_s == pytest.approx(tau, rel=1e-3, abs=2e-6)
+
+
+def test_single_yaml_has_only_one_percent_of_gain_margin(single_ref):
+    """The LQI loop of single.yaml sits far above the fundamental Ms ≥ 23.6."""
+    r = analyse(_loop(single_ref))
+    assert r.sensitivity_peak > r.fundamental_sensitivity_bound
+    assert 0.97 < r.gain_margin[0] < 1.0 < r.gain_margin[1] < 1.03
+
+
+def test_one_period_unknown_delay_destabilises_single_yaml_and_knowing_it_does_not(single_ref):
+    assert single_ref.rho(delay=T) > 1.0
+    known = ReferenceLoop("single", design_delay=T)
+    assert known.rho(delay=T) < 1.0
+    assert _loop(known).spectral_radius() == pytest.approx(known.rho(delay=T), abs=1e-9)
+    assert analyse(_loop(single_ref, plant_delay=T)).spectral_radius > 1.0
+
+
+def test_delay_known_buys_delay_margin_on_the_double():
+    unknown = analyse(_loop(ReferenceLoop("double"), plant_delay=T))
+    known = analyse(_loop(ReferenceLoop("double", design_delay=T)))
+    assert known.delay_margin_s > 1.3 * unknown.delay_margin_s
+
+
+def test_loop_response_equals_python_control(single_ref):
+    loop = _loop(single_ref)
+    w = np.array([0.01, 0.5, 2.0, 30.0, 300.0])
+    ref = control.frequency_response(loop.loop_gain, w).complex
+    np.testing.assert_allclose(loop_response(loop, w), np.asarray(ref).ravel(), rtol=1e-9)
+
+
+def test_sensitivity_peaks_are_grid_independent(single_ref):
+    loop = _loop(single_ref)
+    r = analyse(loop)
+    w = np.linspace(0.01, math.pi / T, 200001)
+    L = loop_response(loop, w)
+    assert r.sensitivity_peak == pytest.approx(np.abs(1 / (1 + L)).max(), rel=1e-4)
+    assert r.complementary_sensitivity_peak == pytest.approx(np.abs(L / (1 + L)).max(),
+                                                             rel=1e-4)
