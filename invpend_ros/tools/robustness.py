@@ -134,7 +134,7 @@ def table(rep: Mapping[str, Any]) -> str:
         f"  closed-loop spectral radius   {rho:.6f}" + ("" if rho < 1 else "  UNSTABLE"),
         f"  gain margin (actuator gain)   {_num(lo)} .. {_num(hi)}",
         f"  phase margin                  {rep['phase_margin_deg']:.3g} deg",
-        f"  delay margin                  "
+        "  delay margin                  "
         + ("inf" if dm is None else f"{dm * 1e3:.4g} ms of extra delay"),
         f"  Ms = max|S|                   {rep['sensitivity_peak']:.4g}",
         f"  Mt = max|T|                   {rep['complementary_sensitivity_peak']:.4g}",

@@ -1,0 +1,85 @@
+"""The ``robustness`` executable: JSON keys, table, plots, one-line errors with exit code 2."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from invpend_ros.tools.robustness import main
+
+KEYS = {"model", "measured", "time_mode", "design_delay_s", "spectral_radius", "gain_margin",
+        "phase_margin_deg", "delay_margin_s", "sensitivity_peak",
+        "complementary_sensitivity_peak", "fundamental_sensitivity_bound", "sensor_sets"}
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_json_has_exactly_the_issue_keys(capsys):
+    rc, out, _ = _run(capsys, "--params-file", "config/single.yaml", "--json")
+    assert rc == 0
+    rep = json.loads(out)
+    assert set(rep) == KEYS
+    assert rep["model"] == "single" and rep["measured"] == ["cart_position"]
+    assert rep["time_mode"] == "realtime" and rep["design_delay_s"] == 0.0
+    assert rep["fundamental_sensitivity_bound"] == pytest.approx(23.6, rel=0.02)
+    lo, hi = rep["gain_margin"]
+    assert lo < 1.0 < hi and rep["spectral_radius"] < 1.0
+    assert [s["measured"] for s in rep["sensor_sets"]] == [
+        ["cart_position"], ["cart_position", "pole1_angle"],
+        ["cart_position", "pole1_angle", "cart_velocity", "pole1_velocity"]]
+    assert [set(s) for s in rep["sensor_sets"]] == [
+        {"measured", "fundamental_sensitivity_bound"}] * 3
+
+
+def test_design_delay_follows_actuation(tmp_path, capsys):
+    cfg = tmp_path / "delayed.yaml"
+    text = open(os.path.join(ROOT, "config/single_full_state.yaml"), encoding="utf-8").read()
+    cfg.write_text(text.replace("    time_mode: realtime\n",
+                                "    time_mode: realtime\n    actuation: next_tick\n"
+                                "    actuation_delay: 0.004\n"))
+    rc, out, _ = _run(capsys, "--params-file", str(cfg), "--json")
+    assert rc == 0 and json.loads(out)["design_delay_s"] == pytest.approx(0.014)
+    rc, out, _ = _run(capsys, "--params-file", str(cfg), "--json", "--time-mode", "lockstep")
+    rep = json.loads(out)
+    assert rep["time_mode"] == "lockstep" and rep["design_delay_s"] == pytest.approx(0.004)
+
+
+def test_table_and_plots(tmp_path, capsys):
+    rc, out, err = _run(capsys, "--params-file", "config/double.yaml", "--out", str(tmp_path))
+    assert rc == 0
+    assert "gain margin" in out and "delay margin" in out and "Ms = max|S|" in out
+    for name in ("nyquist.png", "sensitivity.png"):
+        with open(tmp_path / name, "rb") as fh:
+            assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert "wrote" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--params-file", "missing.yaml"], "--params-file: cannot read"),
+    (["--params-file", "config/single.yaml", "--time-mode", "sim"], "--time-mode"),
+    ([], "--params-file"),
+])
+def test_bad_arguments_one_line_exit_2(capsys, argv, message):
+    rc, out, err = _run(capsys, *argv)
+    assert rc == 2 and out == ""
+    assert err.count("\n") == 1 and message in err
+
+
+def test_bad_config_one_line_exit_2_without_traceback(tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    text = open(os.path.join(ROOT, "config/single.yaml"), encoding="utf-8").read()
+    cfg.write_text(text.replace("    Q: [1.0, 10.0, 10.0, 100.0]", "    Q: [1.0, -10.0, 10.0, 100.0]"))
+    env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run([sys.executable, "-m", "invpend_ros.tools.robustness",
+                           "--params-file", str(cfg)], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith("robustness: Q: must be positive semidefinite")
+    assert proc.stderr.count("\n") == 1
