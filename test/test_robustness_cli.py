@@ -75,7 +75,8 @@ def test_bad_arguments_one_line_exit_2(capsys, argv, message):
 def test_bad_config_one_line_exit_2_without_traceback(tmp_path):
     cfg = tmp_path / "bad.yaml"
     text = open(os.path.join(ROOT, "config/single.yaml"), encoding="utf-8").read()
-    cfg.write_text(text.replace("    Q: [1.0, 10.0, 10.0, 100.0]", "    Q: [1.0, -10.0, 10.0, 100.0]"))
+    cfg.write_text(text.replace("    Q: [1.0, 10.0, 10.0, 100.0]",
+                                "    Q: [1.0, -10.0, 10.0, 100.0]"))
     env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run([sys.executable, "-m", "invpend_ros.tools.robustness",
                            "--params-file", str(cfg)], capture_output=True, text=True,

@@ -104,7 +104,7 @@ def standard_sensor_sets(model: CartPendulum) -> list[list[str]]:
 
 
 def report(c: Configured, r: Robustness) -> dict[str, Any]:
-    """The JSON object (the keys of issue 10 §4, nothing else)."""
+    """Return the JSON object: the keys of issue 10 §4, nothing else."""
     A, B = c.model.linearize()
     sets = [{"measured": s, "fundamental_sensitivity_bound":
              fundamental_bound(A, B, measurement_matrix(s, c.model.n_links))}
