@@ -17,22 +17,31 @@ A ``filter: ekf`` estimator is analysed as its upright linearisation (the KF), a
 
 from __future__ import annotations
 
-import argparse
-import json
-import math
 import os
-import sys
-from dataclasses import dataclass
-from typing import Any, Mapping, NoReturn, Sequence
 
-from invpend_ros.analysis import Robustness, analyse, fundamental_bound, loop_response
-from invpend_ros.config import (TIME_MODES, ConfigError, controller_from_params,
-                                estimator_from_params, measurement_matrix, model_from_params,
-                                timing_from_params)
-from invpend_ros.delay import design_delay
-from invpend_ros.design import check_observable, design_controller
-from invpend_ros.loop import SampledLoop, sampled_loop
-from invpend_ros.model import CartPendulum
+# Before numpy loads: one BLAS thread.  The matrices are below 40 × 40, where OpenBLAS
+# workers only spin; on the loaded 2-core box the delay-margin search took 16× longer with
+# them.  TODO(lead): share invpend_ros.nodes.entry.single_thread_blas (in nodes/, so not
+# imported here: nodes import rclpy).
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from typing import Any, Mapping, NoReturn, Sequence  # noqa: E402
+
+from invpend_ros.analysis import (Robustness, analyse, fundamental_bound,  # noqa: E402
+                                  loop_response)
+from invpend_ros.config import (TIME_MODES, ConfigError,  # noqa: E402
+                                controller_from_params, estimator_from_params,
+                                measurement_matrix, model_from_params, timing_from_params)
+from invpend_ros.delay import design_delay  # noqa: E402
+from invpend_ros.design import check_observable, design_controller  # noqa: E402
+from invpend_ros.loop import SampledLoop, sampled_loop  # noqa: E402
+from invpend_ros.model import CartPendulum  # noqa: E402
 
 
 class UsageError(Exception):
