@@ -33,6 +33,7 @@ from typing import Sequence
 
 import control
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 
 from invpend_ros.loop import SampledLoop
@@ -165,6 +166,40 @@ def fundamental_bound(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> float:
     for z in zeros:
         bound = max(bound, float(np.prod([abs(z + np.conj(p)) / abs(z - p) for p in poles])))
     return bound
+
+
+def lqg_cost(loop: SampledLoop, Q: np.ndarray, R: np.ndarray, Qd: np.ndarray,
+             Vn: np.ndarray) -> float:
+    """Stationary E[xᵀQx + uᵀRu] per sample under process noise Qd and sensor noise Vn.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop; w (covariance ``Qd`` per period, on x) enters the plant after each period,
+        v (``Vn``) adds to y.
+    Q, R : numpy.ndarray
+        State (n×n) and force (1×1) weights.
+    Qd, Vn : numpy.ndarray
+        Discrete process noise (n×n) and measurement noise (m×m) covariances.
+
+    Returns
+    -------
+    float
+        trace(Q X_xx) + R (C_u X C_uᵀ + D_c Vn D_cᵀ), X the stationary covariance of the
+        closed loop, X = A_cl X A_clᵀ + G_w Qd G_wᵀ + G_v Vn G_vᵀ; inf if unstable.
+    """
+    if loop.spectral_radius() >= 1.0:
+        return math.inf
+    P, K = loop.plant, loop.compensator
+    n = Q.shape[0]
+    Acl = loop.closed_loop_matrix()
+    Gw = np.zeros((Acl.shape[0], n))
+    Gw[:n] = np.eye(n)
+    Gv = np.vstack([P.B @ K.D, K.B])
+    X = scipy.linalg.solve_discrete_lyapunov(Acl, Gw @ Qd @ Gw.T + Gv @ Vn @ Gv.T)
+    Cu = np.hstack([K.D @ P.C, K.C])
+    u_var = Cu @ X @ Cu.T + K.D @ Vn @ K.D.T
+    return float(np.trace(Q @ X[:n, :n]) + (R @ u_var)[0, 0])
 
 
 @dataclass(frozen=True)

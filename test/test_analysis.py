@@ -17,11 +17,11 @@ import scipy.linalg
 import scipy.optimize
 import yaml
 
-from invpend_ros.analysis import analyse, fundamental_bound, loop_response
+from invpend_ros.analysis import analyse, fundamental_bound, lqg_cost, loop_response
 from invpend_ros.config import (controller_from_params, estimator_from_params,
                                 measurement_matrix, model_from_params)
 from invpend_ros.design import design_controller
-from invpend_ros.estimation import make_estimator
+from invpend_ros.estimation import discrete_process_noise, make_estimator
 from invpend_ros.feedback import Controller
 from invpend_ros.loop import sampled_loop
 
@@ -60,32 +60,38 @@ class ReferenceLoop:
         E = scipy.linalg.expm(np.block([[self.A, self.B], [np.zeros((1, n + 1))]]) * t)
         return E[:n, :n] @ x + E[:n, n] * f
 
-    def matrix(self, gain=1.0, delay=0.0):
-        """Closed-loop matrix of the state [x; plant forces; x̂; filter forces; u_prev; z; p]."""
+    def matrix(self, gain=1.0, delay=0.0, noise=None):
+        """Closed-loop matrix of the state [x; plant forces; x̂; filter forces; u_prev; z; p].
+
+        ``noise`` "w" or "v": instead, the matrix from process noise (added to x after the
+        period) or measurement noise (added to y) to the next state.
+        """
         d = int(math.floor(delay / T + 1e-9))
         tf = delay - d * T
         if tf < 1e-12:
             tf = 0.0
         n, N = self.A.shape[0], self.kf.u_past.size
         sizes = [n, d + 1, n, N, 1, 1, self.ctl.u_past.size]
+        m = len(self.settings.channels)
         cols = []
-        for i in range(sum(sizes)):
+        for i in range({None: sum(sizes), "w": n, "v": m}[noise]):
             e = np.zeros(sum(sizes))
-            e[i] = 1.0
-            cols.append(self._step(np.split(e, np.cumsum(sizes)[:-1]), gain, d, tf))
+            w, v = np.zeros(n), np.zeros(m)
+            {None: e, "w": w, "v": v}[noise][i] = 1.0
+            cols.append(self._step(np.split(e, np.cumsum(sizes)[:-1]), gain, d, tf, w, v))
         return np.array(cols).T
 
-    def _step(self, parts, gain, d, tf):
+    def _step(self, parts, gain, d, tf, w, v):
         x, hist, xh, kpast, u_prev, z, cpast = parts
         kf, ctl = copy.deepcopy(self.kf), copy.deepcopy(self.ctl)
         kf._kf.x = xh.reshape(-1, 1).copy()
         kf.u_past = kpast.copy()
         ctl.z, ctl.u_past = float(z[0]), cpast.copy()
-        xhat = kf.step(self.settings.C @ x, float(u_prev[0]))
+        xhat = kf.step(self.settings.C @ x + v, float(u_prev[0]))
         u = ctl.step(xhat)
         forces = np.concatenate([[gain * u], hist])          # v[k], v[k−1], …
         x = self._segment(x, forces[d + 1], tf) if tf else x
-        x = self._segment(x, forces[d], T - tf)
+        x = self._segment(x, forces[d], T - tf) + w
         return np.concatenate([x, forces[:-1], kf.x, kf.u_past, [u], [ctl.z], ctl.u_past])
 
     def rho(self, gain=1.0, delay=0.0):
@@ -177,3 +183,33 @@ def test_sensitivity_peaks_are_grid_independent(single_ref):
     assert r.sensitivity_peak == pytest.approx(np.abs(1 / (1 + L)).max(), rel=1e-4)
     assert r.complementary_sensitivity_peak == pytest.approx(np.abs(L / (1 + L)).max(),
                                                              rel=1e-4)
+
+
+def _reference_cost(ref, Q, R, Qd, Vn):
+    """Plant delay = the design's (a whole number of periods here)."""
+    tau = ref.design.delay
+    M, Gw, Gv = (ref.matrix(delay=tau, noise=kind) for kind in (None, "w", "v"))
+    X = scipy.linalg.solve_discrete_lyapunov(M, Gw @ Qd @ Gw.T + Gv @ Vn @ Gv.T)
+    n, d = ref.A.shape[0], round(tau / T)
+    iu = n + (d + 1) + n + ref.kf.u_past.size          # the u_prev slot holds u[k]
+    Cu, Du = M[iu], Gv[iu]
+    return float(np.trace(Q @ X[:n, :n]) + R[0, 0] * (Cu @ X @ Cu + Du @ Vn @ Du))
+
+
+@pytest.mark.parametrize("name, design_delay", [("double", 0.0), ("double", T)])
+def test_lqg_cost_matches_the_reference_loop(name, design_delay):
+    ref = ReferenceLoop(name, design_delay)
+    s = controller_from_params(ref.model, _values(name)[1])
+    Qd = discrete_process_noise(ref.A, ref.settings.Vd, T)
+    expected = _reference_cost(ref, s.Q, s.R, Qd, ref.settings.Vn)
+    got = lqg_cost(_loop(ref), s.Q, s.R, Qd, ref.settings.Vn)
+    assert got == pytest.approx(expected, rel=1e-6)
+
+
+def test_delay_known_lowers_the_lqg_cost_of_a_one_period_delay():
+    ref = ReferenceLoop("double")
+    s = controller_from_params(ref.model, _values("double")[1])
+    Qd, Vn = discrete_process_noise(ref.A, ref.settings.Vd, T), ref.settings.Vn
+    unknown = lqg_cost(_loop(ref, plant_delay=T), s.Q, s.R, Qd, Vn)
+    known = lqg_cost(_loop(ReferenceLoop("double", design_delay=T)), s.Q, s.R, Qd, Vn)
+    assert known < unknown
