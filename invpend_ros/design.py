@@ -165,9 +165,10 @@ def _design_delayed(A: np.ndarray, B: np.ndarray, settings: ControllerSettings,
         Ka, E = _lqr(Aa, Ba, Qa, settings.R, True)
     K, K_u = Ka[:, :n], Ka[0, n:n + N].copy()
     K_I = _seed_gains(settings, K)
-    if np.any(K_I):
-        E = seed_closed_loop_eigenvalues(Aa, Ba, Ka[:, :n + N],
-                                         np.concatenate([K_I, np.zeros(N)]), period)
+    if np.any(K_I):   # w⁺ = w + T x integrates the n states of x, not the past forces
+        Acl = np.block([[Aa - Ba @ Ka[:, :n + N], -Ba @ K_I.reshape(1, n)],
+                        [period * np.eye(n, n + N), np.eye(n)]])
+        E = np.linalg.eigvals(Acl)
     Ad, Bd = discretize(A, B, period)
     return Design(K=K.reshape(1, n), K_I=K_I, k_z=k_z, integral=settings.integral,
                   design="discrete", period=period, eigenvalues=np.sort_complex(E),

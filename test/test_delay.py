@@ -169,3 +169,26 @@ def test_runtime_controller_applies_the_past_input_gain():
     assert u1 == pytest.approx(expected, rel=1e-12)
     ctl.reset()
     assert ctl.u_past.tolist() == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("model", [default_single(), default_double()])
+@pytest.mark.parametrize("integral", ["none", "seed", "lqi"])
+def test_delayed_designs_are_stable_and_report_their_closed_loop(model, integral):
+    """Eigenvalues = those of [x; u[k−1..k−N]; integrator] under the law, built here."""
+    delay = 0.0237
+    d = design_controller(model, controller_from_params(model, {"integral": integral}), T,
+                          delay)
+    assert d.stable and d.K_u.shape == (3,)
+    A, B = _ab(model)
+    Aa, Ba = delayed_zoh(A, B, T, delay).augmented()
+    n, na = A.shape[0], Aa.shape[0]
+    K = np.hstack([d.K, d.K_u.reshape(1, -1)])
+    sel = np.eye(n, na)
+    if integral == "lqi":
+        Acl = np.block([[Aa - Ba @ K, -Ba * d.k_z], [T * sel[:1], np.ones((1, 1))]])
+    elif integral == "seed":
+        Acl = np.block([[Aa - Ba @ K, -Ba @ d.K_I.reshape(1, n)], [T * sel, np.eye(n)]])
+    else:
+        Acl = Aa - Ba @ K
+    np.testing.assert_allclose(np.sort(np.abs(d.eigenvalues)),
+                               np.sort(np.abs(np.linalg.eigvals(Acl))), atol=1e-8)
