@@ -9,6 +9,7 @@ radius crosses 1.
 
 import copy
 import math
+import os
 
 import control
 import numpy as np
@@ -26,10 +27,11 @@ from invpend_ros.feedback import Controller
 from invpend_ros.loop import sampled_loop
 
 T = 0.01
+CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config")
 
 
 def _values(name):
-    with open(f"config/{name}.yaml", encoding="utf-8") as fh:
+    with open(os.path.join(CONFIG, f"{name}.yaml"), encoding="utf-8") as fh:
         data = yaml.safe_load(fh)
     shared = data["/**"]["ros__parameters"]
     return ({**shared, **data["/**/estimator"]["ros__parameters"]},
@@ -213,3 +215,41 @@ def test_delay_known_lowers_the_lqg_cost_of_a_one_period_delay():
     unknown = lqg_cost(_loop(ref, plant_delay=T), s.Q, s.R, Qd, Vn)
     known = lqg_cost(_loop(ReferenceLoop("double", design_delay=T)), s.Q, s.R, Qd, Vn)
     assert known < unknown
+
+
+def _nonlinear_run(name, gain=1.0, periods_late=0, seconds=30.0):
+    """Runtime filter and controller on the nonlinear plant (RK4) from θ = 0.05 rad.
+
+    The plant applies gain × the force sent ``periods_late`` periods earlier; returns the
+    largest |θ1| of the last 5 s (or inf once a pole passes 1 rad).
+    """
+    from invpend_ros.integrate import zoh_step
+
+    ref = ReferenceLoop(name)
+    kf, ctl, model = ref.kf, ref.ctl, ref.model
+    x = np.zeros(model.n_x)
+    x[1] = 0.05
+    kf.reset(ref.settings.C @ x)
+    sent = [0.0] * (periods_late + 1)
+    u_prev, tail = 0.0, []
+    steps = int(seconds / T)
+    for k in range(steps):
+        u_prev = ctl.step(kf.step(ref.settings.C @ x, u_prev) if k else kf.x)
+        sent.insert(0, u_prev)
+        x = zoh_step(model.dynamics, x, gain * sent.pop(periods_late + 1), T, 4)
+        if abs(x[1]) > 1.0:
+            return math.inf
+        if k >= steps - 500:
+            tail.append(abs(x[1]))
+    return max(tail)
+
+
+def test_margins_predict_the_nonlinear_loop():
+    """single_full_state: gain 0.491 .. 58.8 and 172 ms (table in docs/robustness.md)."""
+    r = analyse(_loop(ReferenceLoop("single_full_state")))
+    lo, _ = r.gain_margin
+    assert _nonlinear_run("single_full_state", gain=1.15 * lo) < 1e-3
+    assert _nonlinear_run("single_full_state", gain=0.85 * lo) == math.inf
+    inside, outside = (int(f * r.delay_margin_s / T) for f in (0.8, 1.3))
+    assert _nonlinear_run("single_full_state", periods_late=inside) < 1e-2
+    assert _nonlinear_run("single_full_state", periods_late=outside, seconds=60.0) == math.inf

@@ -13,6 +13,7 @@ KEYS = {"model", "measured", "time_mode", "design_delay_s", "spectral_radius", "
         "phase_margin_deg", "delay_margin_s", "sensitivity_peak",
         "complementary_sensitivity_peak", "fundamental_sensitivity_bound", "sensor_sets"}
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SINGLE, DOUBLE = (os.path.join(ROOT, "config", f"{n}.yaml") for n in ("single", "double"))
 
 
 def _run(capsys, *argv):
@@ -22,7 +23,7 @@ def _run(capsys, *argv):
 
 
 def test_json_has_exactly_the_issue_keys(capsys):
-    rc, out, _ = _run(capsys, "--params-file", "config/single.yaml", "--json")
+    rc, out, _ = _run(capsys, "--params-file", SINGLE, "--json")
     assert rc == 0
     rep = json.loads(out)
     assert set(rep) == KEYS
@@ -52,7 +53,7 @@ def test_design_delay_follows_actuation(tmp_path, capsys):
 
 
 def test_table_and_plots(tmp_path, capsys):
-    rc, out, err = _run(capsys, "--params-file", "config/double.yaml", "--out", str(tmp_path))
+    rc, out, err = _run(capsys, "--params-file", DOUBLE, "--out", str(tmp_path))
     assert rc == 0
     assert "gain margin" in out and "delay margin" in out and "Ms = max|S|" in out
     for name in ("nyquist.png", "sensitivity.png"):
@@ -63,7 +64,7 @@ def test_table_and_plots(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["--params-file", "missing.yaml"], "--params-file: cannot read"),
-    (["--params-file", "config/single.yaml", "--time-mode", "sim"], "--time-mode"),
+    (["--params-file", SINGLE, "--time-mode", "sim"], "--time-mode"),
     ([], "--params-file"),
 ])
 def test_bad_arguments_one_line_exit_2(capsys, argv, message):
@@ -74,7 +75,7 @@ def test_bad_arguments_one_line_exit_2(capsys, argv, message):
 
 def test_bad_config_one_line_exit_2_without_traceback(tmp_path):
     cfg = tmp_path / "bad.yaml"
-    text = open(os.path.join(ROOT, "config/single.yaml"), encoding="utf-8").read()
+    text = open(SINGLE, encoding="utf-8").read()
     cfg.write_text(text.replace("    Q: [1.0, 10.0, 10.0, 100.0]",
                                 "    Q: [1.0, -10.0, 10.0, 100.0]"))
     env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
