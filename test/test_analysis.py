@@ -135,17 +135,20 @@ def test_reference_loop_is_the_analysed_loop(single_ref):
     assert loop.spectral_radius() == pytest.approx(single_ref.rho(), abs=1e-9)
 
 
-@pytest.mark.parametrize("name", ["single", "double", "single_full_state"])
-def test_gain_and_delay_margins_are_where_the_spectral_radius_crosses_1(name, single_ref):
-    ref = single_ref if name == "single" else ReferenceLoop(name)
+@pytest.mark.parametrize("name, delay", [("single", 0.0), ("double", 0.0),
+                                         ("single_full_state", 0.0), ("double", 0.0137)])
+def test_gain_and_delay_margins_are_where_the_spectral_radius_crosses_1(name, delay,
+                                                                        single_ref):
+    """Delay known (the plant has the design's delay); the margins are on top of it."""
+    ref = single_ref if name == "single" else ReferenceLoop(name, delay)
     r = analyse(_loop(ref))
-    assert ref.rho() < 1.0
+    assert ref.rho(delay=delay) < 1.0
     lo, hi = r.gain_margin
-    g_hi = _crossing(lambda g: ref.rho(gain=g) - 1.0, 1.0, hi * 1.05)
-    g_lo = _crossing(lambda g: ref.rho(gain=g) - 1.0, 1.0, lo * 0.95)
+    g_hi = _crossing(lambda g: ref.rho(gain=g, delay=delay) - 1.0, 1.0, hi * 1.05)
+    g_lo = _crossing(lambda g: ref.rho(gain=g, delay=delay) - 1.0, 1.0, lo * 0.95)
     assert hi == pytest.approx(g_hi, rel=1e-5)
     assert lo == pytest.approx(g_lo, rel=1e-5)
-    tau = _crossing(lambda t: ref.rho(delay=t) - 1.0, 0.0, r.delay_margin_s * 1.2)
+    tau = _crossing(lambda t: ref.rho(delay=delay + t) - 1.0, 0.0, r.delay_margin_s * 1.2)
     assert r.delay_margin_s == pytest.approx(tau, rel=1e-3, abs=2e-6)
 
 
