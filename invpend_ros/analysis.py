@@ -217,8 +217,7 @@ class Robustness:
 
 def analyse(loop: SampledLoop) -> Robustness:
     """All margins of the loop; an unstable loop gets no margin (factors 1, 0°, 0 s)."""
-    A, B = loop.model.linearize()
-    bound = fundamental_bound(A, B, loop.C)
+    bound = fundamental_bound(loop.A, loop.B, loop.C)
     rho = loop.spectral_radius()
     w = frequency_grid(loop.period)
     Lw = loop_response(loop, w)

@@ -106,8 +106,8 @@ def compensator_system(design: Design, Phi: np.ndarray, dm: DelayedModel, C: np.
 class SampledLoop:
     """Plant and compensator of one configured loop; the plant may differ from the design."""
 
-    model: CartPendulum
-    A: np.ndarray           # upright linearisation (continuous)
+    model: CartPendulum     # the plant's (the truth); the compensator has its own belief
+    A: np.ndarray           # the plant's upright linearisation (continuous)
     B: np.ndarray
     C: np.ndarray
     plant: control.StateSpace
@@ -138,13 +138,14 @@ class SampledLoop:
 
 
 def sampled_loop(model: CartPendulum, estimator: EstimatorSettings, design: Design,
-                 plant_delay: float | None = None) -> SampledLoop:
+                 plant_delay: float | None = None,
+                 plant_model: CartPendulum | None = None) -> SampledLoop:
     """Build the loop of a design and the estimator's settings.
 
     Parameters
     ----------
     model : CartPendulum
-        The model both the design and (here) the plant are.
+        The model the estimator and the controller believe.
     estimator : EstimatorSettings
         Vd, Vn and the measured channels C of the Kalman filter.
     design : Design
@@ -152,6 +153,8 @@ def sampled_loop(model: CartPendulum, estimator: EstimatorSettings, design: Desi
         is the delay the compensator assumes.
     plant_delay : float, optional
         Input delay the plant really has, s (default: ``design.delay``, the delay known).
+    plant_model : CartPendulum, optional
+        The physical system the plant really is (default: ``model``, the belief).
 
     Returns
     -------
@@ -164,5 +167,7 @@ def sampled_loop(model: CartPendulum, estimator: EstimatorSettings, design: Desi
     L = filter_gain(dm.Phi, estimator.C, Qd, estimator.Vn)
     K = compensator_system(design, dm.Phi, dm, estimator.C, L)
     tau = design.delay if plant_delay is None else float(plant_delay)
-    return SampledLoop(model, A, B, estimator.C, plant_system(A, B, estimator.C, T, tau), K, T,
-                       design.delay, tau)
+    truth = model if plant_model is None else plant_model
+    Ap, Bp = truth.linearize()
+    return SampledLoop(truth, Ap, Bp, estimator.C, plant_system(Ap, Bp, estimator.C, T, tau),
+                       K, T, design.delay, tau)

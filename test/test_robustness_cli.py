@@ -85,3 +85,25 @@ def test_bad_config_one_line_exit_2_without_traceback(tmp_path):
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.startswith("robustness: Q: must be positive semidefinite")
     assert proc.stderr.count("\n") == 1
+
+
+def _with_plant_line(tmp_path, line):
+    cfg = tmp_path / "truth.yaml"
+    text = open(SINGLE, encoding="utf-8").read()
+    cfg.write_text(text.replace("    physics_rate: 400.0\n", f"    physics_rate: 400.0\n{line}\n"))
+    return str(cfg)
+
+
+@pytest.mark.parametrize("line, stable", [
+    ("    actuation_delay: 0.01", False),      # a period the design does not know (ρ 1.008)
+    ("    link_masses: [0.9]", False),         # issue 10: falls at 11.5 s
+    ("    link_masses: [1.1]", True),          # issue 10: up, not settled after the run
+])
+def test_plant_section_is_the_truth(tmp_path, capsys, line, stable):
+    rc, out, _ = _run(capsys, "--params-file", _with_plant_line(tmp_path, line), "--json")
+    rep = json.loads(out)
+    assert rc == 0 and rep["design_delay_s"] == 0.0
+    assert (rep["spectral_radius"] < 1.0) == stable
+    rc, out, _ = _run(capsys, "--params-file", _with_plant_line(tmp_path, line))
+    assert "the plant differs from what the estimator and controller believe: " + \
+        line.split(":")[0].strip() in out

@@ -82,27 +82,41 @@ class Configured:
     channels: tuple[str, ...]
     time_mode: str
     loop: SampledLoop
+    truth_differs: tuple[str, ...] = ()
+
+
+#: Parameters of the physical system; one set in the plant's section alone is the truth.
+TRUTH_PARAMS = ("model", "cart_mass", "link_masses", "link_lengths", "link_com",
+                "link_inertias", "cart_friction", "joint_friction", "gravity",
+                "actuation_delay")
 
 
 def configured_loop(path: str, time_mode: str | None = None) -> Configured:
-    """Build the loop of a params file (ConfigError for an invalid configuration)."""
-    ctl = node_values(path, "controller")
-    est = node_values(path, "estimator")
+    """Build the loop of a params file (ConfigError for an invalid configuration).
+
+    The estimator and the controller believe ``/**`` + their sections; the plant is
+    ``/**`` + its section, so a physical parameter or ``actuation_delay`` set only there
+    is a truth the design does not know, and the loop analysed is the true one.
+    """
+    ctl, est, plant = (node_values(path, n) for n in ("controller", "estimator", "plant"))
     if time_mode is not None:
-        ctl["time_mode"] = est["time_mode"] = time_mode
+        ctl["time_mode"] = est["time_mode"] = plant["time_mode"] = time_mode
     model = model_from_params(ctl)
     timing = timing_from_params(ctl)
     settings = controller_from_params(model, ctl)
     estimator = estimator_from_params(model, est)
     check_observable(model.linearize()[0], estimator.C, estimator.channels)
-    delay = design_delay(ctl.get("actuation_delay", 0.0), timing.time_mode,
-                         ctl.get("actuation", "on_arrival"), timing.period)
+    delay, plant_delay = (design_delay(v.get("actuation_delay", 0.0), timing.time_mode,
+                                       v.get("actuation", "on_arrival"), timing.period)
+                          for v in (ctl, plant))
     design = design_controller(model, settings, timing.period, delay)
     if not design.stable:
         raise ConfigError(f"Q: the designed closed loop is unstable "
                           f"(eigenvalues {design.eigenvalues.round(4).tolist()})")
+    differs = tuple(k for k in TRUTH_PARAMS if plant.get(k) != ctl.get(k))
+    loop = sampled_loop(model, estimator, design, plant_delay, model_from_params(plant))
     return Configured(str(ctl.get("model", "single")), model, estimator.channels,
-                      timing.time_mode, sampled_loop(model, estimator, design))
+                      timing.time_mode, loop, differs)
 
 
 def standard_sensor_sets(model: CartPendulum) -> list[list[str]]:
@@ -114,10 +128,10 @@ def standard_sensor_sets(model: CartPendulum) -> list[list[str]]:
 
 def report(c: Configured, r: Robustness) -> dict[str, Any]:
     """Return the JSON object: the keys of issue 10 §4, nothing else."""
-    A, B = c.model.linearize()
+    n_links = c.loop.model.n_links
     sets = [{"measured": s, "fundamental_sensitivity_bound":
-             fundamental_bound(A, B, measurement_matrix(s, c.model.n_links))}
-            for s in standard_sensor_sets(c.model)]
+             fundamental_bound(c.loop.A, c.loop.B, measurement_matrix(s, n_links))}
+            for s in standard_sensor_sets(c.loop.model)]
     return {"model": c.model_name, "measured": list(c.channels), "time_mode": c.time_mode,
             "design_delay_s": c.loop.design_delay, "spectral_radius": r.spectral_radius,
             "gain_margin": list(r.gain_margin), "phase_margin_deg": r.phase_margin_deg,
@@ -219,6 +233,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     rep = report(c, analyse(c.loop))
     print(json.dumps(rep) if args.json else table(rep))
+    if c.truth_differs and not args.json:
+        print(f"the plant differs from what the estimator and controller believe: "
+              f"{', '.join(c.truth_differs)} (plant delay {c.loop.plant_delay * 1e3:.4g} ms); "
+              f"the margins are those of the true loop")
     if args.out:
         for path in plots(c.loop, args.out):
             print(f"wrote {path}", file=sys.stderr)
