@@ -34,6 +34,7 @@ setup(
             'harness = invpend_ros.tools.harness:main',
             'plot = invpend_ros.tools.plot:main',
             'roa = invpend_ros.tools.roa:main',
+            'robustness = invpend_ros.tools.robustness:main',
             'bench = invpend_ros.bench.run:main',
             'urdf = invpend_ros.tools.urdf:main',
             'dashboard = invpend_ros.dashboard.server:main',
