@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
@@ -76,10 +76,7 @@ class CartPendulum:
     _diag: np.ndarray = field(init=False, repr=False, compare=False)
     _coupling: np.ndarray = field(init=False, repr=False, compare=False)
     _friction: np.ndarray = field(init=False, repr=False, compare=False)
-    _hl: list = field(init=False, repr=False, compare=False)
-    _dl: list = field(init=False, repr=False, compare=False)
-    _cpl: list = field(init=False, repr=False, compare=False)
-    _Fl: list = field(init=False, repr=False, compare=False)
+    _coef: "Coefficients" = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         """Normalise the tuples and precompute the constant parts of D, G and F."""
@@ -120,12 +117,10 @@ class CartPendulum:
         object.__setattr__(self, "_diag", diag)
         object.__setattr__(self, "_coupling", coupling)
         object.__setattr__(self, "_friction", friction)
-        # plain-float copies for the entry-by-entry dynamics
-        object.__setattr__(self, "_hl", h.tolist())
-        object.__setattr__(self, "_dl", diag.tolist())
-        object.__setattr__(self, "_cpl", coupling.tolist())
-        object.__setattr__(self, "_Fl", [(i, j, float(friction[i, j])) for i in range(n + 1)
-                                         for j in range(n + 1) if friction[i, j] != 0.0])
+        object.__setattr__(self, "_coef", Coefficients(  # floats for the entry-by-entry solve
+            n, self.total_mass, self.gravity, h.tolist(), diag.tolist(),
+            coupling.tolist(), [(i, j, float(friction[i, j])) for i in range(n + 1)
+                                for j in range(n + 1) if friction[i, j] != 0.0]))
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -185,6 +180,11 @@ class CartPendulum:
         return G
 
     @property
+    def coefficients(self) -> "Coefficients":
+        """The constant coefficients of eq 2.6 as plain floats (see :class:`Coefficients`)."""
+        return self._coef
+
+    @property
     def friction_matrix(self) -> np.ndarray:
         """Constant viscous friction matrix F (symmetric PSD), shape ``(n_q, n_q)``."""
         return self._friction.copy()
@@ -197,49 +197,37 @@ class CartPendulum:
         return H
 
     # --------------------------------------------------------------- dynamics
-    def accelerations(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray | float) -> np.ndarray:
-        """q̈ = D⁻¹(H u − Cθ̇ − G − Fθ̇) (eq 2.7), shape ``(..., n_q)``.
+    def accelerations(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray | float,
+                      Qe: np.ndarray | None = None) -> np.ndarray:
+        """q̈ = D⁻¹(H u + Qe − Cθ̇ − G − Fθ̇) (eq 2.7), shape ``(..., n_q)``.
 
-        Evaluated entry by entry (N is small): on Python floats for a single state, on
-        contiguous component arrays for a batch; D is SPD, so an unpivoted LDLᵀ solve is used.
+        ``Qe`` (optional, ``(..., n_q)``): a generalised force besides H u, e.g. a torque on
+        link 1 (:func:`invpend_ros.actuation.pivot_torque`).  Entry by entry (N is small), on
+        floats for one state, on component arrays for a batch; D is SPD: unpivoted LDLᵀ.
         """
         q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
-        if q.ndim == 1 and qd.ndim == 1 and np.ndim(u) == 0:
-            acc = self._accelerations(q.tolist(), qd.tolist(), float(u), math.sin, math.cos)
-            return np.array(acc)
-        shape = np.broadcast_shapes(q.shape[:-1], qd.shape[:-1], np.shape(u))
+        if q.ndim == 1 and qd.ndim == 1 and np.ndim(u) == 0 and np.ndim(Qe) <= 1:
+            Qf = None if Qe is None else [float(v) for v in Qe]
+            return np.array(self._accelerations(q.tolist(), qd.tolist(), float(u), math.sin,
+                                                math.cos, Qf))
+        shape = np.broadcast_shapes(q.shape[:-1], qd.shape[:-1], np.shape(u),
+                                    () if Qe is None else np.shape(Qe)[:-1])
         qs = [np.ascontiguousarray(np.broadcast_to(q[..., i], shape)) for i in range(self.n_q)]
         qds = [np.ascontiguousarray(np.broadcast_to(qd[..., i], shape)) for i in range(self.n_q)]
-        return np.stack(self._accelerations(qs, qds, u, np.sin, np.cos), axis=-1)
+        Qs = None if Qe is None else [np.asarray(Qe)[..., i] for i in range(self.n_q)]
+        return np.stack(self._accelerations(qs, qds, u, np.sin, np.cos, Qs), axis=-1)
 
-    def _accelerations(self, q: list, qd: list, u: Any, sin: Any, cos: Any) -> list:
-        N, h, cpl, F = self.n_links, self._hl, self._cpl, self._Fl
-        s = [sin(t) for t in q[1:]]
-        c = [cos(t) for t in q[1:]]
-        w = [t * t for t in qd[1:]]
-        n = N + 1
-        D: list = [[0.0] * n for _ in range(n)]
-        D[0][0] = self.total_mass
-        rhs: list = [u] + [self.gravity * h[i] * s[i] for i in range(N)]
-        for i in range(N):
-            D[0][i + 1] = D[i + 1][0] = h[i] * c[i]
-            D[i + 1][i + 1] = self._dl[i]
-            rhs[0] = rhs[0] + h[i] * s[i] * w[i]
-            for j in range(i + 1, N):
-                D[i + 1][j + 1] = D[j + 1][i + 1] = cpl[i][j] * (c[i] * c[j] + s[i] * s[j])
-                sij = s[i] * c[j] - c[i] * s[j]  # sin(θi − θj)
-                rhs[i + 1] = rhs[i + 1] - cpl[i][j] * sij * w[j]
-                rhs[j + 1] = rhs[j + 1] + cpl[i][j] * sij * w[i]
-        for i, j, f in F:
-            rhs[i] = rhs[i] - f * qd[j]
-        return _spd_solve(D, rhs)
+    def _accelerations(self, q: list, qd: list, u: Any, sin: Any, cos: Any,
+                       Qe: list | None = None) -> list:
+        return accelerations_from(self._coef, q, qd, u, sin, cos, Qe)
 
-    def dynamics(self, x: np.ndarray, u: np.ndarray | float = 0.0) -> np.ndarray:
-        """First-order form ẋ = f(x, u) (eq 2.7), broadcasting over leading axes."""
+    def dynamics(self, x: np.ndarray, u: np.ndarray | float = 0.0,
+                 Qe: np.ndarray | None = None) -> np.ndarray:
+        """First-order form ẋ = f(x, u, Qe) (eq 2.7), broadcasting over leading axes."""
         x = np.asarray(x, dtype=float)
         n = self.n_q
         q, qd = x[..., :n], x[..., n:]
-        qdd = self.accelerations(q, qd, u)
+        qdd = self.accelerations(q, qd, u, Qe)
         return np.concatenate([np.broadcast_to(qd, qdd.shape), qdd], axis=-1)
 
     # ----------------------------------------------------------------- energy
@@ -300,6 +288,49 @@ class CartPendulum:
     def joint_names(self) -> list[str]:
         """ROS joint names: ``cart``, ``pole1``, …, ``poleN``."""
         return ["cart"] + [f"pole{i + 1}" for i in range(self.n_links)]
+
+
+class Coefficients(NamedTuple):
+    """Constant coefficients of eq 2.6 for the entry-by-entry evaluation.
+
+    Floats for one model; arrays of shape ``(S,)`` for a stack of S models with the same
+    number of links (:func:`stack_coefficients`), which the same arithmetic broadcasts over.
+    """
+
+    n_links: int
+    total_mass: Any
+    gravity: Any
+    h: list
+    diag: list
+    coupling: list
+    friction: list   # (i, j, F_ij) for the non-zero entries of F
+
+
+def accelerations_from(c: Coefficients, q: list, qd: list, u: Any, sin: Any, cos: Any,
+                       Qe: list | None = None) -> list:
+    """q̈ of eq 2.7 from per-coordinate components q, q̇ (floats or arrays) and u, Qe."""
+    N, h, cpl = c.n_links, c.h, c.coupling
+    s = [sin(t) for t in q[1:]]
+    co = [cos(t) for t in q[1:]]
+    w = [t * t for t in qd[1:]]
+    n = N + 1
+    D: list = [[0.0] * n for _ in range(n)]
+    D[0][0] = c.total_mass
+    rhs: list = [u] + [c.gravity * h[i] * s[i] for i in range(N)]
+    for i in range(N):
+        D[0][i + 1] = D[i + 1][0] = h[i] * co[i]
+        D[i + 1][i + 1] = c.diag[i]
+        rhs[0] = rhs[0] + h[i] * s[i] * w[i]
+        for j in range(i + 1, N):
+            D[i + 1][j + 1] = D[j + 1][i + 1] = cpl[i][j] * (co[i] * co[j] + s[i] * s[j])
+            sij = s[i] * co[j] - co[i] * s[j]  # sin(θi − θj)
+            rhs[i + 1] = rhs[i + 1] - cpl[i][j] * sij * w[j]
+            rhs[j + 1] = rhs[j + 1] + cpl[i][j] * sij * w[i]
+    for i, j, f in c.friction:
+        rhs[i] = rhs[i] - f * qd[j]
+    if Qe is not None:
+        rhs = [r + e for r, e in zip(rhs, Qe)]
+    return _spd_solve(D, rhs)
 
 
 def _spd_solve(D: list, b: list) -> list:
