@@ -1,0 +1,156 @@
+"""Actuation between the commanded and the applied force: gain, transport delay, disturbances.
+
+The force the cart feels from command ``u_k`` (sampled at t_k) is (eq A1)
+
+    u_applied(t) = g_a · sat(u_k)   from t_k + d until the next command takes effect,
+
+``g_a`` = ``actuator_gain`` applied after the force limit, ``d`` the delay before a force takes
+effect: ``actuation_delay`` plus the time mode's own (:func:`mode_delay`): none in lockstep;
+realtime ``next_tick`` one period T (the force of sample k applies from tick k+1); realtime
+``on_arrival`` the arrival latency (the force takes effect when the plant receives it).
+
+**On the physics step.**  The plant integrates a period in ``substeps`` RK4 steps of
+h = T/substeps.  In lockstep (deterministic) the delay is rounded to whole physics steps,
+D = round(d/h) (:func:`delay_steps`): physics step s, over [s·h, (s+1)·h), applies command
+⌊(s − D)/substeps⌋, zero force before the first one.  A delay of exactly one period is
+D = substeps, i.e. ``next_tick``.  In realtime ``on_arrival`` an effect time falls anywhere:
+:meth:`ForceSchedule.steps` splits the physics step it falls in, so the period is integrated
+piecewise at the exact instant.
+
+**Disturbances** (:class:`Disturbance`): a force F on the cart (N) and a torque τ about pole
+1's pivot (N·m, positive like θ1: δW = τ δθ1, :func:`pivot_torque`), held over
+[start, start + duration); on the physics step they act on the steps that start inside it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from invpend_ros.config import ConfigError, non_negative
+
+ACTUATION_MODES = ("on_arrival", "next_tick")
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """``actuator_gain`` g_a (applied = g_a × saturated command) and ``actuation_delay`` d (s)."""
+
+    gain: float = 1.0
+    delay: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Validate: g_a finite and > 0, d finite and >= 0 (one-line ConfigError)."""
+        g = float(self.gain)
+        if not math.isfinite(g) or g <= 0.0:
+            raise ConfigError(f"actuator_gain: must be a finite number > 0, got {self.gain!r}")
+        object.__setattr__(self, "gain", g)
+        object.__setattr__(self, "delay", non_negative("actuation_delay", self.delay))
+
+
+def actuator_from_params(params: Mapping[str, Any]) -> Actuator:
+    """Read ``actuator_gain`` (default 1.0) and ``actuation_delay`` (default 0.0 s)."""
+    return Actuator(params.get("actuator_gain", 1.0), params.get("actuation_delay", 0.0))
+
+
+def mode_delay(time_mode: str, actuation: str, period: float) -> float:
+    """The time mode's own actuation delay in s (``on_arrival``: 0 plus the arrival latency)."""
+    if actuation not in ACTUATION_MODES:
+        raise ConfigError(f"actuation: must be one of {', '.join(ACTUATION_MODES)}; "
+                          f"got {actuation!r}")
+    return period if time_mode == "realtime" and actuation == "next_tick" else 0.0
+
+
+def delay_steps(delay: float, h: float) -> int:
+    """Delay D in whole physics steps of h s: round(d/h) (halves round to even)."""
+    return int(round(delay / h))
+
+
+def command_index(step: int, D: int, substeps: int) -> int:
+    """Index of the command in effect over physics step ``step`` (< 0: none yet, zero force)."""
+    return (step - D) // substeps
+
+
+class ForceSchedule:
+    """Applied forces by effect time (integer ns), cut into the RK4 steps of a period.
+
+    :meth:`push` records that ``u`` takes effect at ``t_ns`` (effect times in order); before
+    the first one the force is zero.  :meth:`steps` returns the (h, u) pieces of one period:
+    the physics grid, a step split where a force takes effect inside it.
+    """
+
+    def __init__(self) -> None:
+        """Start with zero force and nothing scheduled."""
+        self.u = 0.0
+        self._pending: list[tuple[int, float]] = []
+
+    def push(self, t_ns: int, u: float) -> None:
+        """Schedule ``u`` (already scaled by the gain) to take effect at ``t_ns``."""
+        if self._pending and t_ns < self._pending[-1][0]:
+            raise ValueError("ForceSchedule.push: effect times must not go backwards")
+        self._pending.append((int(t_ns), float(u)))
+
+    def steps(self, t0_ns: int, period_ns: int, substeps: int) -> list[tuple[float, float]]:
+        """(h in s, u) pieces covering [t0, t0 + period) on the grid of ``substeps`` steps."""
+        out: list[tuple[float, float]] = []
+        for i in range(substeps):
+            a = t0_ns + (i * period_ns) // substeps
+            b = t0_ns + ((i + 1) * period_ns) // substeps
+            while self._pending and self._pending[0][0] <= a:
+                self.u = self._pending.pop(0)[1]
+            while self._pending and self._pending[0][0] < b:
+                t, u = self._pending.pop(0)
+                out.append(((t - a) * 1e-9, self.u))
+                a, self.u = t, u
+            out.append(((b - a) * 1e-9, self.u))
+        return [(h, u) for h, u in out if h > 0.0]
+
+
+def lockstep_effect_ns(stamp_ns: int, delay: float, period_ns: int, substeps: int) -> int:
+    """Effect time of a command stamped ``stamp_ns`` with the delay on the physics grid."""
+    D = delay_steps(delay, period_ns * 1e-9 / substeps)
+    return stamp_ns + (D // substeps) * period_ns + ((D % substeps) * period_ns) // substeps
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A push: ``force`` N on the cart, ``torque`` N·m about pole 1's pivot, held a while."""
+
+    force: float = 0.0
+    torque: float = 0.0
+    start: float = 0.0
+    duration: float = 0.1
+
+    def __post_init__(self) -> None:
+        """Validate like a force: finite, |F|, |τ| <= 1e6; start, duration >= 0."""
+        for name in ("force", "torque"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or abs(v) > 1e6:
+                raise ConfigError(f"disturbance {name}: must be finite with |value| <= 1e6, "
+                                  f"got {v!r}")
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "start", non_negative("disturbance start", self.start))
+        object.__setattr__(self, "duration",
+                           non_negative("disturbance_duration", self.duration))
+
+    def active(self, t: float, eps: float = 1e-12) -> bool:
+        """Whether a physics step starting at ``t`` s lies in [start, start + duration)."""
+        return self.start - eps <= t < self.start + self.duration - eps
+
+    def generalized_force(self, n_q: int, t: float) -> list[float] | None:
+        """Qe = H F + [0, τ, 0…] over a step starting at t, None outside the push."""
+        if not self.active(t):
+            return None
+        Qe = pivot_torque(n_q, self.torque)
+        Qe[0] = self.force
+        return Qe
+
+
+def pivot_torque(n_q: int, tau: Any) -> list:
+    """Generalised force of a torque τ on link 1 about its pivot (positive like θ1): [0, τ, 0…].
+
+    Virtual work δW = τ δθ1 with absolute angles; the cart does not rotate, so a reaction on it
+    does no work.
+    """
+    return [0.0, tau] + [0.0] * (n_q - 2)

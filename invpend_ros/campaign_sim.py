@@ -1,0 +1,295 @@
+"""Batch Monte-Carlo simulation of the closed loop: S true plants, one nominal belief.
+
+Reproduces, sample by sample, the loop the ``plant``, ``estimator`` and ``controller`` nodes
+run in lockstep, vectorised over the samples with numpy:
+
+* sample 0: y₀ = C x₀ + v₀; the filter starts from the prior with the measured channels
+  from y₀; u₀ = controller(x̂₀);
+* period k: the plant applies g_a·sat(u) with the delay resolved on the physics grid
+  (:mod:`invpend_ros.actuation`), ``substeps`` RK4 steps each followed by an Euler–Maruyama
+  increment N(0, Vd h); then the failure check (a failed sample freezes), y_{k+1}; the filter
+  predicts with u_k (the force it heard: the belief knows no gain or delay) and updates; the
+  controller computes u_{k+1} (:func:`invpend_ros.feedback.step_batch`).
+
+Each sample draws from ``default_rng(seed)`` in the plant's order (y₀, then per period the
+physics steps' n-vectors and the next sample's m-vector), so a sample equals the single plant
+run with that seed to rounding.  The filter is the nominal linear KF: its gain sequence does
+not depend on the data and is computed once with :class:`~invpend_ros.estimation.KalmanEstimator`.
+The verdict is the harness's: :func:`invpend_ros.tools.summary.fall_step` and
+:func:`~invpend_ros.tools.summary.stabilised` on the states at t = kT, k = 0..duration/T.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from invpend_ros.actuation import (Actuator, Disturbance, actuator_from_params, command_index,
+                                   delay_steps, mode_delay)
+from invpend_ros.config import (ConfigError, ControllerSettings, PlantSettings, Timing,
+                                controller_from_params, estimator_from_params,
+                                initial_estimate_from_params, model_from_params,
+                                plant_from_params, timing_from_params)
+from invpend_ros.design import Design, design_controller
+from invpend_ros.estimation import KalmanEstimator, make_estimator
+from invpend_ros.feedback import step_batch
+from invpend_ros.integrate import rk4_step_floats
+from invpend_ros.model import CartPendulum, Coefficients, accelerations_from
+from invpend_ros.tools import summary
+
+
+def belief_design(model: CartPendulum, settings: ControllerSettings, period: float,
+                  design_delay: float) -> Design:
+    """The controller's gain, as the controller node designs it.
+
+    DESIGN DELAY PLUG-IN: ``design_delay`` (s) is the delay the loop knows — ``actuation_delay``
+    of ``/**`` plus the time mode's own.  Today's :func:`design_controller` has no delay
+    argument and the value is not used; the delay-aware design takes it here.
+    """
+    return design_controller(model, settings, period)
+
+
+@dataclass(frozen=True)
+class Belief:
+    """The nominal estimator and controller every sample runs, built as the nodes build them."""
+
+    timing: Timing
+    design: Design
+    settings: ControllerSettings
+    Ad: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    gains: np.ndarray          # (steps, n, m): the Kalman gain of the update at sample k + 1
+    prior: np.ndarray
+    design_delay: float
+    mode_delay: float          # the time mode's own delay, applied to every truth
+
+    @property
+    def measured(self) -> np.ndarray:
+        """State index of each measured channel."""
+        return np.argmax(self.C, axis=1)
+
+
+def _kalman_gains(kf: KalmanEstimator, steps: int) -> np.ndarray:
+    """Gain K_k = P⁻Cᵀ(CP⁻Cᵀ + Vn)⁻¹ of each update (P does not depend on the data)."""
+    m = kf.C.shape[0]
+    kf.reset(np.zeros(m))
+    out = np.empty((steps, kf.model.n_x, m))
+    for k in range(steps):
+        kf.predict(0.0)
+        PHT = kf.P @ kf.C.T
+        out[k] = PHT @ np.linalg.inv(kf.C @ PHT + kf.Vn)
+        kf.update(np.zeros(m))
+    return out
+
+
+def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
+                 steps: int, actuation: str = "next_tick") -> Belief:
+    """Estimator and controller from their effective parameters (ConfigError if refused)."""
+    timing = timing_from_params(controller)
+    cmodel, emodel = model_from_params(controller), model_from_params(estimator)
+    settings = controller_from_params(cmodel, controller)
+    own = mode_delay(timing.time_mode, actuation, timing.period)
+    known = own + actuator_from_params(controller).delay
+    design = belief_design(cmodel, settings, timing.period, known)
+    if not design.stable:
+        raise ConfigError("Q: the designed closed loop is unstable")
+    if controller.get("mode", "balance") != "balance":
+        raise ConfigError("mode: the campaign simulates the balance law only")
+    est = estimator_from_params(emodel, estimator)
+    if est.filter != "kf":
+        raise ConfigError("filter: the campaign simulates the linear Kalman filter (kf) only")
+    kf = make_estimator(emodel, est, timing.period)
+    prior = initial_estimate_from_params(emodel, estimator)
+    return Belief(timing, design, settings, kf.Ad, kf.Bd, kf.C, _kalman_gains(kf, steps),
+                  np.zeros(emodel.n_x) if prior is None else prior, known, own)
+
+
+def noise_factor(M: np.ndarray) -> np.ndarray | None:
+    """S with S Sᵀ = M from the eigendecomposition (the plant's); None when M = 0."""
+    w, V = np.linalg.eigh(M)
+    return None if not np.any(w > 0) else V * np.sqrt(np.clip(w, 0.0, None))
+
+
+@dataclass(frozen=True)
+class Truth:
+    """One sample's plant: physical model, settings, actuator and noise factors."""
+
+    model: CartPendulum
+    settings: PlantSettings
+    actuator: Actuator
+    Sd: np.ndarray | None
+    Sn: np.ndarray | None
+    timing: Timing
+
+
+def truth_from_params(plant: Mapping[str, Any], overrides: Mapping[str, Any]) -> Truth:
+    """The plant the parameters ``plant`` updated by ``overrides`` describe."""
+    values = {**plant, **overrides}
+    model = model_from_params(values)
+    s = plant_from_params(model, values)
+    return Truth(model, s, actuator_from_params(values), noise_factor(s.Vd), noise_factor(s.Vn),
+                 timing_from_params(values))
+
+
+def stack_coefficients(models: Sequence[CartPendulum]) -> Coefficients:
+    """Coefficients of S models with the same N as arrays of shape ``(S,)``."""
+    cs = [m.coefficients for m in models]
+    N = cs[0].n_links
+    if any(c.n_links != N for c in cs):
+        raise ValueError("stack_coefficients: the models must have the same number of links")
+    col = np.array
+    pairs = sorted({(i, j) for c in cs for i, j, _ in c.friction})
+    F = [{(i, j): f for i, j, f in c.friction} for c in cs]
+    return Coefficients(
+        N, col([c.total_mass for c in cs]), col([c.gravity for c in cs]),
+        [col([c.h[i] for c in cs]) for i in range(N)],
+        [col([c.diag[i] for c in cs]) for i in range(N)],
+        [[col([c.coupling[i][j] for c in cs]) for j in range(N)] for i in range(N)],
+        [(i, j, col([f.get((i, j), 0.0) for f in F])) for i, j in pairs])
+
+
+class _Draws:
+    """Each sample's standard normals in the plant's order, drawn a chunk of periods at a time."""
+
+    def __init__(self, truths: Sequence[Truth], substeps: int, n: int, m: int,
+                 chunk: int = 100) -> None:
+        self.rngs = [np.random.default_rng(t.settings.seed) for t in truths]
+        self.has_d = [t.Sd is not None for t in truths]
+        self.has_n = [t.Sn is not None for t in truths]
+        self.shape, self.chunk = (substeps, n, m), chunk
+        self._w = self._v = np.zeros(0)
+
+    def first(self) -> np.ndarray:
+        """The draws of sample 0's measurement, (S, m)."""
+        m = self.shape[2]
+        return np.array([r.standard_normal(m) if hn else np.zeros(m)
+                         for r, hn in zip(self.rngs, self.has_n)])
+
+    def period(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Process draws (S, substeps, n) of period k and sample k+1's (S, m)."""
+        sub, n, m = self.shape
+        j = k % self.chunk
+        if j == 0:
+            S = len(self.rngs)
+            self._w = np.zeros((S, self.chunk, sub, n))
+            self._v = np.zeros((S, self.chunk, m))
+            for i, (r, hd, hn) in enumerate(zip(self.rngs, self.has_d, self.has_n)):
+                z = r.standard_normal((self.chunk, sub * n * hd + m * hn))
+                if hd:
+                    self._w[i] = z[:, :sub * n].reshape(self.chunk, sub, n)
+                if hn:
+                    self._v[i] = z[:, sub * n * hd:]
+        return self._w[:, j], self._v[:, j]
+
+
+@dataclass
+class Batch:
+    """Trajectories of a batch: states (steps+1, S, n), commands (steps, S), failures."""
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    failure: list[str]
+
+
+def _stack(mats: Sequence[np.ndarray | None], shape: tuple[int, int]) -> np.ndarray:
+    return np.array([np.zeros(shape) if M is None else M for M in mats])
+
+
+def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
+             disturbance: Disturbance | None = None) -> Batch:
+    """Run every truth against the nominal belief for ``steps`` periods (see module doc)."""
+    S, n, tm = len(truths), belief.Ad.shape[0], truths[0].timing
+    if any(t.timing != tm for t in truths) or tm.period != belief.timing.period:
+        raise ValueError("simulate: every truth needs the belief's control rate and one "
+                         "physics rate")
+    sub, m = tm.substeps, belief.C.shape[0]
+    h = tm.period / sub
+    coef = stack_coefficients([t.model for t in truths])
+    gain = np.array([t.actuator.gain for t in truths])
+    D = np.array([delay_steps(t.actuator.delay + belief.mode_delay, h) for t in truths])
+    limit = np.array([t.settings.force_limit for t in truths])
+    Sd = _stack([t.Sd for t in truths], (n, n))
+    Sn = _stack([t.Sn for t in truths], (m, m))
+    draws = _Draws(truths, sub, n, m)
+    idx, lanes = belief.measured, np.arange(S)
+    x = np.array([t.settings.initial_state for t in truths], dtype=float)
+    X, U = np.empty((steps + 1, S, n)), np.empty((steps, S))
+    applied = np.zeros((steps, S))
+    X[0] = x
+    y = x[:, idx] + np.einsum("sij,sj->si", Sn, draws.first())
+    xh = np.repeat(belief.prior[None], S, axis=0)
+    xh[:, idx] = y
+    w, z = np.zeros((S, n)), np.zeros(S)
+    failure = [""] * S
+    failed = np.zeros(S, dtype=bool)
+    qe = None
+    for k in range(steps):
+        u, _, w, z = step_batch(belief.design, xh, w, z, belief.settings.setpoint,
+                                belief.settings.force_limit)
+        U[k] = u
+        applied[k] = gain * np.where(limit > 0, np.clip(u, -limit, limit), u)
+        wk, vk = draws.period(k)
+        xs = [x[:, j].copy() for j in range(n)]
+        for i in range(sub):
+            s = k * sub + i
+            c = command_index(s, D, sub)
+            ua = np.where((c >= 0) & ~failed, applied[np.maximum(c, 0), lanes], 0.0)
+            if disturbance is not None:
+                qe = disturbance.generalized_force(coef.n_links + 1, s * h)
+            xs = rk4_step_floats(lambda q, qd, uu: accelerations_from(
+                coef, q, qd, uu, np.sin, np.cos, qe), xs, ua, h)
+            inc = np.einsum("sij,sj->si", Sd, wk[:, i]) * math.sqrt(h)
+            xs = [a + inc[:, j] for j, a in enumerate(xs)]
+        x = _check(np.stack(xs, axis=1), x, failed, failure, truths)
+        X[k + 1] = x
+        y = x[:, idx] + np.einsum("sij,sj->si", Sn, vk)
+        xh = xh @ belief.Ad.T + u[:, None] * belief.Bd[None]
+        xh = xh + (y - xh @ belief.C.T) @ belief.gains[k].T
+    stamps = np.arange(steps + 1) * int(round(1e9 * tm.period))
+    return Batch(stamps / 1e9, X, U, failure)
+
+
+def _check(x_new: np.ndarray, x_old: np.ndarray, failed: np.ndarray, failure: list[str],
+           truths: Sequence[Truth]) -> np.ndarray:
+    """The plant's end-of-period failure check; failed samples (and non-finite ones) freeze."""
+    n_q = x_new.shape[1] // 2
+    finite = np.isfinite(x_new).all(axis=1)
+    out = np.where((failed | ~finite)[:, None], x_old, x_new)
+    for i in np.flatnonzero(~failed):
+        s = truths[i].settings
+        if not finite[i]:
+            failure[i] = "non-finite state"
+        elif s.fall_angle > 0 and np.abs(x_new[i, 1:n_q]).max() > s.fall_angle:
+            failure[i] = "fell"
+        elif s.track_limit > 0 and abs(x_new[i, 0]) > s.track_limit:
+            failure[i] = "track limit"
+        failed[i] = bool(failure[i])
+    return out
+
+
+def verdicts(batch: Batch, belief: Belief, truths: Sequence[Truth]) -> list[dict[str, Any]]:
+    """The harness's ``stabilised`` and ``fell`` for every sample."""
+    out = []
+    n_q = batch.x.shape[2] // 2
+    for i, t in enumerate(truths):
+        fall = t.settings.fall_angle
+        th = summary.Thresholds(fall_angle=fall if fall > 0 else math.pi / 2)
+        theta = batch.x[:, i, 1:n_q]
+        fell = bool(batch.failure[i]) or summary.fall_step(theta, th.fall_angle) is not None
+        ok, _ = summary.stabilised(batch.t, theta, batch.x[:, i, 0], belief.settings.setpoint,
+                                   th, fell)
+        out.append({"stabilised": bool(ok), "fell": fell})
+    return out
+
+
+
+def simulate_cases(belief: Belief, plant: Mapping[str, Any], cases: Sequence[Mapping[str, Any]],
+                   steps: int) -> list[dict[str, Any]]:
+    """Verdicts of the samples ``plant`` updated by each case (one task of a campaign)."""
+    truths = [truth_from_params(plant, c) for c in cases]
+    return verdicts(simulate(belief, truths, steps), belief, truths)
