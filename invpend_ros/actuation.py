@@ -55,7 +55,7 @@ def actuator_from_params(params: Mapping[str, Any]) -> Actuator:
 
 
 def mode_delay(time_mode: str, actuation: str, period: float) -> float:
-    """The time mode's own actuation delay in s (``on_arrival``: 0 plus the arrival latency)."""
+    """Return the time mode's own actuation delay in s (on_arrival: 0 + the arrival latency)."""
     if actuation not in ACTUATION_MODES:
         raise ConfigError(f"actuation: must be one of {', '.join(ACTUATION_MODES)}; "
                           f"got {actuation!r}")

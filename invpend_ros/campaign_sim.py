@@ -43,7 +43,7 @@ from invpend_ros.tools import summary
 
 def belief_design(model: CartPendulum, settings: ControllerSettings, period: float,
                   design_delay: float) -> Design:
-    """The controller's gain, as the controller node designs it.
+    """Design the controller's gain as the controller node does.
 
     DESIGN DELAY PLUG-IN: ``design_delay`` (s) is the delay the loop knows — ``actuation_delay``
     of ``/**`` plus the time mode's own.  Today's :func:`design_controller` has no delay
@@ -127,7 +127,7 @@ class Truth:
 
 
 def truth_from_params(plant: Mapping[str, Any], overrides: Mapping[str, Any]) -> Truth:
-    """The plant the parameters ``plant`` updated by ``overrides`` describe."""
+    """Build the plant that ``plant`` updated by ``overrides`` describes."""
     values = {**plant, **overrides}
     model = model_from_params(values)
     s = plant_from_params(model, values)
@@ -164,7 +164,7 @@ class _Draws:
         self._w = self._v = np.zeros(0)
 
     def first(self) -> np.ndarray:
-        """The draws of sample 0's measurement, (S, m)."""
+        """Draw sample 0's measurement noise, (S, m)."""
         m = self.shape[2]
         return np.array([r.standard_normal(m) if hn else np.zeros(m)
                          for r, hn in zip(self.rngs, self.has_n)])
@@ -256,7 +256,7 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
 
 def _check(x_new: np.ndarray, x_old: np.ndarray, failed: np.ndarray, failure: list[str],
            truths: Sequence[Truth]) -> np.ndarray:
-    """The plant's end-of-period failure check; failed samples (and non-finite ones) freeze."""
+    """Check failures as the plant does after a period; failed (and non-finite) samples freeze."""
     n_q = x_new.shape[1] // 2
     finite = np.isfinite(x_new).all(axis=1)
     out = np.where((failed | ~finite)[:, None], x_old, x_new)
@@ -273,7 +273,7 @@ def _check(x_new: np.ndarray, x_old: np.ndarray, failed: np.ndarray, failure: li
 
 
 def verdicts(batch: Batch, belief: Belief, truths: Sequence[Truth]) -> list[dict[str, Any]]:
-    """The harness's ``stabilised`` and ``fell`` for every sample."""
+    """Return the harness's ``stabilised`` and ``fell`` for every sample."""
     out = []
     n_q = batch.x.shape[2] // 2
     for i, t in enumerate(truths):
@@ -285,7 +285,6 @@ def verdicts(batch: Batch, belief: Belief, truths: Sequence[Truth]) -> list[dict
                                    th, fell)
         out.append({"stabilised": bool(ok), "fell": fell})
     return out
-
 
 
 def simulate_cases(belief: Belief, plant: Mapping[str, Any], cases: Sequence[Mapping[str, Any]],

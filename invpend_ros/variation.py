@@ -72,7 +72,7 @@ def parse_vary(item: str) -> Vary:
 
 
 def nominal_value(name: str, plant: Mapping[str, Any]) -> list[float]:
-    """The plant's nominal value of ``name`` as a flat list (the model's default if unset)."""
+    """Return the plant's nominal ``name`` as a flat list (the model's default if unset)."""
     if name in PHYSICAL:
         return [float(v) for v in np.atleast_1d(getattr(model_from_params(plant), name))]
     if name in NOISE:
@@ -84,7 +84,7 @@ def nominal_value(name: str, plant: Mapping[str, Any]) -> list[float]:
 
 
 def as_parameter(name: str, values: list[float]) -> Any:
-    """The value as the plant parameter takes it: a list for vectors, a float for scalars."""
+    """Return the value as the plant parameter takes it: a list, or a float for scalars."""
     scalar = name in ("cart_mass", "cart_friction", "gravity") + ACTUATION
     return values[0] if scalar else values
 
