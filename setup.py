@@ -32,6 +32,7 @@ setup(
             'plot = invpend_ros.tools.plot:main',
             'roa = invpend_ros.tools.roa:main',
             'bench = invpend_ros.bench.run:main',
+            'campaign = invpend_ros.tools.campaign:main',
         ],
     },
 )

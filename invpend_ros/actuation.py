@@ -91,20 +91,29 @@ class ForceSchedule:
             raise ValueError("ForceSchedule.push: effect times must not go backwards")
         self._pending.append((int(t_ns), float(u)))
 
-    def steps(self, t0_ns: int, period_ns: int, substeps: int) -> list[tuple[float, float]]:
-        """(h in s, u) pieces covering [t0, t0 + period) on the grid of ``substeps`` steps."""
+    def steps(self, t0_ns: int, period_ns: int, substeps: int,
+              h: float) -> list[tuple[float, float]]:
+        """(duration in s, u) pieces covering [t0, t0 + period) on the physics grid.
+
+        ``h`` is the plant's physics step (period / substeps, s): an unsplit step lasts
+        exactly h, so with nothing taking effect inside a step the plant integrates the
+        same steps as without a schedule; a step split at an effect time t becomes
+        (t − a)/(b − a)·h and the rest.
+        """
         out: list[tuple[float, float]] = []
         for i in range(substeps):
             a = t0_ns + (i * period_ns) // substeps
             b = t0_ns + ((i + 1) * period_ns) // substeps
             while self._pending and self._pending[0][0] <= a:
                 self.u = self._pending.pop(0)[1]
+            done = 0.0
             while self._pending and self._pending[0][0] < b:
                 t, u = self._pending.pop(0)
-                out.append(((t - a) * 1e-9, self.u))
-                a, self.u = t, u
-            out.append(((b - a) * 1e-9, self.u))
-        return [(h, u) for h, u in out if h > 0.0]
+                part = (t - a) / (b - a) * h - done
+                out.append((part, self.u))
+                done, self.u = done + part, u
+            out.append((h - done, self.u))
+        return out
 
 
 def lockstep_effect_ns(stamp_ns: int, delay: float, period_ns: int, substeps: int) -> int:

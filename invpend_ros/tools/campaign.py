@@ -92,7 +92,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
 
 
 def connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
-    """A Dask client on ``scheduler``, else on a new local cluster (one process per core)."""
+    """Connect to ``scheduler``, else to a new local cluster (one process per core)."""
     from distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -141,7 +141,7 @@ def distribute(client: Any, plan: Plan, progress: bool) -> tuple[list[dict], flo
 
 
 def replay(plan: Plan, args: argparse.Namespace, verdicts: Sequence[dict],
-           log: Callable[[str], None]) -> dict[str, Any]:
+           log: Callable[[str], None], namespace: str = "") -> dict[str, Any]:
     """Run the first ``--nodes`` cases through the real nodes (lockstep harness)."""
     k = min(args.nodes, len(plan.cases))
     agree, runs = 0, []
@@ -149,14 +149,15 @@ def replay(plan: Plan, args: argparse.Namespace, verdicts: Sequence[dict],
     for i in range(k):
         sets = [f"plant.{name}={json.dumps(value)}" for name, value in plan.cases[i].items()]
         sc = harness.Scenario(params_file=args.params_file, duration=args.duration,
-                              time_mode="lockstep", sets=sets, plot=False,
+                              time_mode="lockstep", sets=sets, plot=False, namespace=namespace,
                               out=(base / f"{i:04d}") if base else None)
         result = harness.run(sc, log=lambda _msg: None)
         if not result.completed:
             raise CampaignError(f"--nodes: replay {i} did not complete: {result.error}")
         same = bool(result.stabilised) == verdicts[i]["stabilised"]
         agree += same
-        runs.append({"case": i, "nodes_stabilised": result.stabilised, "agree": same})
+        runs.append({"case": i, "nodes_stabilised": result.stabilised, "agree": same,
+                     "out": str(result.out)})
         log(f"nodes replay {i + 1}/{k}: batch {verdicts[i]['stabilised']}, "
             f"nodes {result.stabilised}")
     return {"replayed": k, "agree": agree, "runs": runs}
@@ -164,7 +165,7 @@ def replay(plan: Plan, args: argparse.Namespace, verdicts: Sequence[dict],
 
 def report(plan: Plan, verdicts: Sequence[dict], wall: float, scheduler: str,
            workers: int, nodes_check: dict) -> dict[str, Any]:
-    """The ``--json`` document."""
+    """Build the ``--json`` document."""
     n = len(verdicts)
     ok = sum(v["stabilised"] for v in verdicts)
     return {
@@ -174,6 +175,10 @@ def report(plan: Plan, verdicts: Sequence[dict], wall: float, scheduler: str,
         "cases": [{"plant": c, **v} for c, v in zip(plan.cases, verdicts)],
         "nodes_check": nodes_check,
     }
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -210,9 +215,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         client, cluster = connect(args.scheduler, args.workers)
         workers = len(client.scheduler_info()["workers"])
         verdicts, wall = distribute(client, plan, sys.stderr.isatty() and not args.json)
-        log = (lambda msg: print(msg, file=sys.stderr, flush=True))
-        check = replay(plan, args, verdicts, log) if args.nodes else {"replayed": 0,
-                                                                        "agree": 0}
+        check = (replay(plan, args, verdicts, _log) if args.nodes
+                 else {"replayed": 0, "agree": 0})
         doc = report(plan, verdicts, wall, args.scheduler or "local", workers, check)
     except CampaignError as exc:
         print(f"campaign: {exc}", file=sys.stderr)
