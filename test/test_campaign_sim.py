@@ -1,0 +1,132 @@
+"""Batch simulation: per-sample agreement with the plant Simulation + core filter/controller."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from invpend_ros import campaign_sim as cs
+from invpend_ros.config import (ConfigError, estimator_from_params,
+                                initial_estimate_from_params, model_from_params)
+from invpend_ros.estimation import make_estimator
+from invpend_ros.feedback import Controller
+from invpend_ros.model import default_double, default_single
+from invpend_ros.nodes.simulation import Simulation, build
+from invpend_ros.tools import summary
+from invpend_ros.tools.harness import Scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+STEPS = 600
+
+
+@pytest.fixture(scope="module")
+def params():
+    """Effective per-node parameters of config/single.yaml in lockstep."""
+    return Scenario(params_file=ROOT / "config" / "single.yaml", time_mode="lockstep").params()
+
+
+@pytest.fixture(scope="module")
+def belief(params):
+    """The nominal belief of config/single.yaml."""
+    return cs.build_belief(params["estimator"], params["controller"], STEPS)
+
+
+def reference(params, case, steps, lag=False, gain=1.0):
+    """One sample the slow way: the plant's Simulation, the core filter and controller.
+
+    ``lag``: the plant applies the previous command (a one-period transport delay).
+    """
+    plant = {"watchdog_timeout": 0.2, "lockstep_timeout": 1.0, "fall_policy": "stop",
+             **params["plant"], **case}
+    sim = Simulation(build(plant))
+    est = params["estimator"]
+    emodel = model_from_params(est)
+    kf = make_estimator(emodel, estimator_from_params(emodel, est), sim.cfg.timing.period)
+    design = cs.belief_design(model_from_params(params["controller"]),
+                              cs.controller_from_params(model_from_params(params["controller"]),
+                                                        params["controller"]),
+                              sim.cfg.timing.period, 0.0)
+    ctl = Controller(design, 0.0, 0.0)
+    kf.reset(sim.sample(), x0=initial_estimate_from_params(emodel, est))
+    xs, prev = [sim.x.copy()], 0.0
+    for _ in range(steps):
+        u = ctl.step(kf.x)
+        sim.step(gain * (prev if lag else u))
+        prev = u
+        y = sim.sample()
+        kf.predict(u)
+        kf.update(y)
+        xs.append(sim.x.copy())
+    return np.array(xs), sim.failure
+
+
+CASES = [{"seed": 2}, {"link_masses": [0.9], "seed": 5}, {"link_masses": [1.15], "seed": 9},
+         {"cart_mass": 4.0, "link_lengths": [2.2], "Vd": [1e-6] * 4, "Vn": [4e-6], "seed": 3},
+         {"link_masses": [0.6], "seed": 1}]
+
+
+def test_each_sample_agrees_with_the_single_sample_loop(params, belief):
+    """Same seeds, same draws: trajectories agree to 1e-9, failures too (one falls)."""
+    truths = [cs.truth_from_params(params["plant"], c) for c in CASES]
+    batch = cs.simulate(belief, truths, STEPS)
+    assert batch.x.shape == (STEPS + 1, len(CASES), 4)
+    failures = []
+    for i, case in enumerate(CASES):
+        ref, failure = reference(params, case, STEPS)
+        assert np.abs(ref - batch.x[:, i]).max() < 1e-9, (i, case)
+        failures.append(failure)
+    assert batch.failure == failures and "fell" in failures and "" in failures
+
+
+def test_a_one_period_delay_and_a_gain_agree_with_the_lagged_loop(params, belief):
+    """actuation_delay = T (plant only) is the plant applying the previous command; gain 1.1."""
+    case = {"actuation_delay": 0.01, "actuator_gain": 1.1, "seed": 4}
+    batch = cs.simulate(belief, [cs.truth_from_params(params["plant"], case)], STEPS)
+    ref, _ = reference(params, {"seed": 4}, STEPS, lag=True, gain=1.1)
+    assert np.abs(ref - batch.x[:, 0]).max() < 1e-9
+    undelayed = cs.simulate(belief, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
+    assert np.abs(undelayed.x - batch.x).max() > 1e-4   # the delay is not a no-op
+
+
+def test_realtime_next_tick_is_one_period_of_delay(params):
+    """The time mode's own delay: realtime next_tick equals lockstep with a 1-period delay."""
+    realtime = Scenario(params_file=ROOT / "config" / "single.yaml",
+                        time_mode="realtime").params()
+    rt = cs.build_belief(realtime["estimator"], realtime["controller"], STEPS, "next_tick")
+    assert rt.mode_delay == 0.01 and rt.design_delay == 0.01
+    lock = cs.build_belief(params["estimator"], params["controller"], STEPS)
+    a = cs.simulate(rt, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
+    b = cs.simulate(lock, [cs.truth_from_params(params["plant"], {"seed": 4,
+                                                                   "actuation_delay": 0.01})],
+                    STEPS)
+    assert np.array_equal(a.x, b.x)
+
+
+def test_verdicts_are_the_harness_summary(params, belief):
+    """stabilised / fell equal summary.summarize on the same states."""
+    truths = [cs.truth_from_params(params["plant"], c) for c in CASES]
+    batch = cs.simulate(belief, truths, STEPS)
+    got = cs.verdicts(batch, belief, truths)
+    for i, t in enumerate(truths):
+        s = summary.summarize(batch.t, batch.x[:, i], batch.x[:, i], np.zeros(STEPS + 1),
+                              thresholds=summary.Thresholds(fall_angle=t.settings.fall_angle),
+                              plant_failure=batch.failure[i])
+        assert got[i] == {"stabilised": s["stabilised"], "fell": s["fell"]}
+    assert {v["fell"] for v in got} == {True, False}
+
+
+def test_the_belief_refuses_what_it_cannot_batch(params):
+    """An EKF or the swing-up mode: a ConfigError naming the parameter."""
+    with pytest.raises(ConfigError, match="filter"):
+        cs.build_belief({**params["estimator"], "filter": "ekf"}, params["controller"], 10)
+    with pytest.raises(ConfigError, match="mode"):
+        cs.build_belief(params["estimator"], {**params["controller"], "mode": "swingup"}, 10)
+
+
+def test_stacked_models_need_one_size():
+    """Coefficients stack over models with the same number of links only."""
+    c = cs.stack_coefficients([default_single(), default_single().with_parameters(
+        cart_mass=3.0)])
+    assert c.total_mass.tolist() == [6.0, 4.0]
+    with pytest.raises(ValueError, match="same number of links"):
+        cs.stack_coefficients([default_single(), default_double()])
