@@ -113,13 +113,13 @@ def test_pivot_torque_matches_the_lagrangian_by_hand():
     """Single pendulum: [M, h c; h c, J][ẍ; θ̈] = [u + h s θ̇² − b ẋ; g h s + τ − c θ̇]."""
     m0, m, L, b, c = 2.0, 0.7, 1.3, 0.4, 0.05
     model = uniform_rods(m0, [m], [L], cart_friction=b, joint_friction=[c])
-    l, inertia, g = L / 2, m * L * L / 12, model.gravity
+    lc, inertia, g = L / 2, m * L * L / 12, model.gravity
     rng = np.random.default_rng(1)
     for _ in range(5):
         x, th, xd, thd, u, tau = rng.normal(size=6)
         s, co = math.sin(th), math.cos(th)
-        Mm = np.array([[m0 + m, m * l * co], [m * l * co, inertia + m * l * l]])
-        rhs = np.array([u + m * l * s * thd ** 2 - b * xd, g * m * l * s + tau - c * thd])
+        Mm = np.array([[m0 + m, m * lc * co], [m * lc * co, inertia + m * lc * lc]])
+        rhs = np.array([u + m * lc * s * thd ** 2 - b * xd, g * m * lc * s + tau - c * thd])
         expected = np.linalg.solve(Mm, rhs)
         got = model.accelerations(np.array([x, th]), np.array([xd, thd]), u,
                                   pivot_torque(2, tau))

@@ -27,7 +27,7 @@ def params():
 
 @pytest.fixture(scope="module")
 def belief(params):
-    """The nominal belief of config/single.yaml."""
+    """Build the nominal belief of config/single.yaml."""
     return cs.build_belief(params["estimator"], params["controller"], STEPS)
 
 
@@ -96,14 +96,13 @@ def test_realtime_next_tick_is_one_period_of_delay(params):
     assert rt.mode_delay == 0.01 and rt.design_delay == 0.01
     lock = cs.build_belief(params["estimator"], params["controller"], STEPS)
     a = cs.simulate(rt, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
-    b = cs.simulate(lock, [cs.truth_from_params(params["plant"], {"seed": 4,
-                                                                   "actuation_delay": 0.01})],
-                    STEPS)
+    delayed = cs.truth_from_params(params["plant"], {"seed": 4, "actuation_delay": 0.01})
+    b = cs.simulate(lock, [delayed], STEPS)
     assert np.array_equal(a.x, b.x)
 
 
 def test_verdicts_are_the_harness_summary(params, belief):
-    """stabilised / fell equal summary.summarize on the same states."""
+    """The verdicts equal summary.summarize on the same states."""
     truths = [cs.truth_from_params(params["plant"], c) for c in CASES]
     batch = cs.simulate(belief, truths, STEPS)
     got = cs.verdicts(batch, belief, truths)
