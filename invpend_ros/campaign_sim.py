@@ -153,37 +153,45 @@ def stack_coefficients(models: Sequence[CartPendulum]) -> Coefficients:
 
 
 class _Draws:
-    """Each sample's standard normals in the plant's order, drawn a chunk of periods at a time."""
+    """Each sample's noise in the plant's order, drawn and scaled a chunk of periods at a time.
 
-    def __init__(self, truths: Sequence[Truth], substeps: int, n: int, m: int,
+    Process increments Sd z √h (one n-vector per physics step), measurement noise Sn z.
+    """
+
+    def __init__(self, truths: Sequence[Truth], substeps: int, h: float,
                  chunk: int = 100) -> None:
         self.rngs = [np.random.default_rng(t.settings.seed) for t in truths]
         self.has_d = [t.Sd is not None for t in truths]
         self.has_n = [t.Sn is not None for t in truths]
-        self.shape, self.chunk = (substeps, n, m), chunk
-        self._w = self._v = np.zeros(0)
+        n, m = truths[0].settings.C.shape[1], truths[0].settings.C.shape[0]
+        self.Sd = _stack([t.Sd for t in truths], (n, n))
+        self.Sn = _stack([t.Sn for t in truths], (m, m))
+        self.shape, self.chunk, self.root_h = (substeps, n, m), chunk, math.sqrt(h)
+        self._dx = self._dy = np.zeros(0)
 
     def first(self) -> np.ndarray:
         """Draw sample 0's measurement noise, (S, m)."""
         m = self.shape[2]
-        return np.array([r.standard_normal(m) if hn else np.zeros(m)
-                         for r, hn in zip(self.rngs, self.has_n)])
+        z = np.array([r.standard_normal(m) if hn else np.zeros(m)
+                      for r, hn in zip(self.rngs, self.has_n)])
+        return np.einsum("sij,sj->si", self.Sn, z)
 
     def period(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Process draws (S, substeps, n) of period k and sample k+1's (S, m)."""
+        """Process increments (S, substeps, n) of period k and sample k+1's noise (S, m)."""
         sub, n, m = self.shape
         j = k % self.chunk
         if j == 0:
             S = len(self.rngs)
-            self._w = np.zeros((S, self.chunk, sub, n))
-            self._v = np.zeros((S, self.chunk, m))
+            w, v = np.zeros((S, self.chunk, sub, n)), np.zeros((S, self.chunk, m))
             for i, (r, hd, hn) in enumerate(zip(self.rngs, self.has_d, self.has_n)):
                 z = r.standard_normal((self.chunk, sub * n * hd + m * hn))
                 if hd:
-                    self._w[i] = z[:, :sub * n].reshape(self.chunk, sub, n)
+                    w[i] = z[:, :sub * n].reshape(self.chunk, sub, n)
                 if hn:
-                    self._v[i] = z[:, sub * n * hd:]
-        return self._w[:, j], self._v[:, j]
+                    v[i] = z[:, sub * n * hd:]
+            self._dx = np.einsum("sij,scpj->scpi", self.Sd, w) * self.root_h
+            self._dy = np.einsum("sij,scj->sci", self.Sn, v)
+        return self._dx[:, j], self._dy[:, j]
 
 
 @dataclass
@@ -207,21 +215,20 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
     if any(t.timing != tm for t in truths) or tm.period != belief.timing.period:
         raise ValueError("simulate: every truth needs the belief's control rate and one "
                          "physics rate")
-    sub, m = tm.substeps, belief.C.shape[0]
+    sub = tm.substeps
     h = tm.period / sub
     coef = stack_coefficients([t.model for t in truths])
     gain = np.array([t.actuator.gain for t in truths])
     D = np.array([delay_steps(t.actuator.delay + belief.mode_delay, h) for t in truths])
     limit = np.array([t.settings.force_limit for t in truths])
-    Sd = _stack([t.Sd for t in truths], (n, n))
-    Sn = _stack([t.Sn for t in truths], (m, m))
-    draws = _Draws(truths, sub, n, m)
+    limits = np.array([[t.settings.fall_angle, t.settings.track_limit] for t in truths])
+    draws = _Draws(truths, sub, h)
     idx, lanes = belief.measured, np.arange(S)
     x = np.array([t.settings.initial_state for t in truths], dtype=float)
     X, U = np.empty((steps + 1, S, n)), np.empty((steps, S))
     applied = np.zeros((steps, S))
     X[0] = x
-    y = x[:, idx] + np.einsum("sij,sj->si", Sn, draws.first())
+    y = x[:, idx] + draws.first()
     xh = np.repeat(belief.prior[None], S, axis=0)
     xh[:, idx] = y
     w, z = np.zeros((S, n)), np.zeros(S)
@@ -233,7 +240,7 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
                                 belief.settings.force_limit)
         U[k] = u
         applied[k] = gain * np.where(limit > 0, np.clip(u, -limit, limit), u)
-        wk, vk = draws.period(k)
+        dx, dy = draws.period(k)
         xs = [x[:, j].copy() for j in range(n)]
         for i in range(sub):
             s = k * sub + i
@@ -243,11 +250,10 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
                 qe = disturbance.generalized_force(coef.n_links + 1, s * h)
             xs = rk4_step_floats(lambda q, qd, uu: accelerations_from(
                 coef, q, qd, uu, np.sin, np.cos, qe), xs, ua, h)
-            inc = np.einsum("sij,sj->si", Sd, wk[:, i]) * math.sqrt(h)
-            xs = [a + inc[:, j] for j, a in enumerate(xs)]
-        x = _check(np.stack(xs, axis=1), x, failed, failure, truths)
+            xs = [a + dx[:, i, j] for j, a in enumerate(xs)]
+        x = _check(np.stack(xs, axis=1), x, failed, failure, limits)
         X[k + 1] = x
-        y = x[:, idx] + np.einsum("sij,sj->si", Sn, vk)
+        y = x[:, idx] + dy
         xh = xh @ belief.Ad.T + u[:, None] * belief.Bd[None]
         xh = xh + (y - xh @ belief.C.T) @ belief.gains[k].T
     stamps = np.arange(steps + 1) * int(round(1e9 * tm.period))
@@ -255,20 +261,22 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
 
 
 def _check(x_new: np.ndarray, x_old: np.ndarray, failed: np.ndarray, failure: list[str],
-           truths: Sequence[Truth]) -> np.ndarray:
-    """Check failures as the plant does after a period; failed (and non-finite) samples freeze."""
+           limits: np.ndarray) -> np.ndarray:
+    """Check failures as the plant does after a period; failed (and non-finite) samples freeze.
+
+    ``limits`` is (S, 2): each plant's ``fall_angle`` and ``track_limit`` (0: none).
+    """
     n_q = x_new.shape[1] // 2
     finite = np.isfinite(x_new).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        fall = (limits[:, 0] > 0) & (np.abs(x_new[:, 1:n_q]).max(axis=1) > limits[:, 0])
+        track = (limits[:, 1] > 0) & (np.abs(x_new[:, 0]) > limits[:, 1])
+    new = ~failed & (~finite | fall | track)
+    for i in np.flatnonzero(new):
+        failure[i] = ("non-finite state" if not finite[i] else "fell" if fall[i]
+                      else "track limit")
     out = np.where((failed | ~finite)[:, None], x_old, x_new)
-    for i in np.flatnonzero(~failed):
-        s = truths[i].settings
-        if not finite[i]:
-            failure[i] = "non-finite state"
-        elif s.fall_angle > 0 and np.abs(x_new[i, 1:n_q]).max() > s.fall_angle:
-            failure[i] = "fell"
-        elif s.track_limit > 0 and abs(x_new[i, 0]) > s.track_limit:
-            failure[i] = "track limit"
-        failed[i] = bool(failure[i])
+    failed |= new
     return out
 
 

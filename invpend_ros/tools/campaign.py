@@ -107,10 +107,17 @@ def connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     return Client(cluster), cluster
 
 
-def chunks(cases: Sequence[dict], workers: int, per_worker: int = 4) -> list[list[dict]]:
-    """Split the cases into about ``per_worker`` tasks per worker (load balance)."""
-    size = max(1, math.ceil(len(cases) / max(1, workers * per_worker)))
-    return [list(cases[i:i + size]) for i in range(0, len(cases), size)]
+def chunks(cases: Sequence[dict], workers: int, per_worker: int = 4,
+           least: int = 500) -> list[list[dict]]:
+    """Split the cases into tasks: up to ``per_worker`` per worker, of ``least`` cases or more.
+
+    A batch step costs a numpy call per term whatever the batch size, so small tasks waste
+    most of their time in call overhead; every worker still gets a task.
+    """
+    n = len(cases)
+    size = max(1, min(max(least, math.ceil(n / max(1, workers * per_worker))),
+                      math.ceil(n / max(1, workers))))
+    return [list(cases[i:i + size]) for i in range(0, n, size)]
 
 
 def _progress(done: int, total: int) -> None:
