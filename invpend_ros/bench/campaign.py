@@ -8,7 +8,9 @@ For each local cluster size it times the campaign's own :func:`~invpend_ros.tool
 distribute` (scatter, tasks, gather) after a warm-up that imports the simulation on every
 worker, and separately the cluster start.  ``end_to_end_s`` adds planning and the cluster
 start: what ``campaign`` takes from the command line.  Efficiency of n workers =
-rate(n) / (n · rate(1)).  :func:`measure` is the section ``bench.run`` can call.
+rate(n) / (n · rate(1)) in wall time; on a shared machine also the CPU efficiency, the
+workers' CPU seconds with 1 worker / with n (1.0: the split costs nothing).  :func:`measure`
+is the section ``bench.run`` can call.
 """
 
 from __future__ import annotations
@@ -48,16 +50,20 @@ def measure(samples: int = 1000, duration: float = 15.0, workers: Sequence[int] 
             client.wait_for_workers(n)
             client.run(_warm)
             start_s = time.perf_counter() - t0
+            cpu0 = client.run(time.process_time)
             verdicts, wall = campaign.distribute(client, plan, progress=False)
+            cpu1 = client.run(time.process_time)
         finally:
             client.close()
             cluster.close()
         rows.append({"workers": n, "cluster_start_s": start_s, "compute_s": wall,
                      "samples_per_s": samples / wall, "end_to_end_s": plan_s + start_s + wall,
+                     "worker_cpu_s": sum(cpu1[w] - cpu0[w] for w in cpu1),
                      "success_rate": sum(v["stabilised"] for v in verdicts) / samples})
     base = rows[0]["samples_per_s"] / rows[0]["workers"]
     for r in rows:
         r["efficiency"] = r["samples_per_s"] / (r["workers"] * base)
+        r["cpu_efficiency"] = rows[0]["worker_cpu_s"] / r["worker_cpu_s"]
     return {"samples": samples, "duration_s": duration, "steps": plan.steps,
             "plan_s": plan_s, "rows": rows}
 
@@ -66,11 +72,12 @@ def markdown(result: dict[str, Any]) -> str:
     """Format the result as a markdown table."""
     lines = [f"campaign: {result['samples']} samples × {result['duration_s']:g} s "
              f"({result['steps']} steps), planning {result['plan_s']:.2f} s", "",
-             "| workers | cluster start s | compute s | samples/s | efficiency | end to end s |",
-             "|---|---|---|---|---|---|"]
+             "| workers | cluster start s | compute s | samples/s | efficiency | worker CPU s "
+             "| CPU efficiency | end to end s |", "|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         lines.append(f"| {r['workers']} | {r['cluster_start_s']:.2f} | {r['compute_s']:.2f} | "
                      f"{r['samples_per_s']:.1f} | {r['efficiency']:.0%} | "
+                     f"{r['worker_cpu_s']:.2f} | {r['cpu_efficiency']:.0%} | "
                      f"{r['end_to_end_s']:.2f} |")
     return "\n".join(lines)
 
