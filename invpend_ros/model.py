@@ -181,7 +181,7 @@ class CartPendulum:
 
     @property
     def coefficients(self) -> "Coefficients":
-        """The constant coefficients of eq 2.6 as plain floats (see :class:`Coefficients`)."""
+        """Return the constant coefficients of eq 2.6 as floats (see :class:`Coefficients`)."""
         return self._coef
 
     @property
