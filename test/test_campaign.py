@@ -52,6 +52,8 @@ def _direct(doc):
     (["--vary", "masses=20%"], "--vary 'masses=20%': unknown NAME 'masses'"),
     (["--vary", "link_masses=20"], "bad SPEC '20'"),
     (["--samples", "0"], "--samples: must be >= 1"),
+    (["--nodes", "-1"], "--nodes: must be >= 0"),
+    (["--workers", "0"], "--workers: must be >= 1"),
     (["--params-file", "/nonexistent.yaml"], "not found"),
     (["--vary", "cart_mass=-2..-1"], "configuration: cart_mass: must be positive"),
     (["--vary", "actuator_gain=10%", "--nodes", "2"], "--nodes: the nodes do not read"),

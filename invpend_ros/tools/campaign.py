@@ -65,6 +65,9 @@ def make_plan(args: argparse.Namespace) -> Plan:
         raise CampaignError(f"--samples: must be >= 1, got {args.samples}")
     if not args.duration > 0:
         raise CampaignError(f"--duration: must be positive, got {args.duration:g}")
+    if args.nodes < 0 or (args.workers is not None and args.workers < 1):
+        raise CampaignError("--nodes: must be >= 0" if args.nodes < 0 else
+                            f"--workers: must be >= 1, got {args.workers}")
     try:
         varies = [variation.parse_vary(item) for item in args.vary]
         sc = harness.Scenario(params_file=args.params_file, time_mode=args.time_mode)
