@@ -97,6 +97,14 @@ def test_local_cluster_run_writes_the_report(tmp_path, capsys):
     assert (tmp_path / "success.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_progress_bar_counts_tasks(capsys):
+    """The bar rewrites one stderr line per finished task and ends the line at the last."""
+    campaign._progress(1, 4)
+    campaign._progress(4, 4)
+    err = capsys.readouterr().err
+    assert err.startswith("\rcampaign [") and "1/4 tasks" in err and err.endswith("4/4 tasks\n")
+
+
 def test_wilson_interval_against_a_textbook_value():
     """Eight of ten: the Wilson 95 % interval worked by hand is [0.4902, 0.9433]."""
     lo, hi = campaign.wilson_interval(8, 10)

@@ -19,6 +19,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,15 +153,18 @@ def distribute(client: Any, plan: Plan, progress: bool) -> tuple[list[dict], flo
 
 def replay(plan: Plan, args: argparse.Namespace, verdicts: Sequence[dict],
            log: Callable[[str], None], namespace: str = "") -> dict[str, Any]:
-    """Run the first ``--nodes`` cases through the real nodes (lockstep harness)."""
+    """Run the first ``--nodes`` cases through the real nodes (lockstep harness).
+
+    Each run's artefacts go to ``--out``/nodes/NNNN, else to a new temporary directory.
+    """
     k = min(args.nodes, len(plan.cases))
     agree, runs = 0, []
-    base = args.out / "nodes" if args.out else None
+    base = args.out / "nodes" if args.out else Path(tempfile.mkdtemp(prefix="campaign-nodes-"))
     for i in range(k):
         sets = [f"plant.{name}={json.dumps(value)}" for name, value in plan.cases[i].items()]
         sc = harness.Scenario(params_file=args.params_file, duration=args.duration,
                               time_mode="lockstep", sets=sets, plot=False, namespace=namespace,
-                              out=(base / f"{i:04d}") if base else None)
+                              out=base / f"{i:04d}")
         result = harness.run(sc, log=lambda _msg: None)
         if not result.completed:
             raise CampaignError(f"--nodes: replay {i} did not complete: {result.error}")
