@@ -87,7 +87,7 @@ def _kalman_gains(kf: KalmanEstimator, steps: int) -> np.ndarray:
 
 
 def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
-                 steps: int, actuation: str = "next_tick") -> Belief:
+                 steps: int, actuation: str = "on_arrival") -> Belief:
     """Estimator and controller from their effective parameters (ConfigError if refused)."""
     timing = timing_from_params(controller)
     cmodel, emodel = model_from_params(controller), model_from_params(estimator)

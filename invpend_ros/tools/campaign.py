@@ -78,7 +78,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
         period = 1.0 / float(params["controller"].get("control_rate", 100.0))
         steps = int(round(args.duration / period))
         belief = campaign_sim.build_belief(params["estimator"], params["controller"], steps,
-                                           params["plant"].get("actuation", "next_tick"))
+                                           params["plant"].get("actuation", "on_arrival"))
         cases = variation.draw_cases(varies, params["plant"], args.samples, args.seed)
         for case in cases:   # a drawn value the plant would refuse (a..b below zero…)
             campaign_sim.truth_from_params(params["plant"], case)
