@@ -187,7 +187,7 @@ def report(plan: Plan, verdicts: Sequence[dict], wall: float, scheduler: str,
         "scheduler": scheduler, "workers": workers,
         "trajectories_per_s": n / wall if wall > 0 else None,
         "cases": [{"plant": c, **v} for c, v in zip(plan.cases, verdicts)],
-        "nodes_check": nodes_check,
+        "nodes_check": {k: nodes_check[k] for k in ("replayed", "agree")},
     }
 
 
