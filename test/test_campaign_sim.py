@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from invpend_ros import campaign_sim as cs
+from invpend_ros.actuation import Disturbance
 from invpend_ros.config import (ConfigError, estimator_from_params,
                                 initial_estimate_from_params, model_from_params)
 from invpend_ros.estimation import make_estimator
@@ -31,10 +32,11 @@ def belief(params):
     return cs.build_belief(params["estimator"], params["controller"], STEPS)
 
 
-def reference(params, case, steps, lag=False, gain=1.0):
+def reference(params, case, steps, lag=False, gain=1.0, push=lambda k: 0.0):
     """One sample the slow way: the plant's Simulation, the core filter and controller.
 
-    ``lag``: the plant applies the previous command (a one-period transport delay).
+    ``lag``: the plant applies the previous command (a one-period transport delay);
+    ``push(k)``: a force added to the plant's in period k, unknown to the filter.
     """
     plant = {"watchdog_timeout": 0.2, "lockstep_timeout": 1.0, "fall_policy": "stop",
              **params["plant"], **case}
@@ -49,9 +51,9 @@ def reference(params, case, steps, lag=False, gain=1.0):
     ctl = Controller(design, 0.0, 0.0)
     kf.reset(sim.sample(), x0=initial_estimate_from_params(emodel, est))
     xs, prev = [sim.x.copy()], 0.0
-    for _ in range(steps):
+    for k in range(steps):
         u = ctl.step(kf.x)
-        sim.step(gain * (prev if lag else u))
+        sim.step(gain * (prev if lag else u) + push(k))
         prev = u
         y = sim.sample()
         kf.predict(u)
@@ -86,6 +88,16 @@ def test_a_one_period_delay_and_a_gain_agree_with_the_lagged_loop(params, belief
     assert np.abs(ref - batch.x[:, 0]).max() < 1e-9
     undelayed = cs.simulate(belief, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
     assert np.abs(undelayed.x - batch.x).max() > 1e-4   # the delay is not a no-op
+
+
+def test_a_cart_push_is_a_force_the_filter_does_not_know(params, belief):
+    """A 3 N push over periods 100–109 equals adding 3 N to the plant's force there."""
+    push = Disturbance(force=3.0, start=1.0, duration=0.1)
+    truth = cs.truth_from_params(params["plant"], {"seed": 6})
+    batch = cs.simulate(belief, [truth], STEPS, disturbance=push)
+    ref, _ = reference(params, {"seed": 6}, STEPS, push=lambda k: 3.0 if 100 <= k < 110 else 0.0)
+    assert np.abs(ref - batch.x[:, 0]).max() < 1e-9
+    assert np.abs(ref[111] - reference(params, {"seed": 6}, 111)[0][111]).max() > 1e-4
 
 
 def test_realtime_next_tick_is_one_period_of_delay(params):
