@@ -53,6 +53,7 @@ def _direct(doc):
     (["--vary", "link_masses=20"], "bad SPEC '20'"),
     (["--samples", "0"], "--samples: must be >= 1"),
     (["--nodes", "-1"], "--nodes: must be >= 0"),
+    (["--samples", "many"], "argument --samples: invalid int value: 'many'"),
     (["--workers", "0"], "--workers: must be >= 1"),
     (["--params-file", "/nonexistent.yaml"], "not found"),
     (["--vary", "cart_mass=-2..-1"], "configuration: cart_mass: must be positive"),

@@ -23,7 +23,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, NoReturn, Sequence
 
 from invpend_ros import campaign_sim, variation
 from invpend_ros.config import ConfigError
@@ -195,9 +195,17 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line (no usage block), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"campaign: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the ``campaign`` argument parser."""
-    ap = argparse.ArgumentParser(prog="campaign", description=__doc__.strip().split("\n\n")[0])
+    ap = _Parser(prog="campaign", description=__doc__.strip().split("\n\n")[0])
     ap.add_argument("--params-file", type=Path, default=None,
                     help="node parameters (default: the harness's default, single.yaml)")
     ap.add_argument("--vary", action="append", default=[], metavar="NAME=SPEC",
