@@ -38,6 +38,7 @@ setup(
             'bench = invpend_ros.bench.run:main',
             'urdf = invpend_ros.tools.urdf:main',
             'dashboard = invpend_ros.dashboard.server:main',
+            'campaign = invpend_ros.tools.campaign:main',
         ],
     },
 )
