@@ -15,10 +15,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from invpend_ros.interface import TIME_MODES
 from invpend_ros.model import CartPendulum, default_model
+from invpend_ros.params import default
 
 MODELS = {"single": 1, "double": 2, "triple": 3}
-TIME_MODES = ("realtime", "lockstep")
 FILTERS = ("kf", "ekf")
 INTEGRAL_MODES = ("none", "seed", "lqi")
 DESIGNS = ("discrete", "continuous")
@@ -115,7 +116,8 @@ def _vector(name: str, values: Any, n: int, check: Any) -> tuple[float, ...]:
     return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(seq))
 
 
-def _choice(name: str, value: Any, options: Sequence[str]) -> str:
+def choice(name: str, value: Any, options: Sequence[str]) -> str:
+    """Check that value is one of options (ConfigError otherwise)."""
     if value not in options:
         raise ConfigError(f"{name}: must be one of {', '.join(options)}; got {value!r}")
     return str(value)
@@ -134,7 +136,7 @@ def model_from_params(params: Mapping[str, Any]) -> CartPendulum:
     ``link_inertias`` not given fall back to uniform rods (l = L/2, I = mL²/12) of the
     given masses and lengths.
     """
-    n = MODELS.get(params.get("model", "single"))
+    n = MODELS.get(params.get("model", default("model")))
     if n is None:
         raise ConfigError(f"model: must be one of {', '.join(MODELS)}; "
                           f"got {params.get('model')!r}")
@@ -197,13 +199,13 @@ class Timing:
 
     control_rate: float
     physics_rate: float
-    time_mode: str = "realtime"
+    time_mode: str = default("time_mode")
 
     def __post_init__(self) -> None:
         """Validate the rates and the time mode."""
         positive("control_rate", self.control_rate)
         positive("physics_rate", self.physics_rate)
-        _choice("time_mode", self.time_mode, TIME_MODES)
+        choice("time_mode", self.time_mode, TIME_MODES)
         ratio = self.physics_rate / self.control_rate
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
             raise ConfigError(f"physics_rate: {self.physics_rate:g} Hz must be a whole multiple "
@@ -227,12 +229,12 @@ class ControllerSettings:
 
     Q: np.ndarray
     R: np.ndarray
-    integral: str = "none"
+    integral: str = default("integral")
     K_I: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    Qi: float = 1.0
-    setpoint: float = 0.0
-    force_limit: float = 0.0
-    design: str = "discrete"
+    Qi: float = default("Qi")
+    setpoint: float = default("setpoint")
+    force_limit: float = default("force_limit")
+    design: str = default("design")
 
 
 @dataclass(frozen=True)
@@ -243,7 +245,7 @@ class EstimatorSettings:
     Vn: np.ndarray
     channels: tuple[str, ...]
     C: np.ndarray
-    filter: str = "kf"
+    filter: str = default("filter")
 
 
 @dataclass(frozen=True)
@@ -255,10 +257,10 @@ class PlantSettings:
     Vn: np.ndarray
     channels: tuple[str, ...]
     C: np.ndarray
-    seed: int = 0
-    force_limit: float = 0.0
-    track_limit: float = 0.0
-    fall_angle: float = 0.0
+    seed: int = default("seed")
+    force_limit: float = default("force_limit")
+    track_limit: float = default("track_limit")
+    fall_angle: float = default("fall_angle")
 
 
 DEFAULT_Q = {1: [1.0, 10.0, 10.0, 100.0],
@@ -267,7 +269,7 @@ DEFAULT_Q = {1: [1.0, 10.0, 10.0, 100.0],
 
 
 def _channels(params: Mapping[str, Any], n_links: int) -> tuple[tuple[str, ...], np.ndarray]:
-    channels = tuple(params.get("measured") or ["cart_position"])
+    channels = tuple(params.get("measured") or default("measured"))
     return channels, measurement_matrix(channels, n_links)
 
 
@@ -278,7 +280,7 @@ def controller_from_params(model: CartPendulum, params: Mapping[str, Any]) -> Co
     check_psd("Q", Q)
     R = as_matrix("R", params["R"] if _given(params, "R") else [1.0], 1)
     check_pd("R", R)
-    integral = _choice("integral", params.get("integral", "none"), INTEGRAL_MODES)
+    integral = choice("integral", params.get("integral", default("integral")), INTEGRAL_MODES)
     K_I = np.zeros(n)
     if _given(params, "K_I"):
         K_I = np.asarray(params["K_I"], dtype=float).ravel()
@@ -288,12 +290,12 @@ def controller_from_params(model: CartPendulum, params: Mapping[str, Any]) -> Co
             raise ConfigError("K_I: contains NaN or inf")
     elif integral == "seed":
         K_I = np.full(n, np.nan)  # design.py fills in seed magnitudes with the LQR gain's signs
-    Qi = positive("Qi", params.get("Qi", 1.0))
+    Qi = positive("Qi", params.get("Qi", default("Qi")))
     return ControllerSettings(
         Q=Q, R=R, integral=integral, K_I=K_I, Qi=Qi,
-        setpoint=_finite("setpoint", params.get("setpoint", 0.0)),
-        force_limit=non_negative("force_limit", params.get("force_limit", 0.0)),
-        design=_choice("design", params.get("design", "discrete"), DESIGNS))
+        setpoint=_finite("setpoint", params.get("setpoint", default("setpoint"))),
+        force_limit=non_negative("force_limit", params.get("force_limit", default("force_limit"))),
+        design=choice("design", params.get("design", default("design")), DESIGNS))
 
 
 def estimator_from_params(model: CartPendulum, params: Mapping[str, Any]) -> EstimatorSettings:
@@ -304,8 +306,8 @@ def estimator_from_params(model: CartPendulum, params: Mapping[str, Any]) -> Est
     Vn = as_matrix("Vn", params["Vn"] if _given(params, "Vn") else [1e-4] * len(channels),
                    len(channels))
     check_pd("Vn", Vn)
-    return EstimatorSettings(Vd=Vd, Vn=Vn, channels=channels, C=C,
-                             filter=_choice("filter", params.get("filter", "kf"), FILTERS))
+    kind = choice("filter", params.get("filter", default("filter")), FILTERS)
+    return EstimatorSettings(Vd=Vd, Vn=Vn, channels=channels, C=C, filter=kind)
 
 
 def initial_estimate_from_params(model: CartPendulum,
@@ -342,22 +344,22 @@ def plant_from_params(model: CartPendulum, params: Mapping[str, Any]) -> PlantSe
     Vn = as_matrix("Vn", params["Vn"] if _given(params, "Vn") else [0.0] * len(channels),
                    len(channels))
     check_psd("Vn", Vn)
-    seed = int(_finite("seed", params.get("seed", 0)))
+    seed = int(_finite("seed", params.get("seed", default("seed"))))
     if seed < 0:
         raise ConfigError(f"seed: must be non-negative, got {seed}")
-    fall = non_negative("fall_angle", params.get("fall_angle", 0.0))
+    fall = non_negative("fall_angle", params.get("fall_angle", default("fall_angle")))
     return PlantSettings(
         initial_state=x0, Vd=Vd, Vn=Vn, channels=channels, C=C, seed=seed,
-        force_limit=non_negative("force_limit", params.get("force_limit", 0.0)),
-        track_limit=non_negative("track_limit", params.get("track_limit", 0.0)),
+        force_limit=non_negative("force_limit", params.get("force_limit", default("force_limit"))),
+        track_limit=non_negative("track_limit", params.get("track_limit", default("track_limit"))),
         fall_angle=fall)
 
 
 def timing_from_params(params: Mapping[str, Any]) -> Timing:
     """Control and physics rates (physics defaults to the control rate) and the time mode."""
-    control = positive("control_rate", params.get("control_rate", 100.0))
+    control = positive("control_rate", params.get("control_rate", default("control_rate")))
     physics = params.get("physics_rate")
     if physics is None or (isinstance(physics, float) and math.isnan(physics)):
         physics = control
     return Timing(control, positive("physics_rate", physics),
-                  _choice("time_mode", params.get("time_mode", "realtime"), TIME_MODES))
+                  choice("time_mode", params.get("time_mode", default("time_mode")), TIME_MODES))

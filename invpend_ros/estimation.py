@@ -18,7 +18,7 @@ nonlinear RK4 prediction.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any
 
 import control
 import numpy as np
@@ -128,6 +128,11 @@ class KalmanEstimator:
         self.nis = 0.0
 
     @property
+    def kalman_filter(self) -> Any:
+        """Return the wrapped filterpy filter (its x, P, predict, update), e.g. for a baseline."""
+        return self._kf
+
+    @property
     def x(self) -> np.ndarray:
         """Return the current estimate x̂ (1-D view)."""
         return self._kf.x[:, 0]
@@ -216,8 +221,3 @@ def make_estimator(model: CartPendulum, settings: EstimatorSettings, period: flo
     if settings.filter == "ekf":
         return ExtendedKalmanEstimator(model, settings, period, substeps)
     return KalmanEstimator(model, settings, period)
-
-
-def channel_names(channels: Sequence[str]) -> list[str]:
-    """Joint names carried by a measurement with these channels (``cart``, ``pole1``…)."""
-    return [c.split("_")[0] for c in channels]

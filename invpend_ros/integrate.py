@@ -34,36 +34,6 @@ def zoh_step(f: Dynamics, x: np.ndarray, u: np.ndarray | float, period: float,
     return x
 
 
-def substeps_for(physics_rate: float, control_rate: float) -> int:
-    """Physics steps per control period (the physics rate is a multiple of the control rate)."""
-    if control_rate <= 0 or physics_rate <= 0:
-        raise ValueError("physics_rate, control_rate: must be positive")
-    ratio = physics_rate / control_rate
-    k = int(round(ratio))
-    if k < 1 or abs(ratio - k) > 1e-9 * ratio:
-        raise ValueError(f"physics_rate: {physics_rate:g} Hz is not a whole multiple of "
-                         f"control_rate {control_rate:g} Hz")
-    return k
-
-
-def simulate(f: Dynamics, x0: np.ndarray, policy: Callable[[np.ndarray, int], np.ndarray],
-             period: float, steps: int, substeps: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-loop run: ``u_k = policy(x_k, k)`` held for one period, for ``steps`` periods.
-
-    Returns the states ``(steps + 1, ..., n_x)`` and forces ``(steps, ...)``.
-    """
-    x = np.asarray(x0, dtype=float)
-    xs = np.empty((steps + 1,) + x.shape)
-    us = np.empty((steps,) + x.shape[:-1])
-    xs[0] = x
-    for k in range(steps):
-        u = policy(x, k)
-        us[k] = u
-        x = zoh_step(f, x, u, period, substeps)
-        xs[k + 1] = x
-    return xs, us
-
-
 def rk4_step_floats(acc: Callable[[list, list, float], list], x: list, u: float,
                     h: float) -> list:
     """:func:`rk4_step` for one state on Python floats (bit-identical, a few times faster).

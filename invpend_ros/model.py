@@ -212,6 +212,14 @@ class CartPendulum:
         qds = [np.ascontiguousarray(np.broadcast_to(qd[..., i], shape)) for i in range(self.n_q)]
         return np.stack(self._accelerations(qs, qds, u, np.sin, np.cos), axis=-1)
 
+    def accelerations_floats(self, q: list, qd: list, u: float) -> list:
+        """q̈ of eq 2.7 for one state on Python floats (lists in, list out).
+
+        The arithmetic of :meth:`accelerations` without its array conversions, which cost more
+        than the arithmetic for one state: the plant's RK4 inner loop calls this.
+        """
+        return self._accelerations(q, qd, u, math.sin, math.cos)
+
     def _accelerations(self, q: list, qd: list, u: Any, sin: Any, cos: Any) -> list:
         N, h, cpl, F = self.n_links, self._hl, self._cpl, self._Fl
         s = [sin(t) for t in q[1:]]
@@ -282,21 +290,6 @@ class CartPendulum:
         B[n:, 0] = Dinv @ self.input_vector
         return A, B
 
-    def jacobians(self, x: np.ndarray, u: float = 0.0,
-                  eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-        """∂f/∂x and ∂f/∂u at any (x, u) by central differences (vectorised, for the EKF)."""
-        x = np.asarray(x, dtype=float)
-        nx = self.n_x
-        steps = np.concatenate([np.eye(nx), np.zeros((1, nx))]) * eps
-        xs = np.concatenate([x + steps, x - steps])
-        us = np.full(2 * (nx + 1), float(u))
-        us[nx] += eps
-        us[2 * nx + 1] -= eps
-        f = self.dynamics(xs, us)
-        diff = (f[:nx + 1] - f[nx + 1:]) / (2 * eps)
-        return diff[:nx].T, diff[nx:].T
-
-    # ------------------------------------------------------------- helpers
     def joint_names(self) -> list[str]:
         """ROS joint names: ``cart``, ``pole1``, …, ``poleN``."""
         return ["cart"] + [f"pole{i + 1}" for i in range(self.n_links)]

@@ -61,24 +61,10 @@ from invpend_ros.config import ConfigError, non_negative, positive
 from invpend_ros.design import Design
 from invpend_ros.feedback import Controller
 from invpend_ros.model import CartPendulum
+from invpend_ros.params import default
 from invpend_ros.roa import ClosedLoop, Criteria, RoaGrid, sweep_plane
 
 MODES = ("swingup", "balance")
-#: One line per ``swingup_<field>`` parameter of the controller node (units, eq numbers).
-PARAMETER_DOCS = {
-    "energy_gain": "swing-up energy gain k of eq S2 in (m/s^2)/J",
-    "accel_limit": "swing-up cart acceleration limit a_max of eq S2 in m/s^2",
-    "centring_gain": "swing-up cart centring gain k_x of eq S2 in 1/s^2",
-    "centring_damping": "swing-up cart damping k_v of eq S2 in 1/s",
-    "catch_angle": "catch set |th| < this in rad (eq S3; 0 with catch_rate 0: automatic, "
-                   "from the balance loop's region of attraction)",
-    "catch_rate": "catch set |thdot + slope th| < this in rad/s (eq S3; 0: automatic)",
-    "catch_slope": "catch set slope in 1/s (negative: w0 = sqrt(g h1 / D11))",
-    "release_factor": "balance hands back to swing-up outside this multiple (>= 1) of the "
-                      "catch set",
-    "track_limit": "cart bound in m for the automatic catch set's region of attraction "
-                   "(0: none)",
-}
 
 
 def wrap_angle(theta: np.ndarray | float) -> np.ndarray | float:
@@ -122,15 +108,15 @@ class SwingUpSettings:
     attraction as a failure bound.
     """
 
-    energy_gain: float = 5.0
-    accel_limit: float = 2.5
-    centring_gain: float = 0.5
-    centring_damping: float = 1.5
-    catch_angle: float = 0.0
-    catch_rate: float = 0.0
-    catch_slope: float = -1.0
-    release_factor: float = 2.0
-    track_limit: float = 0.0
+    energy_gain: float = default("swingup_energy_gain")
+    accel_limit: float = default("swingup_accel_limit")
+    centring_gain: float = default("swingup_centring_gain")
+    centring_damping: float = default("swingup_centring_damping")
+    catch_angle: float = default("swingup_catch_angle")
+    catch_rate: float = default("swingup_catch_rate")
+    catch_slope: float = default("swingup_catch_slope")
+    release_factor: float = default("swingup_release_factor")
+    track_limit: float = default("swingup_track_limit")
 
     def __post_init__(self) -> None:
         """Validate (ConfigError names the ``swingup_*`` parameter)."""

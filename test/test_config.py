@@ -1,5 +1,6 @@
 """Every validation path of the configuration builders: one line naming parameter and reason."""
 
+from pathlib import Path
 import subprocess
 import sys
 
@@ -143,13 +144,27 @@ def test_channels():
     rejects(r"^measured: at least one channel", measurement_matrix, [], 1)
 
 
+ROS_PREFIXES = ("rclpy", "rcl_", "sensor_msgs", "std_msgs", "geometry_msgs", "diagnostic_msgs",
+                "rosgraph_msgs", "builtin_interfaces")
+CORE = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "invpend_ros").glob("*.py")
+              if p.stem != "__init__")
+
+
 def test_core_imports_no_rclpy():
-    code = ("import sys; import invpend_ros.model, invpend_ros.integrate, invpend_ros.config, "
-            "invpend_ros.design, invpend_ros.feedback, invpend_ros.estimation; "
-            "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs'))]; "
-            "print(bad); sys.exit(1 if bad else 0)")
+    """Every top-level module of invpend_ros/ imports without ROS (checked after each import)."""
+    code = ("import importlib, sys\n"
+            f"for name in {CORE!r}:\n"
+            "    importlib.import_module('invpend_ros.' + name)\n"
+            f"    bad = [m for m in sys.modules if m.startswith({ROS_PREFIXES!r})]\n"
+            "    if bad:\n"
+            "        sys.exit(f'invpend_ros.{name} imports {bad}')\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_core_list_is_complete():
+    assert {"config", "interface", "loop_clock", "model", "monitor_view", "node_configs",
+            "params", "simulation", "swingup"} <= set(CORE)
 
 
 def test_gap_threshold_needs_two_periods():

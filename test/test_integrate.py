@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from invpend_ros.integrate import rk4_step, simulate, substeps_for, zoh_step
+from invpend_ros.config import ConfigError, Timing
+from invpend_ros.integrate import rk4_step, zoh_step
 from invpend_ros.model import default_double
 
 
@@ -22,11 +23,21 @@ def test_zoh_holds_force_over_the_period():
 
 
 def test_substeps_must_divide():
-    assert substeps_for(400.0, 100.0) == 4
-    with pytest.raises(ValueError, match="physics_rate: 250 Hz is not a whole multiple"):
-        substeps_for(250.0, 100.0)
+    assert Timing(100.0, 400.0).substeps == 4
+    with pytest.raises(ConfigError, match="physics_rate: 250 Hz must be a whole multiple"):
+        Timing(100.0, 250.0)
     with pytest.raises(ValueError, match="substeps"):
         zoh_step(lambda x, u: x, np.zeros(1), 0.0, 0.1, 0)
+
+
+def _run(f, x0, policy, period, steps, substeps):
+    """Run the closed loop u_k = policy(x_k, k), held over each period by zoh_step."""
+    xs, us, x = [np.asarray(x0, dtype=float)], [], np.asarray(x0, dtype=float)
+    for k in range(steps):
+        us.append(policy(x, k))
+        x = zoh_step(f, x, us[-1], period, substeps)
+        xs.append(x)
+    return np.array(xs), np.array(us)
 
 
 def test_batch_simulation_equals_individual_runs():
@@ -35,9 +46,9 @@ def test_batch_simulation_equals_individual_runs():
     x0 = rng.normal(scale=0.05, size=(5, 6))
     gain = rng.normal(size=6)
     policy = lambda x, k: -(x @ gain)  # noqa: E731
-    xs, us = simulate(model.dynamics, x0, policy, 0.01, 50, substeps=2)
+    xs, us = _run(model.dynamics, x0, policy, 0.01, 50, substeps=2)
     assert xs.shape == (51, 5, 6) and us.shape == (50, 5)
     for i in range(5):
-        xi, ui = simulate(model.dynamics, x0[i], policy, 0.01, 50, substeps=2)
+        xi, ui = _run(model.dynamics, x0[i], policy, 0.01, 50, substeps=2)
         np.testing.assert_allclose(xs[:, i], xi, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(us[:, i], ui, rtol=1e-12, atol=1e-14)

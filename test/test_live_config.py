@@ -3,7 +3,8 @@
 import math
 
 from invpend_ros.config import ConfigError, positive
-from invpend_ros.nodes.common import DOUBLE, LiveConfig, Param
+from invpend_ros.nodes.parameters import LiveConfig
+from invpend_ros.params import Param
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -11,8 +12,11 @@ from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
 
 pytestmark = [pytest.mark.ros]
-TABLE = (Param('gain', 1.0, 'a gain > 0'), Param('limit', 2.0, 'a limit > gain'),
-         Param('mass', DOUBLE, 'NaN: default 5'), Param('shape', 'round', 'fixed', True))
+_NODE = ('plant',)
+TABLE = (Param('gain', 'float', 1.0, '', True, _NODE, 'a gain > 0'),
+         Param('limit', 'float', 2.0, '', True, _NODE, 'a limit > gain'),
+         Param('mass', 'float', None, 'kg', True, _NODE, 'unset (NaN): default 5'),
+         Param('shape', 'str', 'round', '', False, _NODE, 'fixed'))
 
 
 def build(values):

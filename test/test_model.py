@@ -117,11 +117,20 @@ def test_single_point_mass_matches_textbook_pic():
         np.testing.assert_allclose(model.dynamics(x, u)[2:], [xdd, thdd], rtol=1e-10, atol=1e-10)
 
 
+def _jacobians(model, x, u=0.0, eps=1e-6):
+    """∂f/∂x and ∂f/∂u of the model's dynamics by central differences."""
+    x = np.asarray(x, dtype=float)
+    J = np.column_stack([(model.dynamics(x + e, u) - model.dynamics(x - e, u)) / (2 * eps)
+                         for e in np.eye(x.size) * eps])
+    Ju = ((model.dynamics(x, u + eps) - model.dynamics(x, u - eps)) / (2 * eps))[:, None]
+    return J, Ju
+
+
 def test_hanging_frequency_counts_inertia_once():
     """Cart held (huge mass): ω² = m g l / (I + m l²); seed 002's double count gives g/(2l)."""
     for inertia in (0.0, 0.3):
         model = CartPendulum(1e9, (1.0,), (2.0,), (1.5,), (inertia,), gravity=9.81)
-        J, _ = model.jacobians(np.array([0.0, np.pi, 0.0, 0.0]))
+        J, _ = _jacobians(model, np.array([0.0, np.pi, 0.0, 0.0]))
         omega2 = -np.min((np.linalg.eigvals(J) ** 2).real)    # eigenvalues ±iω
         assert omega2 == pytest.approx(9.81 * 1.5 / (inertia + 1.5 ** 2), rel=1e-6)
 
@@ -133,7 +142,7 @@ def test_upright_unstable_hanging_stable(name):
     assert np.linalg.eigvals(A).real.max() > 1.0            # θ = 0 is the inverted equilibrium
     down = np.zeros(model.n_x)
     down[1:model.n_q] = np.pi
-    J, _ = model.jacobians(down)
+    J, _ = _jacobians(model, down)
     assert np.abs(np.linalg.eigvals(J).real).max() < 1e-4  # hanging: oscillatory, not unstable
     np.testing.assert_allclose(model.dynamics(down, 0.0), 0.0, atol=1e-12)
     up = np.zeros(model.n_x)
@@ -171,7 +180,7 @@ def test_analytic_linearization_matches_finite_differences(name):
     base = MODELS[name]()
     model = base.with_parameters(joint_friction=(0.05,) * base.n_links)
     A, B = model.linearize()
-    J, Ju = model.jacobians(np.zeros(model.n_x))
+    J, Ju = _jacobians(model, np.zeros(model.n_x))
     np.testing.assert_allclose(A, J, atol=1e-6 * np.abs(A).max())
     np.testing.assert_allclose(B, Ju, atol=1e-8)
 

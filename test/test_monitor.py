@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from invpend_ros.nodes.monitor import at_limit, HOME_CLEAR, render, Snapshot, Status
+from invpend_ros.monitor_view import at_limit, HOME_CLEAR, render, Snapshot, Status
 
 ROOT = Path(__file__).resolve().parents[1]
 NS = '/tmon'
@@ -70,11 +70,10 @@ def test_angle_error_wraps():
 
 
 def test_at_limit_sources():
-    """Force limit from the controller's diagnostics: flag, force_limit, else unknown."""
+    """Force limit from the controller's diagnostics: force_limit, else unknown."""
     assert at_limit(5.0, Status(0, '', {'force_limit': '5.0'})) is True
     assert at_limit(-4.0, Status(0, '', {'force_limit': '5.0'})) is False
     assert at_limit(1.0, Status(0, '', {'force_limit': '0'})) is False  # no limit
-    assert at_limit(1.0, Status(0, '', {'at_limit': 'true'})) is True
     assert at_limit(1.0, Status(0, '', {'saturated': '1', 'saturation_share': '0.3'})) is None
     assert at_limit(1.0, None) is None
 

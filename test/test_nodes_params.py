@@ -12,8 +12,9 @@ import math
 import signal
 from types import SimpleNamespace
 
-from invpend_ros.nodes import controller as controller_node
-from invpend_ros.nodes.common import plain, read_table
+from invpend_ros.node_configs import build_controller
+from invpend_ros.nodes.parameters import plain, read_table
+from invpend_ros.params import for_node
 from loop_util import assert_clean_exit, LoopRun
 from nodes_util import CONFIG, lockstep_layer
 import numpy as np
@@ -91,9 +92,9 @@ class _Node:
 
 def expected_design(params):
     """Design the controller's gains in the test from the values read back from the node."""
-    names = [p.name for p in controller_node.PARAMS]
-    values = read_table(_Node(params.get('controller', names)), controller_node.PARAMS)
-    return controller_node.build(values).design
+    table = for_node('controller')
+    values = read_table(_Node(params.get('controller', [p.name for p in table])), table)
+    return build_controller(values).design
 
 
 def _floats(text):

@@ -69,7 +69,7 @@ def loop_step_times(n_links: int, baseline: bool, steps: int) -> np.ndarray:
     state = {"u": 0.0, "x": np.full(model.n_x, 0.01)}
 
     est.step(C @ state["x"], 0.0)
-    kf = est._kf
+    kf = est.kalman_filter
 
     def step(k: int) -> None:
         state["u"] = ctl.step(est.step(C @ state["x"] + noise[k], state["u"]))

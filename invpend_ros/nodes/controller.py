@@ -12,8 +12,7 @@ balance law inside the catch set (the automatic one is swept when a configuratio
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
@@ -22,76 +21,19 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from invpend_ros.config import (ConfigError, ControllerSettings, Timing, controller_from_params,
-                                gap_threshold, model_from_params, timing_from_params)
-from invpend_ros.design import Design, design_controller
-from invpend_ros.feedback import Controller
-from invpend_ros.model import CartPendulum
-from invpend_ros.nodes.common import (DOUBLE_ARRAY, OK, SHARED_PARAMS, WARN, Diagnostics,
-                                      LiveConfig, Param, choice, from_future, run)
-from invpend_ros.nodes.messages import ForceWriter, StateReader, stamp_ns
+from invpend_ros import interface as ifc
+from invpend_ros.config import model_from_params
+from invpend_ros.node_configs import build_controller, make_controller
+from invpend_ros.nodes.diagnostics import Diagnostics
+from invpend_ros.nodes.log import ThrottledLogging
+from invpend_ros.nodes.messages import ForceWriter, from_future, StateReader, stamp_ns
+from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
-from invpend_ros.swingup import (MODES, PARAMETER_DOCS, SwingUpController, SwingUpSettings,
-                                 resolve_catch, swingup_from_params)
-
-PARAMS = SHARED_PARAMS + (
-    Param("Q", DOUBLE_ARRAY, "LQR state weight, diagonal (n) or full row-major (n^2)"),
-    Param("R", DOUBLE_ARRAY, "LQR input weight (1 value)"),
-    Param("integral", "none", "integral action: none, seed or lqi"),
-    Param("K_I", DOUBLE_ARRAY, "seed integral gains, one per state (unset: seed values)"),
-    Param("Qi", 1.0, "LQI weight on the integral of the cart position error"),
-    Param("setpoint", 0.0, "cart position setpoint in m (also the setpoint topic)"),
-    Param("force_limit", 0.0, "saturation of the commanded force in N (0: none)"),
-    Param("design", "discrete", "LQR design: discrete (ZOH model) or continuous"),
-    Param("mode", "balance", "balance, or swingup (energy swing-up, then balance; single "
-          "pendulum only)", True),
-    Param("reset_gap", 0.05, "clear the integrator when estimates resume after a gap longer "
-          "than this, s (at least two periods)"),
-) + tuple(Param(f"swingup_{f.name}", f.default, PARAMETER_DOCS[f.name])
-          for f in fields(SwingUpSettings))
+from invpend_ros.nodes.runtime import run
+from invpend_ros.params import for_node
 
 
-@dataclass(frozen=True)
-class ControllerConfig:
-    """Validated settings and the gains designed from them."""
-
-    timing: Timing
-    settings: ControllerSettings
-    design: Design
-    reset_gap_ns: int      # ``reset_gap``
-    model: CartPendulum | None = None
-    swingup: SwingUpSettings | None = None   # mode swingup, with the catch set resolved
-
-
-def build(values: Mapping[str, Any]) -> ControllerConfig:
-    """Validate the weights and design the gains; an unstable loop is a ConfigError."""
-    model = model_from_params(values)
-    timing = timing_from_params(values)
-    settings = controller_from_params(model, values)
-    design = design_controller(model, settings, timing.period)
-    if not design.stable:
-        name = "K_I" if settings.integral == "seed" else "Q"
-        raise ConfigError(f"{name}: the designed closed loop is unstable "
-                          f"(eigenvalues {design.eigenvalues.round(4).tolist()})")
-    swingup = None
-    if choice("mode", values.get("mode", "balance"), MODES) == "swingup":
-        if model.n_links != 1:
-            raise ConfigError(f"mode: swingup needs model single (no reliable catch for more "
-                              f"links), got {values.get('model')!r}")
-        swingup = resolve_catch(model, design, settings.force_limit, swingup_from_params(values))
-    gap = gap_threshold("reset_gap", values["reset_gap"], timing.period)
-    return ControllerConfig(timing, settings, design, round(1e9 * gap), model, swingup)
-
-
-def make_controller(c: ControllerConfig) -> Controller | SwingUpController:
-    """Balance law, or swing-up then balance when ``c.swingup`` is set."""
-    s = c.settings
-    if c.swingup is None:
-        return Controller(c.design, s.setpoint, s.force_limit)
-    return SwingUpController(c.model, c.design, s.setpoint, s.force_limit, c.swingup)
-
-
-class ControllerNode(Node):
+class ControllerNode(ThrottledLogging, Node):
     """Computes u on each state estimate."""
 
     NODE_NAME = "controller"
@@ -99,21 +41,20 @@ class ControllerNode(Node):
     def __init__(self) -> None:
         """Declare and validate parameters, design the gains and create the interfaces."""
         super().__init__(self.NODE_NAME)
-        self.live = LiveConfig(self, PARAMS, build)
+        self.live = LiveConfig(self, for_node(self.NODE_NAME), build_controller)
         c = self.live.active
         self.ctl = make_controller(c)
         self.reader = StateReader(model_from_params(self.live.values).joint_names())
         self._force_out = ForceWriter()
         qos = loop_qos(c.timing.time_mode)
-        self._force_pub = self.create_publisher(WrenchStamped, "force", qos)
-        self.create_subscription(JointState, "state_estimate", self._on_estimate, qos)
-        self.create_subscription(Float64, "setpoint", self._on_setpoint, DEFAULT_QOS)
+        self._force_pub = self.create_publisher(WrenchStamped, ifc.FORCE, qos)
+        self.create_subscription(JointState, ifc.STATE_ESTIMATE, self._on_estimate, qos)
+        self.create_subscription(Float64, ifc.SETPOINT, self._on_setpoint, DEFAULT_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self.n = dict.fromkeys(("steps", "rejected_estimate", "out_of_order", "saturated",
-                                "integrator_resets", "rejected_setpoint", "future_stamp"), 0)
+        self.n = dict.fromkeys(ifc.CONTROLLER_COUNTERS, 0)
         self.last_ns: int | None = None
         self._diag_steps = 0
-        Diagnostics(self, self._report)
+        Diagnostics(self, self._report, ifc.CONTROLLER_KEYS)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.ctl.reset()
@@ -162,14 +103,15 @@ class ControllerNode(Node):
         rate = (steps - self._diag_steps) / dt
         self._diag_steps = steps
         d = self.ctl.design
-        return (WARN if self.n["rejected_estimate"] else OK, "running" if rate else "idle", {
+        level = ifc.WARN if self.n["rejected_estimate"] else ifc.OK
+        return (level, "running" if rate else "idle", {
             "rate_hz": rate, "K": d.K, "k_z": d.k_z, "K_I": d.K_I, "integral": d.integral,
             "closed_loop_max_abs_eig": float(abs(d.eigenvalues).max()), "design": d.design,
-            "setpoint": self.ctl.setpoint, "force_limit": self.ctl.force_limit,
+            "setpoint": self.ctl.setpoint, ifc.FORCE_LIMIT: self.ctl.force_limit,
             "integrator_z": self.ctl.z, "mode": getattr(self.ctl, "mode", "balance"),
             "mode_switches": getattr(self.ctl, "switches", 0),
-            "saturation_share": self.n["saturated"] / max(steps, 1), **self.n,
-            "config_changes": self.live.changes})
+            ifc.SATURATION_SHARE: self.n["saturated"] / max(steps, 1), **self.n,
+            ifc.CONFIG_CHANGES: self.live.changes})
 
 
 def main(args: list[str] | None = None) -> None:

@@ -13,8 +13,7 @@ arrives (or until the next measurement, then counted as ``force_missing``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
@@ -23,53 +22,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from invpend_ros.config import (EstimatorSettings, Timing, estimator_from_params, gap_threshold,
-                                initial_estimate_from_params, model_from_params,
-                                timing_from_params)
-from invpend_ros.design import check_observable
+from invpend_ros import interface as ifc
 from invpend_ros.estimation import make_estimator
-from invpend_ros.model import CartPendulum
-from invpend_ros.nodes.common import (DOUBLE_ARRAY, OK, SHARED_PARAMS, WARN, Diagnostics,
-                                      LiveConfig, Param, RecentStats, from_future, run)
-from invpend_ros.nodes.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
-                                        StateWriter, read_force, stamp_ns)
+from invpend_ros.node_configs import build_estimator
+from invpend_ros.nodes.diagnostics import Diagnostics, RecentStats
+from invpend_ros.nodes.log import ThrottledLogging
+from invpend_ros.nodes.messages import (CovarianceWriter, from_future, MeasurementLayout,
+                                        MeasurementReader, read_force, StateWriter, stamp_ns)
+from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.qos import loop_qos
-
-PARAMS = SHARED_PARAMS + (
-    Param("Vd", DOUBLE_ARRAY, "assumed process noise intensity (diag n or full n^2)"),
-    Param("Vn", DOUBLE_ARRAY, "assumed measurement noise covariance per sample"),
-    Param("filter", "kf", "kf (linear, upright model) or ekf (nonlinear)", True),
-    Param("initial_estimate", DOUBLE_ARRAY, "prior x0 at (re)initialisation, measured "
-          "channels from y (unset: zeros; e.g. th1 = 3.14 to start hanging)"),
-    Param("reinit_gap", 0.1, "re-initialise the filter from the next measurement after a "
-          "gap longer than this, s (at least two periods)"),
-)
+from invpend_ros.nodes.runtime import run
+from invpend_ros.params import for_node
 
 
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Model, timing and validated noise settings."""
-
-    model: CartPendulum
-    timing: Timing
-    settings: EstimatorSettings
-    reinit_gap_ns: int      # ``reinit_gap``
-    prior: np.ndarray | None = None
-
-
-def build(values: Mapping[str, Any]) -> EstimatorConfig:
-    """Validate the estimator's parameters, including observability of ``measured``."""
-    model = model_from_params(values)
-    timing = timing_from_params(values)
-    settings = estimator_from_params(model, values)
-    A, _ = model.linearize()
-    check_observable(A, settings.C, settings.channels)
-    gap = gap_threshold("reinit_gap", values["reinit_gap"], timing.period)
-    return EstimatorConfig(model, timing, settings, round(1e9 * gap),
-                           initial_estimate_from_params(model, values))
-
-
-class EstimatorNode(Node):
+class EstimatorNode(ThrottledLogging, Node):
     """Runs the core filter on every measurement."""
 
     NODE_NAME = "estimator"
@@ -77,29 +43,27 @@ class EstimatorNode(Node):
     def __init__(self) -> None:
         """Declare and validate parameters, build the filter and the interfaces."""
         super().__init__(self.NODE_NAME)
-        self.live = LiveConfig(self, PARAMS, build)
+        self.live = LiveConfig(self, for_node(self.NODE_NAME), build_estimator)
         c = self.live.active
-        self.lockstep = c.timing.time_mode == "lockstep"
+        self.lockstep = c.timing.time_mode == ifc.LOCKSTEP
         self.period_ns = int(round(1e9 * c.timing.period))
         self.kf = make_estimator(c.model, c.settings, c.timing.period)
         self.reader = MeasurementReader(MeasurementLayout(c.settings.channels, c.model.n_links))
         self._est_out = StateWriter(c.model.joint_names())
         self._cov_out = CovarianceWriter(c.model.n_x)
         qos = loop_qos(c.timing.time_mode)
-        self._est_pub = self.create_publisher(JointState, "state_estimate", qos)
-        self._cov_pub = self.create_publisher(Float64MultiArray, "state_covariance", qos)
-        self.create_subscription(JointState, "measurement", self._on_measurement, qos)
-        self.create_subscription(WrenchStamped, "force", self._on_force, qos)
+        self._est_pub = self.create_publisher(JointState, ifc.STATE_ESTIMATE, qos)
+        self._cov_pub = self.create_publisher(Float64MultiArray, ifc.STATE_COVARIANCE, qos)
+        self.create_subscription(JointState, ifc.MEASUREMENT, self._on_measurement, qos)
+        self.create_subscription(WrenchStamped, ifc.FORCE, self._on_force, qos)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self.n = dict.fromkeys(("estimates", "rejected_measurement", "out_of_order",
-                                "non_finite_measurement", "rejected_force", "stale_force",
-                                "force_missing", "reinit", "future_stamp"), 0)
+        self.n = dict.fromkeys(ifc.ESTIMATOR_COUNTERS, 0)
         self.last_ns: int | None = None
         self.u, self.u_ns = 0.0, -1
         self._pending: tuple[np.ndarray, int] | None = None
         self.nis = RecentStats(200)
         self._diag_count = 0
-        Diagnostics(self, self._report)
+        Diagnostics(self, self._report, ifc.ESTIMATOR_KEYS)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.kf.reset()
@@ -189,13 +153,13 @@ class EstimatorNode(Node):
         self._diag_count = self.n["estimates"]
         nis50, nis99 = self.nis.percentiles(50, 99)
         bad = self.n["rejected_measurement"] + self.n["non_finite_measurement"]
-        return (WARN if bad or not self.kf.initialised else OK,
+        return (ifc.WARN if bad or not self.kf.initialised else ifc.OK,
                 "running" if self.kf.initialised else "waiting for the first measurement", {
                     "filter": self.live.active.settings.filter, "rate_hz": count / dt,
                     "nis_p50": nis50, "nis_p99": nis99,
                     "nis_expected": len(self.live.active.settings.channels),
                     "trace_P": float(np.trace(self.kf.P)), **self.n,
-                    "config_changes": self.live.changes})
+                    ifc.CONFIG_CHANGES: self.live.changes})
 
 
 def main(args: list[str] | None = None) -> None:

@@ -56,8 +56,6 @@ class LeanExecutor:
         self.context.on_shutdown(self._wake)
         self._key: tuple | None = None
         self._ws: Any = None
-        self.callbacks = 0
-        self.fallbacks = 0
 
     # ---------------------------------------------------------------- wait set
     def _entities(self) -> tuple:
@@ -134,20 +132,17 @@ class LeanExecutor:
             for handle, tmr in self._timers:
                 if handle.pointer in ready_timers and handle.is_timer_ready():
                     handle.call_timer()
-                    self.callbacks += 1
                     tmr.callback()
         if ready_subs:
             for handle, sub in self._subs:
                 if handle.pointer in ready_subs:
                     taken = handle.take_message(sub.msg_type, sub.raw)
                     if taken is not None:
-                        self.callbacks += 1
                         if sub._callback_type is _MESSAGE_ONLY:
                             sub.callback(taken[0])
                         else:
                             sub.callback(*taken)
         if other:
-            self.fallbacks += 1
             self.fallback.spin_once(timeout_sec=0)
 
     def _wake(self) -> None:

@@ -15,17 +15,26 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
+from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from invpend_ros.config import channel_index
-
-#: A force beyond this magnitude (N) is treated as garbage, like NaN.
-ABSURD_FORCE = 1e6
+from invpend_ros.interface import ABSURD_FORCE, FORCE_FRAME, FUTURE_TOLERANCE_NS
 
 
 def stamp_ns(stamp: Time) -> int:
     """Convert a ``builtin_interfaces/Time`` to integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def from_future(node: Node, ns: int) -> bool:
+    """Tell whether stamp ``ns`` lies beyond the node's clock plus the tolerance.
+
+    Nodes call it only where a stamp jumps ahead of the stream (first message, or a gap), so
+    that the hot path pays nothing.  In lockstep the clock is /clock, which the plant
+    publishes with each sample, so a real stamp is never more than a period or two ahead.
+    """
+    return ns - node.get_clock().now().nanoseconds > FUTURE_TOLERANCE_NS
 
 
 def set_stamp(stamp: Time, ns: int) -> None:
@@ -179,7 +188,7 @@ class ForceWriter:
     def __init__(self) -> None:
         """Preallocate."""
         self.msg = WrenchStamped()
-        self.msg.header.frame_id = "cart"
+        self.msg.header.frame_id = FORCE_FRAME
 
     def fill(self, u: float, ns: int) -> WrenchStamped:
         """Write u and the stamp; returns the (reused) message."""

@@ -1,30 +1,29 @@
-"""QoS profiles per time mode, as fixed by ``docs/interface.md``."""
+"""rclpy QoS profiles built from the contract's plain values (:mod:`invpend_ros.interface`)."""
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-#: ``setpoint`` and ``/diagnostics``: the ROS default (RELIABLE, KEEP_LAST 10, VOLATILE).
-DEFAULT_QOS = QoSProfile(depth=10)
+from invpend_ros import interface
+from invpend_ros.config import choice
 
-#: ``/clock`` from the plant: RELIABLE KEEP_LAST 1, compatible with the BEST_EFFORT
-#: subscription of rclpy/rclcpp time sources and with reliable subscribers alike.
-CLOCK_QOS = QoSProfile(depth=1)
+_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE,
+                "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {"volatile": DurabilityPolicy.VOLATILE,
+               "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+
+
+def profile(q: interface.Qos) -> QoSProfile:
+    """Return the rclpy QoSProfile of ``q`` (KEEP_LAST ``q.depth``)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=q.depth,
+                      reliability=_RELIABILITY[q.reliability],
+                      durability=_DURABILITY[q.durability])
+
+
+#: ``setpoint`` and ``/diagnostics``.
+DEFAULT_QOS = profile(interface.DEFAULT_QOS)
+#: ``/clock`` from the plant.
+CLOCK_QOS = profile(interface.CLOCK_QOS)
 
 
 def loop_qos(time_mode: str) -> QoSProfile:
-    """Return the QoS of the loop topics (measurement, estimate, covariance, force, true_state).
-
-    ``realtime``: BEST_EFFORT, KEEP_LAST 1, VOLATILE (a stale sample is worth nothing).
-    ``lockstep``: RELIABLE, KEEP_LAST 100, TRANSIENT_LOCAL (every step must arrive, for
-    determinism; the depth lets a recorder or monitor fall 1 s behind a 100 Hz loop without
-    losing samples; TRANSIENT_LOCAL hands a reader that matches late, by a discovery race at
-    start-up or after a restart, the samples written before, so the first measurement and the
-    first force are never lost).  Volatile subscribers (``ros2 topic echo``'s default) match
-    too and see only new samples.
-    """
-    if time_mode == "lockstep":
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
+    """Return a new QoS of the loop topics in ``time_mode`` (see ``interface.LOOP_QOS``)."""
+    return profile(interface.LOOP_QOS[choice("time_mode", time_mode, interface.TIME_MODES)])

@@ -1,4 +1,4 @@
-"""The plant's simulation, without ROS: validated config, noisy RK4 stepping, failure checks.
+"""The simulated plant: its validated configuration, noisy RK4 stepping, failure checks.
 
 Process noise: ``Vd`` is a continuous-time intensity, so each physics step h adds an
 Euler–Maruyama increment ``N(0, Vd·h)``.  Measurement noise: ``Vn`` is the covariance of one
@@ -14,11 +14,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from invpend_ros.config import (PlantSettings, Timing, model_from_params, plant_from_params,
-                                positive, timing_from_params)
-from invpend_ros.integrate import rk4_step, rk4_step_floats
+from invpend_ros.config import (PlantSettings, Timing, choice, model_from_params,
+                                plant_from_params, positive, timing_from_params)
+from invpend_ros.integrate import rk4_step_floats
 from invpend_ros.model import CartPendulum
-from invpend_ros.nodes.common import choice
 
 FALL_POLICIES = ("stop", "continue")
 
@@ -42,7 +41,7 @@ def _factor(M: np.ndarray) -> np.ndarray | None:
     return None if not np.any(w > 0) else V * np.sqrt(np.clip(w, 0.0, None))
 
 
-def build(values: Mapping[str, Any]) -> PlantConfig:
+def build_plant(values: Mapping[str, Any]) -> PlantConfig:
     """Validate the plant's parameters into a PlantConfig (ConfigError on the first fault)."""
     model = model_from_params(values)
     s = plant_from_params(model, values)
@@ -51,18 +50,6 @@ def build(values: Mapping[str, Any]) -> PlantConfig:
                        positive("lockstep_timeout", values["lockstep_timeout"]),
                        choice("fall_policy", values["fall_policy"], FALL_POLICIES),
                        _factor(s.Vd), _factor(s.Vn))
-
-
-def _float_accelerations(model: CartPendulum) -> Any:
-    """q̈(q, q̇, u) on Python lists: the model's own single-state path, without numpy wrapping.
-
-    ``CartPendulum.accelerations`` evaluates a single state on floats already, but wraps it in
-    array conversions that cost more than the arithmetic; None if the model has no such path.
-    """
-    inner = getattr(model, "_accelerations", None)
-    if inner is None:
-        return None
-    return lambda q, qd, u: inner(q, qd, u, math.sin, math.cos)
 
 
 class Simulation:
@@ -99,12 +86,9 @@ class Simulation:
         sub = c.timing.substeps
         h = c.timing.period / sub
         x, Sd = self.x, c.Sd
-        acc = _float_accelerations(c.model)
+        acc = c.model.accelerations_floats   # rk4_step's arithmetic, ~2x faster on floats
         for _ in range(sub):
-            if acc is not None:  # same arithmetic as rk4_step, ~2x faster (docs/benchmarks.md)
-                x = np.array(rk4_step_floats(acc, x.tolist(), float(u), h))
-            else:
-                x = rk4_step(c.model.dynamics, x, u, h)
+            x = np.array(rk4_step_floats(acc, x.tolist(), float(u), h))
             if Sd is not None:
                 x = x + Sd @ self.rng.standard_normal(x.size) * math.sqrt(h)
         why = self._failure(x)

@@ -1,0 +1,125 @@
+"""The plant's loop timing without ROS: sample stamps, force acceptance, watchdog, lockstep gate.
+
+``realtime``: sample j is stamped t0 + j·T on the plant's clock (t0: sample 0) and the
+simulation advances one period per control slot, so stamps and simulated time agree however
+late a timer tick fires (:meth:`LoopClock.take_slots`).  Stamped with the wall clock instead,
+a tick late by more than T/2 made the estimator count 0 or 2 periods where the plant had
+integrated one: at 500 Hz one gap in eight, enough to diverge (docs/benchmarks.md).  A force
+is applied (ZOH) until the newest one is older than ``watchdog_timeout`` at the start of a
+period; then zero force (:meth:`LoopClock.hold`).
+
+``lockstep``: sample k is stamped k·T; only the force stamped with the last sample counts
+(:meth:`LoopClock.awaited`), and it steps the loop.
+
+All times are integer nanoseconds except the watchdog's wall-time bookkeeping (seconds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class WatchdogEvent:
+    """A watchdog transition: ``tripped`` (``seconds``: the force's age) or ``resumed``."""
+
+    kind: str
+    seconds: float
+
+
+class LoopClock:
+    """Sample stamps, the last good force and the watchdog of one plant run."""
+
+    def __init__(self, period_ns: int, lockstep: bool, watchdog_timeout: float) -> None:
+        """Make a clock that has not started: no sample published, no force heard."""
+        self.period_ns = period_ns
+        self.lockstep = lockstep
+        self.watchdog_timeout = watchdog_timeout
+        self.started = False
+        self.k = 0              # index of the last published sample
+        self.t_ns = 0           # stamp of the last published sample
+        self.skipped_periods = 0
+        self.u_good = 0.0       # the last accepted force, held (ZOH)
+        self.u_stamp = -1       # its stamp; -1 before the first one
+        self._slot0 = (0, 0)    # (monotonic, plant clock) ns of slot 0
+        self._slot = 0
+        self._watchdog_since: float | None = None
+
+    def start(self, monotonic_ns: int = 0, clock_ns: int = 0) -> None:
+        """Sample 0 goes out now; realtime: slot 0 starts at these times (monotonic, clock)."""
+        self.started = True
+        self._slot0 = (monotonic_ns, clock_ns)
+
+    @property
+    def loop_up(self) -> bool:
+        """Whether a valid force has arrived (before that, realtime publishes x0 only)."""
+        return self.u_stamp >= 0
+
+    def next_sample(self) -> int:
+        """Stamp of the sample about to be published (index ``k``); it becomes ``t_ns``."""
+        if self.lockstep:
+            self.t_ns = self.k * self.period_ns
+        else:
+            self.t_ns = self._slot0[1] + self._slot * self.period_ns
+        return self.t_ns
+
+    def take_slots(self, monotonic_ns: int) -> int:
+        """Realtime: control slots elapsed since the last sample (0: none, skip this tick).
+
+        A tick late by more than a period covers several slots; the periods beyond the first
+        are counted as ``skipped_periods`` (the plant integrates every one of them).
+        """
+        slot = (monotonic_ns - self._slot0[0]) // self.period_ns
+        n = slot - self._slot
+        if n <= 0:
+            return 0
+        self._slot = slot
+        self.skipped_periods += n - 1
+        return n
+
+    def awaited(self, ns: int) -> bool:
+        """Lockstep: whether a force stamped ``ns`` is the one the current step waits for."""
+        return self.lockstep and self.started and ns == self.t_ns
+
+    def stale(self, ns: int) -> bool:
+        """Whether a valid force stamped ``ns`` comes too late to count (``stale_force``).
+
+        Realtime: stamped before the last accepted force, after the last sample, or more than
+        ``watchdog_timeout`` before the last sample (a backlog delivered after a stall).
+        Lockstep: anything but the awaited stamp.
+        """
+        if self.lockstep:
+            return not self.awaited(ns)
+        return (ns <= self.u_stamp or ns > self.t_ns
+                or self.t_ns - ns > self.watchdog_timeout * 1e9)
+
+    def accept(self, u: float, ns: int) -> None:
+        """Hold ``u`` (stamped ``ns``) from now on."""
+        self.u_good, self.u_stamp = u, ns
+
+    def fresh(self) -> bool:
+        """Whether the held force answers the last sample."""
+        return self.u_stamp == self.t_ns
+
+    def hold(self, periods: int, now: float) -> tuple[float, WatchdogEvent | None]:
+        """Realtime: the force for the next ``periods`` periods, and a watchdog transition.
+
+        The age of the newest force is taken at the start of the last period to integrate, so
+        that a force is never held longer than the watchdog allows.  ``now``: wall seconds.
+        """
+        age = (self.t_ns + (periods - 1) * self.period_ns - self.u_stamp) * 1e-9
+        if age > self.watchdog_timeout:
+            event = None
+            if self._watchdog_since is None:
+                self._watchdog_since = now
+                event = WatchdogEvent("tripped", age)
+            return 0.0, event
+        if self._watchdog_since is not None:
+            since, self._watchdog_since = self._watchdog_since, None
+            return self.u_good, WatchdogEvent("resumed", now - since)
+        return self.u_good, None
+
+    @property
+    def watchdog_active(self) -> bool:
+        """Whether zero force is applied for want of a fresh one."""
+        return self._watchdog_since is not None

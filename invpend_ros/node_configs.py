@@ -1,0 +1,91 @@
+"""Validated configurations of the estimator and the controller, built from parameter values.
+
+Each ``build_*`` takes the plain parameter mapping of one node (names of
+:mod:`invpend_ros.params`; ``None`` for unset) and returns one frozen value, or raises
+:class:`~invpend_ros.config.ConfigError` naming the parameter.  Beyond the per-parameter
+checks of :mod:`invpend_ros.config` they check the whole: the measured channels make the
+model observable (estimator), the designed closed loop is stable and, in swing-up mode, the
+catch set is swept (controller).  The plant's counterpart is
+:func:`invpend_ros.simulation.build_plant`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from invpend_ros.config import (ConfigError, ControllerSettings, EstimatorSettings, Timing,
+                                choice, controller_from_params, estimator_from_params,
+                                gap_threshold, initial_estimate_from_params, model_from_params,
+                                timing_from_params)
+from invpend_ros.design import check_observable, Design, design_controller
+from invpend_ros.feedback import Controller
+from invpend_ros.model import CartPendulum
+from invpend_ros.params import default
+from invpend_ros.swingup import (MODES, resolve_catch, SwingUpController, SwingUpSettings,
+                                 swingup_from_params)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Model, timing and validated noise settings of the estimator."""
+
+    model: CartPendulum
+    timing: Timing
+    settings: EstimatorSettings
+    reinit_gap_ns: int      # ``reinit_gap``
+    prior: np.ndarray | None = None
+
+
+def build_estimator(values: Mapping[str, Any]) -> EstimatorConfig:
+    """Validate the estimator's parameters, including observability of ``measured``."""
+    model = model_from_params(values)
+    timing = timing_from_params(values)
+    settings = estimator_from_params(model, values)
+    A, _ = model.linearize()
+    check_observable(A, settings.C, settings.channels)
+    gap = gap_threshold("reinit_gap", values["reinit_gap"], timing.period)
+    return EstimatorConfig(model, timing, settings, round(1e9 * gap),
+                           initial_estimate_from_params(model, values))
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Validated settings of the controller and the gains designed from them."""
+
+    timing: Timing
+    settings: ControllerSettings
+    design: Design
+    reset_gap_ns: int      # ``reset_gap``
+    model: CartPendulum | None = None
+    swingup: SwingUpSettings | None = None   # mode swingup, with the catch set resolved
+
+
+def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
+    """Validate the weights and design the gains; an unstable loop is a ConfigError."""
+    model = model_from_params(values)
+    timing = timing_from_params(values)
+    settings = controller_from_params(model, values)
+    design = design_controller(model, settings, timing.period)
+    if not design.stable:
+        name = "K_I" if settings.integral == "seed" else "Q"
+        raise ConfigError(f"{name}: the designed closed loop is unstable "
+                          f"(eigenvalues {design.eigenvalues.round(4).tolist()})")
+    swingup = None
+    if choice("mode", values.get("mode", default("mode")), MODES) == "swingup":
+        if model.n_links != 1:
+            raise ConfigError(f"mode: swingup needs model single (no reliable catch for more "
+                              f"links), got {values.get('model')!r}")
+        swingup = resolve_catch(model, design, settings.force_limit, swingup_from_params(values))
+    gap = gap_threshold("reset_gap", values["reset_gap"], timing.period)
+    return ControllerConfig(timing, settings, design, round(1e9 * gap), model, swingup)
+
+
+def make_controller(c: ControllerConfig) -> Controller | SwingUpController:
+    """Balance law, or swing-up then balance when ``c.swingup`` is set."""
+    s = c.settings
+    if c.swingup is None:
+        return Controller(c.design, s.setpoint, s.force_limit)
+    return SwingUpController(c.model, c.design, s.setpoint, s.force_limit, c.swingup)

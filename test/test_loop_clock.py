@@ -1,0 +1,75 @@
+"""LoopClock: sample stamps, force acceptance, watchdog and lockstep gate, without ROS."""
+
+import pytest
+
+from invpend_ros.loop_clock import LoopClock
+
+T = 10_000_000   # 100 Hz in ns
+
+
+def _realtime(watchdog=0.2, t0_mono=5_000, t0_clock=1_000_000_000_000):
+    c = LoopClock(T, lockstep=False, watchdog_timeout=watchdog)
+    c.start(t0_mono, t0_clock)
+    return c
+
+
+def test_lockstep_stamps_are_k_periods_from_zero():
+    c = LoopClock(T, lockstep=True, watchdog_timeout=0.2)
+    assert not c.started and not c.awaited(0)   # nothing awaited before the start
+    c.start()
+    assert c.next_sample() == 0 and c.awaited(0)
+    c.k = 7
+    assert c.next_sample() == 7 * T == c.t_ns
+
+
+def test_lockstep_counts_only_the_awaited_stamp():
+    c = LoopClock(T, lockstep=True, watchdog_timeout=0.2)
+    c.start()
+    c.k = 3
+    c.next_sample()
+    assert c.stale(2 * T) and c.stale(4 * T) and not c.stale(3 * T)
+
+
+def test_realtime_stamps_follow_slots_not_tick_times():
+    c = _realtime()
+    t0 = 1_000_000_000_000
+    assert c.next_sample() == t0                       # sample 0 at slot 0
+    assert c.take_slots(5_000 + T // 2) == 0           # half a period: no new slot
+    assert c.take_slots(5_000 + T + 3) == 1            # a tick a little late: one slot
+    assert c.next_sample() == t0 + T
+    assert c.take_slots(5_000 + 4 * T + 1) == 3        # late by two periods: three slots
+    assert c.skipped_periods == 2
+    assert c.next_sample() == t0 + 4 * T
+
+
+def test_realtime_force_acceptance():
+    c = _realtime(watchdog=0.05)
+    t0 = c.next_sample()
+    assert c.stale(t0 + T)                             # newer than the last sample
+    assert not c.stale(t0)
+    c.accept(1.5, t0)
+    assert c.loop_up and c.fresh() and c.u_good == 1.5
+    assert c.stale(t0)                                 # not newer than the last accepted
+    c.take_slots(5_000 + 10 * T)
+    c.next_sample()
+    assert not c.fresh()
+    assert c.stale(t0 - 1) and not c.stale(t0 + 5 * T)  # 5 periods = 0.05 s: still in time
+    assert c.stale(t0 + 4 * T)                          # 0.06 s before the last sample
+
+
+def test_watchdog_trips_and_resumes_once():
+    c = _realtime(watchdog=0.025)
+    t0 = c.next_sample()
+    c.accept(2.0, t0)
+    c.take_slots(5_000 + T)
+    c.next_sample()
+    assert c.hold(1, now=0.0) == (2.0, None)           # age 0.01 s
+    assert c.hold(2, now=0.0) == (2.0, None)           # age at the last period: 0.02 s
+    u, event = c.hold(3, now=1.0)                      # 0.03 s > 0.025 s
+    assert u == 0.0 and event.kind == "tripped" and event.seconds == pytest.approx(0.03)
+    assert c.watchdog_active
+    assert c.hold(3, now=1.5) == (0.0, None)           # still tripped: no second event
+    c.accept(3.0, c.t_ns)
+    u, event = c.hold(1, now=2.25)
+    assert u == 3.0 and event.kind == "resumed" and event.seconds == pytest.approx(1.25)
+    assert not c.watchdog_active
