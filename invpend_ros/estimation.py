@@ -9,10 +9,9 @@ Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
   ``Kf = lqr(A', C', Vd, Vn)'`` (:func:`continuous_gain`) must be given to compare.
 
 :class:`KalmanEstimator` runs the discrete filter on the ZOH model with the known force as
-input, through filterpy's ``KalmanFilter``.  A leaner hand-written numpy filter was tried and
-measured: it saved only ~10 % per step (numpy's per-call floor dominates at these sizes),
-so filterpy is used as is; ``bench.core`` keeps measuring our wrapper against bare filterpy
-calls.  :class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the
+input, through filterpy's ``KalmanFilter``, used as is: at these sizes numpy's per-call
+floor dominates, so a hand-written filter saves only ~10 % per step (docs/benchmarks.md);
+``bench.core`` measures this wrapper against bare filterpy calls.  :class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the
 nonlinear RK4 prediction.
 """
 

@@ -2,9 +2,9 @@
 
 ``realtime``: sample j is stamped t0 + j·T on the plant's clock (t0: sample 0) and the
 simulation advances one period per control slot, so stamps and simulated time agree however
-late a timer tick fires (:meth:`LoopClock.take_slots`).  Stamped with the wall clock instead,
-a tick late by more than T/2 made the estimator count 0 or 2 periods where the plant had
-integrated one: at 500 Hz one gap in eight, enough to diverge (docs/benchmarks.md).  A force
+late a timer tick fires (:meth:`LoopClock.take_slots`).  Wall-clock stamps would let a tick
+late by more than T/2 look like 0 or 2 periods to the estimator where the plant integrated
+one (at 500 Hz one gap in eight, enough to diverge; docs/benchmarks.md).  A force
 is applied (ZOH) until the newest one is older than ``watchdog_timeout`` at the start of a
 period; then zero force (:meth:`LoopClock.hold`).
 
@@ -25,6 +25,14 @@ class WatchdogEvent:
 
     kind: str
     seconds: float
+
+    @property
+    def message(self) -> str:
+        """One log line for the transition."""
+        if self.kind == "tripped":
+            return (f"watchdog: no force for {self.seconds:.3f} s; applying zero force until "
+                    f"a fresh one arrives")
+        return f"watchdog: force resumed after {self.seconds:.3f} s at zero"
 
 
 class LoopClock:

@@ -73,3 +73,9 @@ def test_watchdog_trips_and_resumes_once():
     u, event = c.hold(1, now=2.25)
     assert u == 3.0 and event.kind == "resumed" and event.seconds == pytest.approx(1.25)
     assert not c.watchdog_active
+
+
+def test_watchdog_event_messages():
+    from invpend_ros.loop_clock import WatchdogEvent
+    assert WatchdogEvent("tripped", 0.25).message.startswith("watchdog: no force for 0.250 s")
+    assert WatchdogEvent("resumed", 1.5).message == "watchdog: force resumed after 1.500 s at zero"

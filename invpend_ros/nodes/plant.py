@@ -1,15 +1,12 @@
 """Plant node: simulates the cart-pendulum, publishes true_state and noisy measurements.
 
-``realtime``: a wall timer at ``control_rate``; each tick applies the latest valid force (ZOH;
-zero, the watchdog, once the newest force is stamped more than ``watchdog_timeout`` before
-the last sample), integrates one period, samples and publishes; until the first valid force
-arrives it publishes x0 without integrating.  ``lockstep``: publishes ``/clock``,
-``true_state`` and ``measurement`` for t_k and integrates [t_k, t_k + T) as soon as the force
-stamped t_k arrives (from the force callback, no polling); after ``lockstep_timeout`` wall
-seconds without it, it steps with the last good force (counted), except before the first
-force: sample 0 waits for it however long.  Both modes start once the estimator and
-controller (and ``observers`` extra ``true_state`` subscribers) are discovered.  Timing rules:
-:class:`~invpend_ros.loop_clock.LoopClock`; physics: :class:`~invpend_ros.simulation.Simulation`.
+``realtime``: a wall timer at ``control_rate`` applies the held force (zero after the
+watchdog) for the periods elapsed, then samples and publishes.  ``lockstep``: the force
+stamped t_k steps [t_k, t_k + T) from its callback; ``lockstep_timeout`` wall seconds without
+it step with the last good force (sample 0 waits however long).  Both start once the
+estimator and controller (and ``observers`` extra ``true_state`` readers) are matched.
+Rules: docs/interface.md "Time modes", :class:`~invpend_ros.loop_clock.LoopClock`;
+physics: :class:`~invpend_ros.simulation.Simulation`.
 """
 
 from __future__ import annotations
@@ -71,12 +68,11 @@ class PlantNode(ThrottledLogging, Node):
         self._wait_timer = self.create_timer(0.05, self._wait_for_peers, clock=steady_clock())
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        was = self.sim.failure
+        was, self.clock.u_good = self.sim.failure, 0.0
         self.sim.reset()
-        self.clock.u_good = 0.0
         resp.success, resp.message = True, "plant state restored to initial_state"
-        self.get_logger().info(f"reset at step {self.clock.k}"
-                               + (f" (cleared: {was})" if was else ""))
+        cleared = f" (cleared: {was})" if was else ""
+        self.get_logger().info(f"reset at step {self.clock.k}{cleared}")
         return resp
 
     def _advance(self, u: float, periods: int = 1) -> None:
@@ -97,8 +93,7 @@ class PlantNode(ThrottledLogging, Node):
 
     def _swap(self, new: PlantConfig) -> None:
         old, self.cfg = self.cfg, new
-        self.sim.cfg = new
-        self.clock.watchdog_timeout = new.watchdog_timeout
+        self.sim.cfg, self.clock.watchdog_timeout = new, new.watchdog_timeout
         if self.lockstep and new.lockstep_timeout != old.lockstep_timeout and self._timeout:
             self._timeout.destroy()
             self._timeout = self.create_timer(new.lockstep_timeout, self._on_timeout,
@@ -149,12 +144,9 @@ class PlantNode(ThrottledLogging, Node):
         self.stats.n["no_fresh"] += not self.clock.fresh()
         u, event = self.clock.hold(periods, time.perf_counter())
         self.stats.n["watchdog"] += self.clock.watchdog_active
-        if event is not None and event.kind == "tripped":
-            self.get_logger().warning(f"watchdog: no force for {event.seconds:.3f} s; applying "
-                                      f"zero force until a fresh one arrives")
-        elif event is not None:
-            self.get_logger().info(f"watchdog: force resumed after {event.seconds:.3f} s at "
-                                   f"zero")
+        if event is not None:
+            log = self.get_logger()
+            (log.warning if event.kind == "tripped" else log.info)(event.message)
         self._advance(u, periods)
 
     def _on_timeout(self) -> None:

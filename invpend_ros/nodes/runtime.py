@@ -67,8 +67,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         pass
     finally:
         # This thread alone tears down, context first: destroying the node on a live context
-        # had rmw update the graph, and once (after a peer was SIGKILLed) it spun there for
-        # more than 20 s; after rcl_shutdown the node is finalised locally, at once.
+        # makes rmw update the graph, which can spin for tens of seconds after a peer was
+        # SIGKILLed; after rcl_shutdown the node is finalised locally, at once.
         rclpy.try_shutdown(context=context)
         if executor is not None:  # its guard conditions go before the node
             _quiet_shutdown(executor)
