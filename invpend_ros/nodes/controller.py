@@ -26,7 +26,7 @@ from invpend_ros.config import model_from_params
 from invpend_ros.node_configs import build_controller, make_controller
 from invpend_ros.nodes.diagnostics import Diagnostics
 from invpend_ros.nodes.log import ThrottledLogging
-from invpend_ros.nodes.messages import ForceWriter, from_future, StateReader, stamp_ns
+from invpend_ros.nodes.messages import ForceWriter, refuse_future, StateReader, stamp_ns
 from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
 from invpend_ros.nodes.runtime import run
@@ -80,10 +80,7 @@ class ControllerNode(ThrottledLogging, Node):
             self.n["out_of_order"] += 1
             return
         if last is None or ns - last > self.live.active.reset_gap_ns:
-            if from_future(self, ns):  # accepted, it would block every later estimate
-                self.n["future_stamp"] += 1
-                self.get_logger().warning("estimate refused: stamped in the future",
-                                          throttle_duration_sec=5.0)
+            if refuse_future(self, self.n, ns, "estimate"):
                 return
             if last is not None:
                 self.ctl.reset()

@@ -27,8 +27,8 @@ from invpend_ros.estimation import make_estimator
 from invpend_ros.node_configs import build_estimator
 from invpend_ros.nodes.diagnostics import Diagnostics, RecentStats
 from invpend_ros.nodes.log import ThrottledLogging
-from invpend_ros.nodes.messages import (CovarianceWriter, from_future, MeasurementLayout,
-                                        MeasurementReader, read_force, StateWriter, stamp_ns)
+from invpend_ros.nodes.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
+                                        read_force, refuse_future, StateWriter, stamp_ns)
 from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.qos import loop_qos
 from invpend_ros.nodes.runtime import run
@@ -83,7 +83,7 @@ class EstimatorNode(ThrottledLogging, Node):
             self.n["out_of_order"] += 1
             return
         if (newest is None or ns - newest > self.live.active.reinit_gap_ns) \
-                and self._future(ns, "measurement"):
+                and refuse_future(self, self.n, ns, "measurement"):
             return
         if self._pending is not None:
             self.n["force_missing"] += 1
@@ -101,7 +101,8 @@ class EstimatorNode(ThrottledLogging, Node):
         if ns < self.u_ns:
             self.n["stale_force"] += 1
             return
-        if ns - self.u_ns > self.live.active.reinit_gap_ns and self._future(ns, "force"):
+        if ns - self.u_ns > self.live.active.reinit_gap_ns \
+                and refuse_future(self, self.n, ns, "force"):
             return
         if reason is None:
             self.u = u
@@ -111,15 +112,6 @@ class EstimatorNode(ThrottledLogging, Node):
         if self._pending is not None and self.last_ns is not None and ns >= self.last_ns:
             pending, self._pending = self._pending, None
             self._process(*pending)
-
-    def _future(self, ns: int, what: str) -> bool:
-        """Refuse (count, warn) a stamp from the future; it would block the stream."""
-        if not from_future(self, ns):
-            return False
-        self.n["future_stamp"] += 1
-        self.get_logger().warning(f"{what} refused: stamped in the future ({ns * 1e-9:.3f} s)",
-                                  throttle_duration_sec=5.0)
-        return True
 
     def _process(self, y: np.ndarray, ns: int) -> None:
         """Control-step boundary: swap settings, predict over the gap, update, publish."""

@@ -37,6 +37,19 @@ def from_future(node: Node, ns: int) -> bool:
     return ns - node.get_clock().now().nanoseconds > FUTURE_TOLERANCE_NS
 
 
+def refuse_future(node: Node, counts: dict[str, int], ns: int, what: str) -> bool:
+    """Refuse a ``what`` stamped ``ns`` if it is from the future: count, warn, return True.
+
+    Accepted, it would block every later message of the stream as out of order.
+    """
+    if not from_future(node, ns):
+        return False
+    counts["future_stamp"] += 1
+    node.get_logger().warning(f"{what} refused: stamped in the future ({ns * 1e-9:.3f} s)",
+                              throttle_duration_sec=5.0)
+    return True
+
+
 def set_stamp(stamp: Time, ns: int) -> None:
     """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
