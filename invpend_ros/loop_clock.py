@@ -18,6 +18,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: Wall seconds the plant's peers must stay matched before sample 0 (the remaining matches
+#: settle meanwhile).
+SETTLE_S = 0.3
+
 
 @dataclass(frozen=True)
 class WatchdogEvent:
@@ -52,6 +56,19 @@ class LoopClock:
         self._slot0 = (0, 0)    # (monotonic, plant clock) ns of slot 0
         self._slot = 0
         self._watchdog_since: float | None = None
+        self._matched_since: float | None = None
+
+    def settled(self, matched: bool, now: float) -> bool:
+        """Whether the peers have been ``matched`` without a break for :data:`SETTLE_S`.
+
+        Called periodically before the start; ``now``: wall seconds.
+        """
+        if not matched:
+            self._matched_since = None
+            return False
+        if self._matched_since is None:
+            self._matched_since = now
+        return now - self._matched_since >= SETTLE_S
 
     def start(self, monotonic_ns: int = 0, clock_ns: int = 0) -> None:
         """Sample 0 goes out now; realtime: slot 0 starts at these times (monotonic, clock)."""

@@ -79,3 +79,13 @@ def test_watchdog_event_messages():
     from invpend_ros.loop_clock import WatchdogEvent
     assert WatchdogEvent("tripped", 0.25).message.startswith("watchdog: no force for 0.250 s")
     assert WatchdogEvent("resumed", 1.5).message == "watchdog: force resumed after 1.500 s at zero"
+
+
+def test_start_waits_for_matches_that_hold_for_the_settle_time():
+    from invpend_ros.loop_clock import SETTLE_S
+    c = LoopClock(T, lockstep=True, watchdog_timeout=0.2)
+    assert not c.settled(True, 10.0)                   # matched now: the settle time starts
+    assert not c.settled(True, 10.0 + SETTLE_S / 2)
+    assert not c.settled(False, 10.0 + SETTLE_S)       # a match lost: start over
+    assert not c.settled(True, 11.0)
+    assert c.settled(True, 11.0 + SETTLE_S)

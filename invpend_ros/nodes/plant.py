@@ -32,9 +32,6 @@ from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
 from invpend_ros.simulation import build_plant, PlantConfig, Simulation
 
-#: Wall seconds the plant's peers must stay matched before sample 0.
-SETTLE_S = 0.3
-
 
 class PlantNode(ThrottledLogging, Node):
     """Simulated cart-pendulum; see the module docstring for the two time modes."""
@@ -64,7 +61,6 @@ class PlantNode(ThrottledLogging, Node):
             self._clock_pub = self.create_publisher(Clock, ifc.CLOCK, CLOCK_QOS)
             self._clock_msg = Clock()
         self._timeout = None
-        self._ready_since: float | None = None
         self._wait_timer = self.create_timer(0.05, self._wait_for_peers, clock=steady_clock())
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -170,22 +166,18 @@ class PlantNode(ThrottledLogging, Node):
 
     def _wait_for_peers(self) -> None:
         """Start (sample 0) once the estimator and controller are matched, plus a settle time."""
-        now = time.perf_counter()
-        if not self._peers_ready():
-            self._ready_since = None
-        elif self._ready_since is None:
-            self._ready_since = now
-        elif now - self._ready_since >= SETTLE_S:
-            self._wait_timer.cancel()
-            self.get_logger().info("estimator and controller discovered; starting")
-            if self.lockstep:
-                self.clock.start()
-                self._timeout = self.create_timer(self.cfg.lockstep_timeout, self._on_timeout,
-                                                  clock=steady_clock())
-            else:   # slot 0 starts now, just before the timer's phase
-                self.clock.start(time.monotonic_ns(), self.get_clock().now().nanoseconds)
-                self.create_timer(self.cfg.timing.period, self._tick, clock=steady_clock())
-            self._publish_sample()
+        if not self.clock.settled(self._peers_ready(), time.perf_counter()):
+            return
+        self._wait_timer.cancel()
+        self.get_logger().info("estimator and controller discovered; starting")
+        if self.lockstep:
+            self.clock.start()
+            self._timeout = self.create_timer(self.cfg.lockstep_timeout, self._on_timeout,
+                                              clock=steady_clock())
+        else:   # slot 0 starts now, just before the timer's phase
+            self.clock.start(time.monotonic_ns(), self.get_clock().now().nanoseconds)
+            self.create_timer(self.cfg.timing.period, self._tick, clock=steady_clock())
+        self._publish_sample()
 
 
 def main(args: list[str] | None = None) -> None:
