@@ -11,8 +11,9 @@ Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
 :class:`KalmanEstimator` runs the discrete filter on the ZOH model with the known force as
 input, through filterpy's ``KalmanFilter``, used as is: at these sizes numpy's per-call
 floor dominates, so a hand-written filter saves only ~10 % per step (docs/benchmarks.md);
-``bench.core`` measures this wrapper against bare filterpy calls.  :class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the
-nonlinear RK4 prediction.
+``bench.core`` measures this wrapper against bare filterpy calls.
+:class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the nonlinear
+RK4 prediction.
 """
 
 from __future__ import annotations

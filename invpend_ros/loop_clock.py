@@ -129,8 +129,20 @@ class LoopClock:
     def hold(self, periods: int, now: float) -> tuple[float, WatchdogEvent | None]:
         """Realtime: the force for the next ``periods`` periods, and a watchdog transition.
 
-        The age of the newest force is taken at the start of the last period to integrate, so
-        that a force is never held longer than the watchdog allows.  ``now``: wall seconds.
+        Parameters
+        ----------
+        periods : int
+            Periods about to be integrated with the force held (ZOH).
+        now : float
+            Wall time in s (for the duration reported when the force resumes).
+
+        Returns
+        -------
+        u : float
+            The held force, or 0 once the newest force is older than ``watchdog_timeout``
+            at the start of the last of those periods (age = t_k + (periods − 1)·T − stamp).
+        event : WatchdogEvent or None
+            The transition, if this call tripped or released the watchdog.
         """
         age = (self.t_ns + (periods - 1) * self.period_ns - self.u_stamp) * 1e-9
         if age > self.watchdog_timeout:

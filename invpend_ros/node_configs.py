@@ -40,7 +40,24 @@ class EstimatorConfig:
 
 
 def build_estimator(values: Mapping[str, Any]) -> EstimatorConfig:
-    """Validate the estimator's parameters, including observability of ``measured``."""
+    """Validate the estimator's parameters, including observability of ``measured``.
+
+    Parameters
+    ----------
+    values : Mapping[str, Any]
+        Plain values of the estimator's rows of :mod:`invpend_ros.params` (``None``: unset).
+
+    Returns
+    -------
+    EstimatorConfig
+        The model, timing, noise settings (Vd, Vn, C) and the re-initialisation gap in ns.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first invalid parameter, e.g. ``measured`` when (A, C) of the upright
+        linearisation (physics.md eq 2.8) is not observable.
+    """
     model = model_from_params(values)
     timing = timing_from_params(values)
     settings = estimator_from_params(model, values)
@@ -64,7 +81,25 @@ class ControllerConfig:
 
 
 def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
-    """Validate the weights and design the gains; an unstable loop is a ConfigError."""
+    """Validate the weights and design the gains; an unstable loop is a ConfigError.
+
+    Parameters
+    ----------
+    values : Mapping[str, Any]
+        Plain values of the controller's rows of :mod:`invpend_ros.params` (``None``: unset).
+
+    Returns
+    -------
+    ControllerConfig
+        Settings, the design (K of seed 002 §4, k_z for LQI) and, in ``mode: swingup``, the
+        swing-up settings with the catch set of eq S3 resolved.
+
+    Raises
+    ------
+    ConfigError
+        Naming the parameter: an invalid value, a closed loop with an eigenvalue outside the
+        unit circle (discrete) or the left half-plane (continuous), swing-up on more links.
+    """
     model = model_from_params(values)
     timing = timing_from_params(values)
     settings = controller_from_params(model, values)

@@ -157,7 +157,23 @@ PARAMETERS: tuple[Param, ...] = (
 
 
 def for_node(node: str) -> tuple[Param, ...]:
-    """Rows that ``node`` declares, in table order."""
+    """Return the rows that ``node`` declares, in table order.
+
+    Parameters
+    ----------
+    node : str
+        One of :data:`NODES`.
+
+    Returns
+    -------
+    tuple of Param
+        Shared rows (``/**``) and the node's own.
+
+    Raises
+    ------
+    KeyError
+        For an unknown node.
+    """
     if node not in NODES:
         raise KeyError(f"unknown node {node!r}; nodes: {', '.join(NODES)}")
     return tuple(p for p in PARAMETERS if node in p.nodes)

@@ -42,7 +42,24 @@ def _factor(M: np.ndarray) -> np.ndarray | None:
 
 
 def build_plant(values: Mapping[str, Any]) -> PlantConfig:
-    """Validate the plant's parameters into a PlantConfig (ConfigError on the first fault)."""
+    """Validate the plant's parameters into a PlantConfig.
+
+    Parameters
+    ----------
+    values : Mapping[str, Any]
+        Plain values of the plant's rows of :mod:`invpend_ros.params` (``None``: unset).
+
+    Returns
+    -------
+    PlantConfig
+        Model, timing, settings, timeouts and the factors Sd, Sn of the true noise
+        (Sd Sdᵀ = Vd, Sn Snᵀ = Vn).
+
+    Raises
+    ------
+    ConfigError
+        Naming the first invalid parameter.
+    """
     model = model_from_params(values)
     s = plant_from_params(model, values)
     return PlantConfig(model, timing_from_params(values), s,
