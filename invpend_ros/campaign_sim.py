@@ -38,6 +38,7 @@ from invpend_ros.estimation import KalmanEstimator, make_estimator
 from invpend_ros.feedback import step_batch
 from invpend_ros.integrate import rk4_step_floats
 from invpend_ros.model import CartPendulum, Coefficients, accelerations_from
+from invpend_ros.simulation import noise_factor
 from invpend_ros.tools import summary
 
 
@@ -106,12 +107,6 @@ def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
     prior = initial_estimate_from_params(emodel, estimator)
     return Belief(timing, design, settings, kf.Ad, kf.Bd, kf.C, _kalman_gains(kf, steps),
                   np.zeros(emodel.n_x) if prior is None else prior, known, own)
-
-
-def noise_factor(M: np.ndarray) -> np.ndarray | None:
-    """S with S Sᵀ = M from the eigendecomposition (the plant's); None when M = 0."""
-    w, V = np.linalg.eigh(M)
-    return None if not np.any(w > 0) else V * np.sqrt(np.clip(w, 0.0, None))
 
 
 @dataclass(frozen=True)

@@ -9,20 +9,19 @@ Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
   ``Kf = lqr(A', C', Vd, Vn)'`` (:func:`continuous_gain`) must be given to compare.
 
 :class:`KalmanEstimator` runs the discrete filter on the ZOH model with the known force as
-input, through filterpy's ``KalmanFilter``.  With an input delay (``delay`` > 0 s) the
-prediction uses the forces in effect over the period, Γ0 u[k−d] + Γ1 u[k−d−1]
-(:mod:`invpend_ros.delay`), from the forces it was given; the past forces are known, so
-the filter still estimates x only and its gain is the undelayed one.
-
-A leaner hand-written numpy filter was tried and measured: it saved only ~10 % per step
-(numpy's per-call floor dominates at these sizes), so filterpy is used as is; ``bench.core``
-keeps measuring our wrapper against bare filterpy calls.  :class:`ExtendedKalmanEstimator`
-wraps filterpy's ``ExtendedKalmanFilter`` with the nonlinear RK4 prediction.
+input, through filterpy's ``KalmanFilter``, used as is: at these sizes numpy's per-call
+floor dominates, so a hand-written filter saves only ~10 % per step (docs/benchmarks.md);
+``bench.core`` measures this wrapper against bare filterpy calls.  With an input delay
+(``delay`` > 0 s) the prediction uses the forces in effect over the period,
+Γ0 u[k−d] + Γ1 u[k−d−1] (:mod:`invpend_ros.delay`), from the forces it was given; the past
+forces are known, so the filter still estimates x only and its gain is the undelayed one.
+:class:`ExtendedKalmanEstimator` wraps filterpy's ``ExtendedKalmanFilter`` with the nonlinear
+RK4 prediction.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any
 
 import control
 import numpy as np
@@ -258,8 +257,3 @@ def make_estimator(model: CartPendulum, settings: EstimatorSettings, period: flo
     if settings.filter == "ekf":
         return ExtendedKalmanEstimator(model, settings, period, substeps, delay=delay)
     return KalmanEstimator(model, settings, period, delay=delay)
-
-
-def channel_names(channels: Sequence[str]) -> list[str]:
-    """Joint names carried by a measurement with these channels (``cart``, ``pole1``…)."""
-    return [c.split("_")[0] for c in channels]

@@ -11,7 +11,7 @@ from invpend_ros.actuation import (Actuator, Disturbance, ForceSchedule, actuato
 from invpend_ros.config import ConfigError
 from invpend_ros.integrate import rk4_step_floats
 from invpend_ros.model import default_single, uniform_rods
-from invpend_ros.nodes.simulation import Simulation, build
+from invpend_ros.simulation import Simulation, build_plant
 
 PERIOD_NS, SUB = 10_000_000, 4
 H = 0.01 / SUB
@@ -88,11 +88,11 @@ def _plant_values(**extra):
 
 def test_gain_one_and_no_delay_reproduce_the_plant_bit_for_bit():
     """Through the actuator (g 1, d 0) the plant's steps, draws and states are unchanged."""
-    cfg = build(_plant_values())
+    cfg = build_plant(_plant_values())
     sim, act = Simulation(cfg), actuator_from_params({})
     assert act == Actuator(1.0, 0.0)
     rng = np.random.default_rng(cfg.settings.seed)
-    acc = cfg.model._accelerations
+    acc = cfg.model.accelerations_floats
     sched, x = ForceSchedule(), cfg.settings.initial_state.tolist()
     forces = [3.0 * math.sin(0.3 * k) for k in range(60)]
     sim.sample()
@@ -101,7 +101,7 @@ def test_gain_one_and_no_delay_reproduce_the_plant_bit_for_bit():
         sim.step(u)
         sched.push(lockstep_effect_ns(k * PERIOD_NS, act.delay, PERIOD_NS, SUB), act.gain * u)
         for dt, ua in sched.steps(k * PERIOD_NS, PERIOD_NS, SUB, cfg.timing.period / SUB):
-            x = rk4_step_floats(lambda q, qd, v: acc(q, qd, v, math.sin, math.cos), x, ua, dt)
+            x = rk4_step_floats(acc, x, ua, dt)
             x = np.array(x) + cfg.Sd @ rng.standard_normal(4) * math.sqrt(dt)
             x = x.tolist()
         sim.sample()

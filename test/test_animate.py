@@ -6,7 +6,7 @@ import numpy as np
 from PIL import Image
 import pytest
 
-from invpend_ros.integrate import simulate
+from invpend_ros.integrate import zoh_step
 from invpend_ros.model import default_double
 from invpend_ros.tools import plot
 from invpend_ros.tools.animate import frame_rows, RunAnimation
@@ -20,9 +20,11 @@ def _table(steps=STEPS):
     """Simulate 1.5 s of the default double pendulum, pushed, as a run's CSV table."""
     model = default_double()
     x0 = np.array([0.1, 0.2, -0.1, 0.0, 0.0, 0.0])
-    xs, us = simulate(model.dynamics, x0, lambda x, k: 5.0 * math.sin(0.2 * k), PERIOD, steps,
-                      substeps=4)
-    xs = xs[:-1]
+    us = 5.0 * np.sin(0.2 * np.arange(steps))
+    xs = [x0]
+    for u in us[:-1]:
+        xs.append(zoh_step(model.dynamics, xs[-1], u, PERIOD, 4))
+    xs = np.array(xs)
     table = {'t': np.arange(steps) * PERIOD, 'stamp_ns': np.arange(steps) * 10_000_000}
     for i, name in enumerate(state_names(model.joint_names())):
         table[f'true_{name}'] = xs[:, i]

@@ -12,7 +12,7 @@ from invpend_ros.config import (ConfigError, estimator_from_params,
 from invpend_ros.estimation import make_estimator
 from invpend_ros.feedback import Controller
 from invpend_ros.model import default_double, default_single
-from invpend_ros.nodes.simulation import Simulation, build
+from invpend_ros.simulation import Simulation, build_plant
 from invpend_ros.tools import summary
 from invpend_ros.tools.harness import Scenario
 
@@ -40,7 +40,7 @@ def reference(params, case, steps, lag=False, gain=1.0, push=lambda k: 0.0):
     """
     plant = {"watchdog_timeout": 0.2, "lockstep_timeout": 1.0, "fall_policy": "stop",
              **params["plant"], **case}
-    sim = Simulation(build(plant))
+    sim = Simulation(build_plant(plant))
     est = params["estimator"]
     emodel = model_from_params(est)
     kf = make_estimator(emodel, estimator_from_params(emodel, est), sim.cfg.timing.period)
