@@ -49,6 +49,8 @@ class Param:
             raise ValueError(f"{self.name}: unknown type {self.type!r}")
         if not self.nodes or not set(self.nodes) <= set(NODES):
             raise ValueError(f"{self.name}: unknown nodes {self.nodes!r}")
+        if self.default is None and self.type not in ("float", "float[]"):
+            raise ValueError(f"{self.name}: only float and float[] rows can be unset (NaN, [])")
 
 
 _ALL = LOOP_NODES

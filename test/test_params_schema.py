@@ -64,3 +64,5 @@ def test_a_bad_row_fails_at_once():
         params.Param('x', 'double', 1.0, '', True, ('plant',), 'x')
     with pytest.raises(ValueError, match='unknown nodes'):
         params.Param('x', 'float', 1.0, '', True, ('harness',), 'x')
+    with pytest.raises(ValueError, match='can be unset'):
+        params.Param('x', 'str', None, '', True, ('plant',), 'x')
