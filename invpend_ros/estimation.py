@@ -21,7 +21,6 @@ RK4 prediction.
 
 from __future__ import annotations
 
-from typing import Any
 
 import control
 import numpy as np

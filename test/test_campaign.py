@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from invpend_ros import campaign_sim as cs
-from invpend_ros.tools import campaign, record
+from invpend_ros.tools import campaign
+from invpend_ros.tools import table as table_io
 from invpend_ros.tools.harness import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -164,8 +165,8 @@ def test_replay_through_the_nodes_agrees(tmp_path):
     check = campaign.replay(plan, args, verdicts, lambda _m: None, fresh_namespace())
     assert check["replayed"] == 3 and check["agree"] == 3, (check, verdicts)
     for i, run in enumerate(check["runs"]):
-        table = record.read_csv(Path(run["out"]) / "run.csv")
+        table = table_io.read_csv(Path(run["out"]) / "run.csv")
         k = np.round(table["t"] / 0.01).astype(int)
-        true = record.state_block(table, "true")
+        true = table_io.state_block(table, "true")
         assert len(k) > 0.8 * (plan.steps + 1), "too many steps lost by the recorder"
         assert np.abs(true - batch.x[k, i]).max() < 1e-9, i

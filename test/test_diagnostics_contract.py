@@ -20,7 +20,7 @@ from nodes_util import CONFIG, lockstep_layer
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
-CONSUMERS = ('monitor_view.py', 'tools/harness.py', 'bench/run.py')
+CONSUMERS = ('monitor_view.py', 'tools/analysis.py', 'bench/loops.py')
 PRODUCER_HINTS = (('plant', r'plant|\bpv\b'), ('controller', r'controller|\bctrl\b'),
                   ('estimator', r'estimator'))
 #: The harness reads node parameters from dicts named like the node: those keys are not
