@@ -7,7 +7,9 @@ bash "$ROOT/scripts/setup.sh"
 source "$ROOT/scripts/env.sh"
 cd "$ROOT"
 rc=0
-python -m pytest test -q "$@" || rc=$?
+# Random order (pytest-randomly; its seed is in the header, rerun with -p randomly
+# --randomly-seed=N), every skip reported with its reason (-rs, setup.cfg).
+python -m pytest test -q -p randomly "$@" || rc=$?
 if [ "$rc" -eq 5 ]; then
   echo "[test] pytest collected no tests: treating as failure" >&2
   exit 1

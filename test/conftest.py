@@ -1,13 +1,54 @@
-"""Shared pytest configuration: keep DDS on loopback and isolate each session's domain."""
+"""Shared pytest configuration: DDS on loopback, one domain per session, no silent skips.
+
+Domain: ``INVPEND_TEST_DOMAIN_ID`` when set (parallel sessions on one machine must each set
+their own), otherwise one drawn from the pid and the clock, so that two sessions started
+without it rarely meet; the nodes and probes of one session share it through the environment.
+
+``INVPEND_NO_SKIP=1`` (set by ``.ci/run``) turns the environment skips of :func:`require`
+(root/iproute2, colcon, ament_index, rclpy) into failures: in CI a missing tool is an error.
+"""
 
 import os
+import time
+import warnings
+
+import pytest
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 if os.environ.get('INVPEND_TEST_DOMAIN_ID'):
     os.environ['ROS_DOMAIN_ID'] = os.environ['INVPEND_TEST_DOMAIN_ID']
 else:
     # 1..101: never the default domain 0, and within FastDDS' safe port range.
-    os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 101 + 1)
+    os.environ['ROS_DOMAIN_ID'] = str((os.getpid() * 7919 + time.time_ns() // 10**6) % 101 + 1)
+
+
+def no_skip():
+    """Return True when environment skips must fail instead (``INVPEND_NO_SKIP=1``)."""
+    return os.environ.get('INVPEND_NO_SKIP', '') not in ('', '0')
+
+
+def require(condition, reason):
+    """Skip the calling test unless condition holds; fail instead under ``INVPEND_NO_SKIP``."""
+    if condition:
+        return
+    if no_skip():
+        pytest.fail(f'{reason} (INVPEND_NO_SKIP is set: environment skips are failures)',
+                    pytrace=False)
+    pytest.skip(reason)
+
+
+def fallback(reason):
+    """Allow a substitute tool locally (with a warning); under ``INVPEND_NO_SKIP`` fail."""
+    require(not no_skip(), reason)
+    warnings.warn(f'{reason}: using a substitute', stacklevel=2)
+
+
+def require_import(module):
+    """Import module; if it is missing, :func:`require` decides between skip and failure."""
+    try:
+        return __import__(module, fromlist=['_'])
+    except ImportError as exc:
+        require(False, f'{module} is not importable ({exc})')
 
 
 def pytest_configure(config):
@@ -17,3 +58,9 @@ def pytest_configure(config):
     config.addinivalue_line('markers', 'flake8: flake8 check')
     config.addinivalue_line('markers', 'pep257: pep257 check')
     config.addinivalue_line('markers', 'slow: tests that take more than a few seconds')
+
+
+def pytest_report_header(config):
+    """Name the DDS domain and the skip policy in the session header."""
+    return [f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, "
+            f"INVPEND_NO_SKIP={'1' if no_skip() else '0'}"]

@@ -1,10 +1,11 @@
 """flake8 check of the package and its tests (ament style)."""
 
+from conftest import fallback
 import pytest
 
 try:
     from ament_flake8.main import main_with_errors
-except ImportError:  # pragma: no cover - ament_flake8 missing: fall back to plain flake8
+except ImportError:  # pragma: no cover - ament_flake8 missing: plain flake8, never in CI
     main_with_errors = None
 
 
@@ -17,6 +18,7 @@ def test_flake8():
         assert rc == 0, 'Found %d code style errors / warnings:\n' % len(errors) + \
             '\n'.join(errors)
         return
+    fallback('ament_flake8 is not installed (plain flake8 instead)')
     import subprocess
     import sys
     proc = subprocess.run([sys.executable, '-m', 'flake8', 'invpend_ros', 'test'],

@@ -9,12 +9,12 @@ import sys
 import threading
 import time
 
+from conftest import require_import
 import pytest
 
 from invpend_ros.nodes.monitor import at_limit, HOME_CLEAR, render, Snapshot, Status
 
 ROOT = Path(__file__).resolve().parents[1]
-NS = '/tmon'
 
 
 def _snapshot() -> Snapshot:
@@ -82,8 +82,9 @@ def test_at_limit_sources():
 # ---------------------------------------------------------------- DDS
 @pytest.fixture(scope='module')
 def fake_loop():
-    """Publish fake loop topics in ``/tmon`` (true_state RELIABLE, the rest BEST_EFFORT)."""
-    rclpy = pytest.importorskip('rclpy')
+    """Publish fake loop topics in a fresh namespace, yielded (true_state RELIABLE, others not)."""
+    rclpy = require_import('rclpy')
+    from nodes_util import fresh_namespace
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -92,9 +93,10 @@ def fake_loop():
 
     from invpend_ros.nodes.qos import loop_qos
 
+    ns = fresh_namespace()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    node = rclpy.create_node('fake_loop', namespace=NS, context=ctx)
+    node = rclpy.create_node('fake_loop', namespace=ns, context=ctx)
     pubs = {'true_state': node.create_publisher(JointState, 'true_state', loop_qos('lockstep')),
             'state_estimate': node.create_publisher(JointState, 'state_estimate',
                                                     loop_qos('realtime')),
@@ -131,25 +133,25 @@ def fake_loop():
             pubs['force'].publish(f)
             if k % 5 == 0:
                 pubs['diag'].publish(DiagnosticArray(status=[
-                    status('plant', f'{NS}/plant', 0, 'running', latency_p50_us='850',
+                    status('plant', f'{ns}/plant', 0, 'running', latency_p50_us='850',
                            latency_p99_us='2100'),
-                    status('controller', f'{NS}/controller', 0, 'ok', force_limit='5.0'),
+                    status('controller', f'{ns}/controller', 0, 'ok', force_limit='5.0'),
                     status('plant', '/other/plant', 2, 'other namespace fell')]))
             k += 1
             time.sleep(0.02)
 
     thread = threading.Thread(target=loop, daemon=True)
     thread.start()
-    yield
+    yield ns
     stop.set()
     thread.join(2)
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
 
 
-def _monitor(*extra, ros=()):
+def _monitor(ns, *extra, ros=()):
     cmd = [sys.executable, '-m', 'invpend_ros.nodes.entry', 'monitor', *extra,
-           '--ros-args', '-r', f'__ns:={NS}', *ros]
+           '--ros-args', '-r', f'__ns:={ns}', *ros]
     env = dict(os.environ, PYTHONPATH=f'{ROOT}{os.pathsep}{os.environ.get("PYTHONPATH", "")}',
                PYTHONUNBUFFERED='1')
     return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
@@ -159,7 +161,7 @@ def _monitor(*extra, ros=()):
 @pytest.mark.ros
 def test_monitor_once_prints_published_values(fake_loop):
     """``once:=true`` prints one plain line with the published values and exits 0."""
-    proc = _monitor(ros=('-p', 'once:=true', '-p', 'timeout:=10.0'))
+    proc = _monitor(fake_loop, ros=('-p', 'once:=true', '-p', 'timeout:=10.0'))
     out, err = proc.communicate(timeout=15)
     assert proc.returncode == 0, err
     lines = [ln for ln in out.splitlines() if 'RTPS_' not in ln]  # FastDDS's own log lines
@@ -175,7 +177,7 @@ def test_monitor_once_prints_published_values(fake_loop):
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_monitor_plain_stream_and_clean_exit(fake_loop, sig):
     """``--plain`` prints a line per refresh; SIGINT / SIGTERM end it with 0, no traceback."""
-    proc = _monitor('--plain')
+    proc = _monitor(fake_loop, '--plain')
     lines = []
     deadline = time.monotonic() + 10
     while len(lines) < 3 and time.monotonic() < deadline:

@@ -3,12 +3,13 @@
 The plant and the harness's recorder run in one namespace, the estimator and the controller in
 the other (:mod:`invpend_ros.tools.netns`); DDS discovers over the link (SUBNET range, UDPv4),
 and every sample crosses it with the added one-way delay.  Needs root and iproute2: skipped,
-with the reason, where namespaces cannot be made.
+with the reason, where namespaces cannot be made (a failure under ``INVPEND_NO_SKIP``).
 """
 
 import os
 import subprocess
 
+from conftest import require
 from invpend_ros.tools import netns, record
 from nodes_util import CONFIG
 import numpy as np
@@ -25,8 +26,7 @@ def namespaces():
 @pytest.fixture(scope='module')
 def available():
     reason = netns.unavailable()
-    if reason:
-        pytest.skip(reason)
+    require(not reason, reason)
 
 
 def test_tolerance_bookkeeping():

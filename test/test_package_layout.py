@@ -6,6 +6,7 @@ from pathlib import Path
 import shutil
 import subprocess
 
+from conftest import require, require_import
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,8 +27,7 @@ def _console_scripts():
 def test_colcon_list_reports_ament_python():
     """`colcon list` identifies the repository root as an ament_python package."""
     colcon = shutil.which('colcon')
-    if colcon is None:
-        pytest.skip('colcon is not installed (run scripts/setup.sh)')
+    require(colcon is not None, 'colcon is not installed (run scripts/setup.sh)')
     proc = subprocess.run([colcon, '--log-base', os.devnull, 'list', '--base-paths', str(ROOT)],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
@@ -38,7 +38,7 @@ def test_colcon_list_reports_ament_python():
 
 def test_console_scripts_installed():
     """Every declared console script is installed into lib/invpend_ros of the install prefix."""
-    ament_index_python = pytest.importorskip('ament_index_python')
+    ament_index_python = require_import('ament_index_python')
     try:
         prefix = Path(ament_index_python.get_package_prefix('invpend_ros'))
     except ament_index_python.PackageNotFoundError:

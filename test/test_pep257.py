@@ -1,10 +1,11 @@
 """pep257 docstring check of the package and its tests (ament style)."""
 
+from conftest import fallback
 import pytest
 
 try:
     from ament_pep257.main import main
-except ImportError:  # pragma: no cover - ament_pep257 missing: fall back to pydocstyle
+except ImportError:  # pragma: no cover - ament_pep257 missing: pydocstyle, never in CI
     main = None
 
 # The pep257 convention (which leaves D203/D212/D213 alone, so a multi-line summary may start
@@ -21,6 +22,7 @@ def test_pep257():
                         'invpend_ros', 'test'])
         assert rc == 0, 'Found code style errors / warnings'
         return
+    fallback('ament_pep257 is not installed (pydocstyle instead)')
     import subprocess
     import sys
     proc = subprocess.run([sys.executable, '-m', 'pydocstyle', '--convention=pep257',

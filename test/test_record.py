@@ -165,18 +165,21 @@ def test_diagnostic_values():
     assert r.diagnostic_values(samples["/diagnostics"], "controller: loop") == []
 
 
+@pytest.mark.ros
 def test_recorder_node_receives_in_process(monkeypatch):
     """The recorder subscribes with the contract's QoS and keeps DDS timestamps."""
+    from nodes_util import fresh_namespace
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "43")))
+    rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))  # set by conftest
+    ns = fresh_namespace()
     try:
-        rec = r.make_recorder(ctx, "lockstep", namespace="rt")
-        pub_node = rclpy.create_node("fake_plant", namespace="rt", context=ctx)
+        rec = r.make_recorder(ctx, "lockstep", namespace=ns)
+        pub_node = rclpy.create_node("fake_plant", namespace=ns, context=ctx)
         pub = pub_node.create_publisher(JointState, "true_state", r.loop_qos("lockstep"))
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(rec)
@@ -191,7 +194,7 @@ def test_recorder_node_receives_in_process(monkeypatch):
         got = rec.samples["true_state"]
         assert len(got) == 5
         assert all(s.source_ns > 0 and s.recv_ns >= s.source_ns for s in got)
-        assert rec.topic_names["true_state"] == "/rt/true_state"
+        assert rec.topic_names["true_state"] == f"{ns}/true_state"
         assert rec.topic_names["/diagnostics"] == "/diagnostics"
         json.dumps({k: len(v) for k, v in rec.samples.items()})
         ex.shutdown()
