@@ -19,7 +19,7 @@ T = 0.01
 
 
 def plant(model, physics_rate=400.0, Vd=None, seed=3):
-    """A validated plant config: no fall/track checks, no force limit, noise-free by default."""
+    """Return a validated plant config: no fall or track checks, no limit, noise-free."""
     n = {'single': 4, 'double': 6, 'triple': 8}[model]
     values = {'model': model, 'control_rate': 100.0, 'physics_rate': physics_rate,
               'time_mode': 'lockstep', 'initial_state': [0.0] * n,
