@@ -3,10 +3,11 @@
 import control
 import numpy as np
 import pytest
+import scipy.linalg
 
 from invpend_ros.config import ConfigError, controller_from_params
 from invpend_ros.design import (check_controllable, check_observable, design_controller,
-                                discretize, seed_integral_gain)
+                                discretize)
 from invpend_ros.feedback import Controller
 from invpend_ros.integrate import zoh_step
 from invpend_ros.model import default_double, default_single, default_triple
@@ -15,16 +16,53 @@ MODELS = {"single": default_single, "double": default_double, "triple": default_
 T = 0.01
 
 
+def zoh(A, B, period):
+    """ZOH model by the block matrix exponential (independent of design.discretize)."""
+    n = A.shape[0]
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, n + 1))]]) * period)
+    return M[:n, :n], M[:n, n:]
+
+
+def closed_loop(A, B, d, sampled):
+    """Loop matrix of u = −Kx − K_I w (seed) or −Kx − k_z z (LQI), written out here.
+
+    Sampled: x⁺ = A x + B u with w⁺ = w + T x, z⁺ = z + T x₀ (A, B the ZOH model);
+    continuous: ẋ = A x + B u, ẇ = x, ż = x₀.
+    """
+    n = A.shape[0]
+    K = d.K.reshape(1, n)
+    if d.integral == "seed":
+        bottom = [T * np.eye(n), np.eye(n)] if sampled else [np.eye(n), np.zeros((n, n))]
+        return np.block([[A - B @ K, -B @ d.K_I.reshape(1, n)], bottom])
+    if d.integral == "lqi":
+        e0 = np.eye(1, n)
+        bottom = [T * e0, np.ones((1, 1))] if sampled else [e0, np.zeros((1, 1))]
+        return np.block([[A - B @ K, -B * d.k_z], bottom])
+    return A - B @ K
+
+
 @pytest.mark.parametrize("name", MODELS)
 @pytest.mark.parametrize("kind", ["discrete", "continuous"])
 @pytest.mark.parametrize("integral", ["none", "seed", "lqi"])
 def test_default_designs_are_stable(name, kind, integral):
+    """Eigenvalues of the loop as it runs (sampled, ZOH) computed here, not by the design.
+
+    The seed integral form integrates every state through one input, so n − 1 integrator
+    directions are never fed back and sit on the boundary (z = 1, s = 0) to rounding: 1e-9.
+    """
     model = MODELS[name]()
     settings = controller_from_params(model, {"design": kind, "integral": integral})
     d = design_controller(model, settings, T)
-    assert d.stable, d.eigenvalues
-    if kind == "discrete" and integral != "seed":
-        assert np.abs(d.eigenvalues).max() < 1.0
+    A, B = model.linearize()
+    Ad, Bd = zoh(A, B, T)
+    tol = 1e-9 if integral == "seed" else 0.0
+    if kind == "discrete":
+        sampled = np.linalg.eigvals(closed_loop(Ad, Bd, d, True))
+        assert np.abs(sampled).max() < 1.0 + tol, sampled
+    else:
+        continuous = np.linalg.eigvals(closed_loop(A, B, d, False))
+        assert continuous.real.max() < tol, continuous
+    assert d.stable
 
 
 def test_seed_gains_literally_destabilise_in_this_convention():
@@ -32,11 +70,13 @@ def test_seed_gains_literally_destabilise_in_this_convention():
     model = default_single()
     literal = design_controller(model, controller_from_params(
         model, {"integral": "seed", "K_I": [0.1] * 4}), T)
+    Ad, Bd = zoh(*model.linearize(), T)
+    assert np.abs(np.linalg.eigvals(closed_loop(Ad, Bd, literal, True))).max() > 1.0
     assert not literal.stable
-    assert np.abs(literal.eigenvalues).max() > 1.0
     carried = design_controller(model, controller_from_params(model, {"integral": "seed"}), T)
+    np.testing.assert_array_equal(carried.K_I, 0.1 * np.sign(carried.K.ravel()))
+    assert np.abs(np.linalg.eigvals(closed_loop(Ad, Bd, carried, True))).max() < 1.0 + 1e-9
     assert carried.stable
-    np.testing.assert_array_equal(carried.K_I, seed_integral_gain(carried.K))
 
 
 def test_discrete_design_approaches_continuous_as_period_shrinks():
