@@ -101,20 +101,59 @@ def test_filter_converges_to_steady_state_gain():
     np.testing.assert_allclose(kf.P, P_prior, rtol=1e-6)
 
 
+def nees_sum_variance(Ad, C, Qd, Vn, P0, steps):
+    """Var(Σₖ NEESₖ) of one run of a consistent filter, from the Riccati recursion written here.
+
+    The posterior errors follow eₖ = Φₖ eₖ₋₁ + (noise after k−1), Φₖ = (I − LₖC)A_d, so
+    Cov(eₖ, eⱼ) = Φₖ…Φⱼ₊₁ Pⱼ = Φₖⱼ Pⱼ (k > j).  For zero-mean Gaussian vectors
+    Cov(aᵀAa, bᵀBb) = 2 tr(A Σab B Σba), hence Var(NEESₖ) = 2n and
+    Cov(NEESⱼ, NEESₖ) = 2 tr(Φₖⱼᵀ Pₖ⁻¹ Φₖⱼ Pⱼ).
+    """
+    n = Ad.shape[0]
+    P, Ps, Phis = P0, [], []
+    for k in range(steps):
+        if k:
+            P = Ad @ P @ Ad.T + Qd
+        L = P @ C.T @ np.linalg.inv(C @ P @ C.T + Vn)
+        M = np.eye(n) - L @ C
+        P = M @ P @ M.T + L @ Vn @ L.T
+        Ps.append(P)
+        Phis.append(M @ Ad)
+    Pinv = [np.linalg.inv(p) for p in Ps]
+    var = 2.0 * n * steps
+    for j in range(steps):
+        Phi = np.eye(n)
+        for k in range(j + 1, steps):
+            Phi = Phis[k] @ Phi
+            var += 4.0 * np.trace(Phi.T @ Pinv[k] @ Phi @ Ps[j])
+    return var
+
+
 def test_nees_within_chi2_bounds_over_noisy_runs():
     """Linear ZOH plant with the filter's own noise model: the error matches P (NEES ~ χ²_n).
 
-    100 independent runs of 3 s; at each step the run-averaged NEES must lie within the 99 %
-    χ²(4·100)/100 interval (at least 95 % of the steps, as expected by chance), and the
-    average over all steps within 10 % of n = 4.  The inverted plant is open-loop unstable, so the
-    loop is closed by LQR on the estimate.
+    R = 100 independent runs of S = 300 steps (n = 4 states, m = 1 measurement); the inverted
+    plant is open-loop unstable, so the loop is closed by LQR on the estimate.  Bounds, all at
+    α = 1e-3 (two-sided) under the hypothesis that the filter is consistent:
+
+    - each step: the run average of NEESₖ is χ²(nR)/R (runs independent); 99 % interval, met
+      by at least 95 % of the steps;
+    - NIS: the innovations of a consistent filter are white, so the R·S values NISₖ are iid
+      χ²(m) and their sum is χ²(m·R·S) = χ²(30 000): ANIS within about ±2.7 % of m;
+    - ANEES over all R·S samples: they are *not* independent in time (ρ(Φ) ≈ 0.99, so errors
+      stay correlated for ~100 steps), so χ²(n·R·S) would be far too tight.  The variance of a
+      run's sum is computed exactly (:func:`nees_sum_variance`, ≈ 51× the iid 2nS), and the sum
+      over the R iid runs is matched by a scaled χ²(ν) with the same mean nRS and variance
+      (ν = 2(nRS)²/(R·Var) ≈ 2 360 ≪ n·R·S = 120 000): ANEES within about ±9.6 % of n.
     """
     model = default_single()
     K = design_controller(model, controller_from_params(model, {}), T).K[0]
     s = settings(model, Vd=1e-3, Vn=1e-4)
     rng = np.random.default_rng(7)
-    runs, steps = 100, 300
+    runs, steps, n, m, alpha = 100, 300, 4, 1, 1e-3
     nees = np.empty((runs, steps))
+    nis = np.empty((runs, steps))
+    P0 = KalmanEstimator(model, s, T, unmeasured_variance=1e-3).P.copy()
     for r in range(runs):
         kf = KalmanEstimator(model, s, T, unmeasured_variance=1e-3)
         Lq = np.linalg.cholesky(kf.Qd)
@@ -127,13 +166,20 @@ def test_nees_within_chi2_bounds_over_noisy_runs():
             kf.update(s.C @ x + rng.normal(scale=1e-2, size=1))
             e = x - kf.x
             nees[r, k] = e @ np.linalg.solve(kf.P, e)
+            nis[r, k] = kf.nis
             u = -K @ kf.x + np.sin(0.05 * k)
             x = kf.Ad @ x + kf.Bd * u + Lq @ rng.normal(size=4)
     anees = nees.mean(axis=0)
-    lo, hi = chi2.ppf([0.005, 0.995], 4 * runs) / runs
+    lo, hi = chi2.ppf([0.005, 0.995], n * runs) / runs
     inside = np.mean((anees > lo) & (anees < hi))
     assert inside >= 0.95, inside
-    assert abs(anees.mean() - 4.0) < 0.4
+    lo, hi = chi2.ppf([alpha / 2, 1 - alpha / 2], m * runs * steps) / (runs * steps)
+    assert lo < nis.mean() < hi, (nis.mean(), lo, hi)
+    var = nees_sum_variance(kf.Ad, s.C, kf.Qd, s.Vn, P0, steps)
+    nu = 2.0 * (n * runs * steps) ** 2 / (runs * var)
+    lo, hi = n * chi2.ppf([alpha / 2, 1 - alpha / 2], nu) / nu
+    assert hi - lo < 0.2 * n, (nu, lo, hi)      # the bound is no looser than the old ±10 %
+    assert lo < nees.mean() < hi, (nees.mean(), lo, hi, nu)
 
 
 def test_non_finite_measurement_is_skipped():
@@ -155,7 +201,11 @@ def test_retune_keeps_estimate():
     x = kf.x.copy()
     kf.retune(settings(model, Vd=1e-2))
     np.testing.assert_array_equal(kf.x, x)
-    assert kf.Qd[0, 0] > 0
+    # Van Loan written out: exp([[−A, Vd], [0, Aᵀ]]T) = [[·, Φ⁻¹Qd], [0, Φᵀ]], Φ = e^{AT}
+    A, _ = model.linearize()
+    E = scipy.linalg.expm(np.block([[-A, 1e-2 * np.eye(4)], [np.zeros((4, 4)), A.T]]) * T)
+    Qd = E[4:, 4:].T @ E[:4, 4:]
+    np.testing.assert_allclose(kf.Qd, Qd, rtol=1e-9, atol=1e-18)
 
 
 def nonlinear_estimation_error(filt):
