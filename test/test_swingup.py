@@ -133,7 +133,9 @@ def test_swingup_from_hanging_full_state(pic):
     ctl = SwingUpController(model, design, 0.0, FORCE, SwingUpSettings(track_limit=TRACK))
     log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0])
     check_swung_up(ctl, log)
-    assert 5.0 < log["t_up"] < 15.0                      # measured: 9.0 s
+    # Regression band, not a derived bound: the noise-free run is deterministic and measured
+    # 9.0 s; the band catches a swing-up that stalls or a hand-over that comes far too early.
+    assert 5.0 < log["t_up"] < 15.0
     assert np.abs(log["u"]).max() == pytest.approx(FORCE)  # the limit is used, not exceeded
 
 
@@ -215,14 +217,19 @@ def test_double_pendulum_partial_result_energy_pumped_not_caught():
     assert np.abs(us).max() <= FORCE and np.abs(carts).max() < 2.5
 
 
-def test_resolve_catch_and_retune_with_settings(pic):
+def test_resolve_catch_and_retune_with_settings(pic, monkeypatch):
     """The node resolves the automatic catch set once (cached) and can swap settings live."""
+    from invpend_ros import swingup
     model, design = pic
     auto = SwingUpSettings(track_limit=TRACK)
     resolved = resolve_catch(model, design, FORCE, auto)
     assert not resolved.auto_catch and resolved.track_limit == TRACK
     ctl = SwingUpController(model, design, 0.0, FORCE, auto)
     assert (resolved.catch_angle, resolved.catch_rate) == pytest.approx(ctl.catch)
+
+    def sweep_again(*args):
+        raise AssertionError("the catch set was swept again instead of taken from the cache")
+    monkeypatch.setattr(swingup, "auto_catch_box", sweep_again)
     assert resolve_catch(model, design, FORCE, auto) == resolved           # from the cache
     explicit = SwingUpSettings(catch_angle=0.2, catch_rate=0.3)
     assert resolve_catch(model, design, FORCE, explicit) is explicit

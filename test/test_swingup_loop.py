@@ -67,12 +67,13 @@ def test_swings_up_from_hanging_and_ends_balanced_and_centred(run):
           f'settled (|θ| ≤ 0.02 rad from then on) at {s["settling_time_s"]:.2f} s, '
           f'peak |force| {peak:.2f} N, peak |x| {np.abs(x).max():.2f} m, '
           f'real-time factor {s["real_time_factor"]:.2f}')
-    # measured: 7.96 s, settled at 12.84 s, 20 N (the limit), cart within 1.6 m
+    # Regression bands, not derived bounds: one lockstep run (seeded, deterministic) measured
+    # 7.96 s to upright and settled at 12.84 s; they catch a stalled or much slower swing-up.
     assert 4.0 < t_up < 12.0
     assert s['settling_time_s'] < 17.0
     assert peak == pytest.approx(20.0)      # the limit is used and never exceeded
     assert s['peak_abs_force_N'] == pytest.approx(20.0)
-    assert np.abs(x).max() < 2.5            # the plant's track limit is 3 m
+    assert np.abs(x).max() < 2.5            # the plant's track limit is 3 m (measured 1.6 m)
     assert s['rms_estimation_error']['pole1_angle'] < 0.05  # cart-only EKF tracks the swing
 
 
