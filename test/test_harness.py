@@ -164,13 +164,16 @@ def test_lockstep_run_end_to_end(tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     s = json.loads(p.stdout)  # stdout carries only the JSON (DDS log lines go to stderr)
     assert s["completed"] and s["stabilised"], s["stabilised_reason"]
-    # Every step is normally recorded; on a loaded machine the recorder can fall more than the
-    # writers' 10-sample history behind and lose some (reported as missing_steps).
-    assert s["first_step_t_s"] == 0.0 and s["steps"] + s["missing_steps"] == 1001
-    assert s["steps"] >= 500, s["missing_steps"]
+    # Lockstep: every step must arrive (RELIABLE, the writers keep 100 samples, 1 s at 100 Hz,
+    # for a recorder that falls behind): none may be missing.
+    assert s["first_step_t_s"] == 0.0 and s["steps"] == 1001, s["missing_steps"]
+    assert s["missing_steps"] == 0
     assert s["exit_codes"] == {"plant": 0, "estimator": 0, "controller": 0}
+    # Regression bands, not derived bounds (the seeded lockstep run is deterministic): the
+    # start is θ = 0.1 rad (a lower bound holds by construction); the loop must not let it
+    # grow to 2×.
     assert s["settling_time_s"] is not None and 0 < s["settling_time_s"] < 8
-    assert 0.09 < s["peak_abs_theta_rad"] < 0.2
+    assert s["peak_abs_theta_rad"] < 0.2
     assert s["latency_ms"]["p50"] > 0 and s["real_time_factor"] > 0
     assert s["rms_estimation_error"]["cart_position"] < 0.01
     for name in ("run.csv", "run.mcap", "run.png", "summary.json", "overrides.yaml"):
