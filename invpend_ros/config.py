@@ -32,7 +32,10 @@ class ConfigError(ValueError):
 # ---------------------------------------------------------------- matrices
 def as_matrix(name: str, values: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
     """Read an n×n matrix given as a diagonal (n numbers) or row-major (n² numbers)."""
-    a = np.asarray(values, dtype=float)
+    try:
+        a = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):     # ragged nesting or text
+        raise ConfigError(f"{name}: expected a list of numbers") from None
     if a.ndim == 2:
         a = a.ravel()
     if a.ndim != 1:
@@ -267,7 +270,8 @@ DEFAULT_Q = {1: [1.0, 10.0, 10.0, 100.0],
 
 
 def _channels(params: Mapping[str, Any], n_links: int) -> tuple[tuple[str, ...], np.ndarray]:
-    channels = tuple(params.get("measured") or ["cart_position"])
+    given = params.get("measured")   # unset: the seed's cart_position; [] is refused
+    channels = tuple(["cart_position"] if given is None else given)
     return channels, measurement_matrix(channels, n_links)
 
 

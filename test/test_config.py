@@ -8,7 +8,8 @@ import pytest
 
 from invpend_ros.config import (ConfigError, as_matrix, channel_index, controller_from_params,
                                 estimator_from_params, gap_threshold, measurement_matrix,
-                                model_from_params, plant_from_params, timing_from_params)
+                                initial_estimate_from_params, model_from_params,
+                                plant_from_params, Timing, timing_from_params)
 from invpend_ros.model import default_double, default_single
 
 SINGLE = default_single()
@@ -70,9 +71,41 @@ def test_bad_controller_settings(params, match):
     ({"measured": ["pole2_angle"]}, r"^measured: unknown channel 'pole2_angle' for a 1-link"),
     ({"measured": ["cart_angle"]}, r"^measured: unknown channel 'cart_angle'"),
     ({"measured": ["cart_position", "cart_position"]}, r"^measured: a channel is listed twice"),
+    ({"measured": []}, r"^measured: at least one channel must be measured$"),
+    ({"measured": ["poleK_position"]}, r"^measured: unknown channel 'poleK_position' \(use "),
+    ({"measured": ["pole1_position"]}, r"^measured: unknown channel 'pole1_position' for a "),
+    ({"measured": ["cart_velocity "]}, r"^measured: unknown channel 'cart_velocity '"),
+    ({"initial_estimate": [0.0, np.nan, 0.0, 0.0]}, r"^initial_estimate: contains NaN or inf$"),
+    ({"initial_estimate": [0.0, np.inf, 0.0, 0.0]}, r"^initial_estimate: contains NaN or inf$"),
+    ({"initial_estimate": [0.0, 3.1]}, r"^initial_estimate: expected 4 values .* got 2$"),
 ])
 def test_bad_estimator_settings(params, match):
-    rejects(match, estimator_from_params, SINGLE, params)
+    if "initial_estimate" in params:
+        rejects(match, initial_estimate_from_params, SINGLE, params)
+    else:
+        rejects(match, estimator_from_params, SINGLE, params)
+
+
+def test_measured_unset_is_the_seed_cart_position():
+    """Unset (None) means the seed's [cart_position]; an empty list is refused (above)."""
+    for params in ({}, {"measured": None}):
+        s = estimator_from_params(SINGLE, params)
+        assert s.channels == ("cart_position",)
+        np.testing.assert_array_equal(s.C, [[1.0, 0.0, 0.0, 0.0]])
+    assert initial_estimate_from_params(SINGLE, {}) is None
+
+
+@pytest.mark.parametrize("values, match", [
+    ([[1.0, 2.0], [3.0, 4.0]], None),                   # 2-D is read row-major
+    ([[[1.0]], [[2.0]]], r"^Q: expected a list of numbers$"),
+    ([[1.0, 2.0], [3.0]], r"^Q: expected a list of numbers$"),
+    (["big", 1.0], r"^Q: expected a list of numbers$"),
+])
+def test_as_matrix_shapes(values, match):
+    if match is None:
+        np.testing.assert_array_equal(as_matrix("Q", values, 2), [[1.0, 2.0], [3.0, 4.0]])
+    else:
+        rejects(match, as_matrix, "Q", values, 2)
 
 
 @pytest.mark.parametrize("params, match", [
@@ -126,9 +159,26 @@ def test_model_defaults_and_overrides():
     ({"control_rate": 100.0, "physics_rate": 250.0}, r"^physics_rate: 250 Hz must be a whole"),
     ({"control_rate": 100.0, "physics_rate": 50.0}, r"^physics_rate: 50 Hz must be a whole"),
     ({"time_mode": "fast"}, r"^time_mode: must be one of realtime, lockstep"),
+    ({"physics_rate": 0.0}, r"^physics_rate: must be positive, got 0$"),
+    ({"physics_rate": -400.0}, r"^physics_rate: must be positive, got -400$"),
+    ({"physics_rate": float("inf")}, r"^physics_rate: must be finite"),
+    ({"control_rate": float("inf")}, r"^control_rate: must be finite"),
 ])
 def test_bad_timing(params, match):
     rejects(match, timing_from_params, params)
+
+
+@pytest.mark.parametrize("args, match", [
+    ((0.0, 100.0), r"^control_rate: must be positive"),
+    ((100.0, -1.0), r"^physics_rate: must be positive"),
+    ((100.0, float("nan")), r"^physics_rate: must be finite"),
+    ((100.0, 400.0, "fast"), r"^time_mode: must be one of realtime, lockstep"),
+    ((100.0, 150.0), r"^physics_rate: 150 Hz must be a whole multiple of control_rate 100 Hz$"),
+    ((100.0, 99.0), r"^physics_rate: 99 Hz must be a whole multiple"),
+])
+def test_timing_checks_itself(args, match):
+    """Timing validates when built directly, not only through timing_from_params."""
+    rejects(match, Timing, *args)
 
 
 def test_timing():
