@@ -64,3 +64,11 @@ def pytest_report_header(config):
     """Name the DDS domain and the skip policy in the session header."""
     return [f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, "
             f"INVPEND_NO_SKIP={'1' if no_skip() else '0'}"]
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """Print pytest-randomly's seed at the end, also under ``-q`` (which hides the header)."""
+    seed = getattr(config.option, 'randomly_seed', None)
+    if config.pluginmanager.hasplugin('randomly') and isinstance(seed, int):
+        terminalreporter.write_line(f'random order: rerun it with -p randomly '
+                                    f'--randomly-seed={seed}')

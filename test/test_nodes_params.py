@@ -3,23 +3,27 @@
 Through ``rcl_interfaces/srv/SetParameters`` (``AsyncParameterClient``, as ``ros2 param set``):
 an invalid value is refused with a reason naming the parameter and changes nothing (the
 parameter reads back unchanged, no configuration swap, the loop goes on); a read-only one is
-refused by rclpy; a valid one re-designs (the gains on /diagnostics equal the core design for
-the new values) and takes effect whole at a control-step boundary (``config_changes``; the
-forces saturate at the new limit).
+refused by rclpy; a valid one re-designs (the gains on /diagnostics equal ``control.dlqr`` on
+the ZOH model, computed in the test for the new values) and takes effect whole at a
+control-step boundary (``config_changes``; the forces saturate at the new limit).  One loop
+serves the module; each test first restores the baseline (:data:`BASELINE`) and waits until
+the pendulum is settled, so any test passes alone and in any order.
 """
 
 import math
 import signal
 from types import SimpleNamespace
 
-from invpend_ros.nodes import controller as controller_node
-from invpend_ros.nodes.common import plain, read_table
+import control
+from invpend_ros.config import model_from_params
+from invpend_ros.nodes.common import plain
 from loop_util import assert_clean_exit, LoopRun
 from nodes_util import CONFIG, lockstep_layer
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rclpy.parameter import Parameter
+import scipy.linalg
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 NAN, INF = math.nan, math.inf
@@ -79,25 +83,58 @@ class Params:
                 for n, v in zip(names, response.values)}
 
 
-class _Node:
-    """Adapter so that ``read_table`` reads parameter values fetched over the service."""
-
-    def __init__(self, values):
-        self.values = values
-
-    def get_parameter_or(self, name):
-        return SimpleNamespace(value=self.values[name])
+# the controller section of single_full_state.yaml: every test starts from it
+BASELINE = {'controller': [('integral', 'lqi'), ('Q', [1.0, 10.0, 10.0, 100.0]), ('R', [1.0]),
+                           ('Qi', 10.0), ('setpoint', 0.0), ('force_limit', 0.0)],
+            'plant': [('force_limit', 0.0)],
+            'estimator': [('Vd', [1e-4] * 4), ('Vn', [1e-6] * 4)]}
 
 
-def expected_design(params):
-    """Design the controller's gains in the test from the values read back from the node."""
-    names = [p.name for p in controller_node.PARAMS]
-    values = read_table(_Node(params.get('controller', names)), controller_node.PARAMS)
-    return controller_node.build(values).design
+def expected_gains(params):
+    """K, k_z, K_I written out here: control.dlqr on the ZOH model (block expm), not ``build``.
+
+    LQI augments z⁺ = z + T·x₀ and weights it by Qi; seed and none use the plain LQR gain
+    (seed with the K_I given).
+    """
+    names = ['Q', 'R', 'Qi', 'integral', 'K_I', 'control_rate', 'cart_mass', 'link_masses',
+             'link_lengths', 'link_com', 'link_inertias', 'cart_friction', 'model']
+    v = params.get('controller', names)
+    A, B = model_from_params(v).linearize()
+    n, period = A.shape[0], 1.0 / v['control_rate']
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, n + 1))]]) * period)
+    Ad, Bd = M[:n, :n], M[:n, n:]
+    Q = np.diag(v['Q']) if len(v['Q']) == n else np.reshape(v['Q'], (n, n))
+    R = np.atleast_2d(v['R'])
+    if v['integral'] == 'lqi':
+        Aa = np.block([[Ad, np.zeros((n, 1))], [period * np.eye(1, n), np.ones((1, 1))]])
+        Ba = np.vstack([Bd, np.zeros((1, 1))])
+        Ka, _, _ = control.dlqr(Aa, Ba, scipy.linalg.block_diag(Q, v['Qi']), R)
+        return SimpleNamespace(K=Ka[0, :n], k_z=float(Ka[0, n]), K_I=np.zeros(n),
+                               integral='lqi')
+    K, _, _ = control.dlqr(Ad, Bd, Q, R)
+    K_I = np.asarray(v['K_I'], dtype=float) if v['integral'] == 'seed' else np.zeros(n)
+    return SimpleNamespace(K=np.ravel(K), k_z=0.0, K_I=K_I, integral=v['integral'])
 
 
 def _floats(text):
     return np.array([float(v) for v in text.split()])
+
+
+def settle(run, window=100, timeout=90.0):
+    """Spin until the last ``window`` true states (1 s at 100 Hz) are quiet at the upright."""
+    def quiet():
+        x = run.x()[-window:]
+        return (len(x) == window and np.abs(x[:, 2]).max() < 5e-3
+                and np.abs(x[:, 1]).max() < 0.02 and np.abs(x[:, 3]).max() < 0.02)
+    assert run.spin_until(quiet, timeout), ('the loop did not settle', run.states[-1])
+
+
+def restore(run, params):
+    """Set the baseline parameters this module's tests start from, then let the loop settle."""
+    for node, values in BASELINE.items():
+        results = params.set(node, [Parameter(k, value=v) for k, v in values])
+        assert all(r.successful for r in results), (node, results)
+    settle(run)
 
 
 @pytest.fixture(scope='module')
@@ -105,6 +142,7 @@ def loop(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('params')
     run = LoopRun([CONFIG / 'single_full_state.yaml', lockstep_layer(tmp)], tmp, 'lockstep')
     run.wait_started()
+    settle(run)
     yield run, Params(run)
     codes = run.stop(signal.SIGINT)
     assert_clean_exit(codes)  # (e) SIGINT in lockstep
@@ -112,9 +150,12 @@ def loop(tmp_path_factory):
 
 def test_invalid_and_read_only_changes_are_refused_and_change_nothing(loop):
     run, params = loop
-    for node in ('plant', 'estimator', 'controller'):
-        assert run.wait_diag(node, lambda *e: True, 10.0, after=0), node
-    changes = {n: run.value(n, 'config_changes') for n in ('plant', 'estimator', 'controller')}
+    restore(run, params)
+    changes = {}
+    for node in ('plant', 'estimator', 'controller'):   # reports sent after the restore
+        entry = run.wait_diag(node, lambda *e: True, 10.0)
+        assert entry, node
+        changes[node] = float(entry[2]['config_changes'])
     steps = run.value('plant', 'step')
     for node, name, value in INVALID + READ_ONLY:
         before = params.get(node, [name])[name]
@@ -150,7 +191,7 @@ def test_invalid_and_read_only_changes_are_refused_and_change_nothing(loop):
 def _wait_gain(run, design, after):
     """Wait for controller diagnostics that carry exactly the designed gains."""
     def match(level, message, values):
-        return (np.allclose(_floats(values['K']), design.K.ravel(), rtol=1e-5)
+        return (np.allclose(_floats(values['K']), design.K, rtol=1e-5)
                 and math.isclose(float(values['k_z']), design.k_z, rel_tol=1e-5, abs_tol=1e-9)
                 and np.allclose(_floats(values['K_I']), design.K_I, rtol=1e-5)
                 and values['integral'] == design.integral)
@@ -167,20 +208,22 @@ def _wait_gain(run, design, after):
 ], ids=['Q', 'R', 'Qi', 'integral_none', 'K_I_seed', 'back'])
 def test_valid_controller_change_redesigns(loop, changes):
     run, params = loop
+    restore(run, params)
     t = run.states[-1][-1]
     for name, value in changes:
         (result,) = params.set('controller', [Parameter(name, value=value)])
         assert result.successful, (name, result.reason)
         assert plain(params.get('controller', [name])[name]) == plain(value)
-    design = expected_design(params)
-    assert _wait_gain(run, design, t), (changes, run.diag['controller'])
+    design = expected_gains(params)
+    assert _wait_gain(run, design, t), (changes, design, run.diag['controller'])
     assert np.abs(run.x(t)[:, 2]).max() < 0.05  # still balancing
 
 
 def test_setpoint_and_force_limits_take_effect_at_one_step(loop):
     run, params = loop
+    restore(run, params)
     t = run.states[-1][-1]
-    n0 = run.value('controller', 'config_changes')
+    n0 = float(run.wait_diag('controller', lambda *e: True, 5.0)[2]['config_changes'])
     k0 = len(run.forces)
     (result,) = params.set('plant', [Parameter('force_limit', value=1.0)])
     assert result.successful, result.reason
@@ -208,6 +251,7 @@ def test_setpoint_and_force_limits_take_effect_at_one_step(loop):
 
 def test_estimator_noise_change_retunes_the_filter(loop):
     run, params = loop
+    restore(run, params)
     entry = run.wait_diag('estimator', lambda *e: True, 5.0)
     n0, trace0 = float(entry[2]['config_changes']), float(entry[2]['trace_P'])
     (result,) = params.set('estimator', [Parameter('Vn', value=[1e-2] * 4)])
