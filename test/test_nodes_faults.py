@@ -48,15 +48,18 @@ def _layer(tmp_path, name, text):
 
 
 def applied_force_ages(run, since_wall=-math.inf, until_wall=math.inf):
-    """Age (s) of each applied force when the plant applied it, as the plant's rule sees it.
+    """Age (s) of each applied force when the plant decided to apply it, by the plant's rule.
 
-    The effort of sample t_k is the force held over [t_(k-1), t_k): its age is t_(k-1) minus
-    the force's stamp (0 in a fresh loop: the force computed from sample t_(k-1)).  Zero
-    efforts (watchdog) and efforts whose force message the probe missed are left out.
+    The effort of sample t_k is the force held over the period(s) before t_k, decided at the
+    start of the last one, t_k − T (the plant integrates several periods at once when its
+    timer ticks late, and judges the age at the start of the last): its age is t_k − T minus
+    the force's stamp (0 in a fresh loop: the force computed from sample t_(k-1)).  Stamps
+    only, so it holds however starved the plant or the probe was.  Zero efforts (watchdog) and
+    efforts whose force message the probe missed are left out.
     """
     stamp_of = {u: t for t, u, _ in run.forces}
-    return np.array([r[0] - stamp_of[n[5]] for r, n in zip(run.states, run.states[1:])
-                     if since_wall < n[-1] < until_wall and n[5] != 0.0 and n[5] in stamp_of])
+    return np.array([r[0] - PERIOD - stamp_of[r[5]] for r in run.states
+                     if since_wall < r[-1] < until_wall and r[5] != 0.0 and r[5] in stamp_of])
 
 
 def _theta(run, since_wall=-math.inf):
@@ -74,12 +77,14 @@ def _stall(run, name, seconds=0.3):
 
 
 def _outage(run, t_kill, timeout=30.0):
-    """Spin until the loop is back after a kill; return (reaction, force age, outage) in s.
+    """Spin until the loop is back after a kill; return (reaction, ages, outage).
 
     On the sample stamps (the plant's clock: system time in realtime): reaction = first
-    zero-force sample − kill; force age = that sample − stamp of the last force applied before
-    it (what the watchdog judges; NaN when the plant itself was starved of CPU meanwhile, a
-    sample gap of more than 3 periods); outage = first non-zero force after that − kill.
+    zero-force sample − kill; ages = (age of the last applied force at the plant's decision
+    for that zero sample, the same at the decision for the sample before it, the last with
+    that force), see :func:`applied_force_ages`; outage = first non-zero force after that −
+    kill.  The watchdog zeroes exactly when the age crosses watchdog_timeout: the first age
+    must exceed it, the second must not.
     """
     def zero_and_back():
         rows = [r for r in run.states if r[0] > t_kill]
@@ -89,10 +94,8 @@ def _outage(run, t_kill, timeout=30.0):
         back = next((r for r in rows[zero:] if r[5] != 0.0), None)
         stamp_of = {u: t for t, u, _ in run.forces}
         last = stamp_of.get(rows[zero - 1][5], math.nan)
-        starved = max(b[0] - a[0] for a, b in zip(rows[:zero], rows[1:zero + 1])) > 3 * PERIOD
-        return None if back is None else (rows[zero][0] - t_kill,
-                                          math.nan if starved else rows[zero][0] - last,
-                                          back[0] - t_kill)
+        ages = (rows[zero][0] - PERIOD - last, rows[zero - 1][0] - PERIOD - last)
+        return None if back is None else (rows[zero][0] - t_kill, ages, back[0] - t_kill)
     if not run.spin_until(lambda: zero_and_back() is not None, timeout):
         tail = [tuple(round(v, 4) for v in r[:6]) for r in run.states[-5:]]
         nodes = sorted(n for n, ns in run.node.get_node_names_and_namespaces() if ns == run.ns)
@@ -194,10 +197,11 @@ def test_realtime_stall_then_kill_and_restart(realtime_faults, name):
     assert report['stall_max_theta_rad'] < 2 * BALANCED, report
     # (a) the kill: zero force after watchdog_timeout, reported, re-acquired, OK again
     assert 0.0 < report['watchdog_s'], report
-    # zero force exactly once the newest force is older than watchdog_timeout (+ one period:
-    # the age is judged on the previous sample; + jitter of the sample stamps)
-    age = report['watchdog_force_age_s']  # NaN: force message missed, or plant starved
-    assert math.isnan(age) or WATCHDOG < age <= WATCHDOG + 3 * PERIOD, report
+    # zero force exactly once the newest force is older than watchdog_timeout, judged on the
+    # stamps at the plant's decisions (no wall clock: a starved plant still obeys this)
+    at_zero, before = report['watchdog_force_age_s']
+    assert math.isfinite(at_zero), f'the probe missed the last force message: {report}'
+    assert before <= WATCHDOG + 1e-6 < at_zero, report
     assert report['watchdog_on_diagnostics'], report
     assert report['plant_ok_again'], report
     assert report['max_applied_age_s'] <= WATCHDOG + 1e-6, report
@@ -244,6 +248,9 @@ def test_lockstep_fall_stop_track_limit_continue_and_reset(tmp_path):
         assert np.ptp(frozen[:, 1:5], axis=0).max() == 0.0, 'the state moved after the fall'
         assert np.all(frozen[:, 5] == 0.0), 'a force was applied after the fall'
         report['fell_at_theta'] = float(abs(frozen[0, 2]))
+        # frozen at the first sample beyond fall_angle (1.0 rad): at most one period past it
+        assert 1.0 < report['fell_at_theta'] <= 1.0 + 2 * PERIOD * abs(frozen[0, 4]), \
+            (report, frozen[0])
         # reset with a recoverable initial state and no force limit: balances again
         for node, param in (('plant', Parameter('initial_state', value=[0.0, 0.05, 0.0, 0.0])),
                             ('controller', Parameter('force_limit', value=0.0))):
@@ -258,6 +265,7 @@ def test_lockstep_fall_stop_track_limit_continue_and_reset(tmp_path):
                               and np.abs(_since(run, t + 3.0)[:, 2]).max() < BALANCED, 30.0), \
             'not balanced after the reset'
         report['max_theta_after_reset'] = float(np.abs(_since(run, t)[:, 2]).max())
+        assert report['max_theta_after_reset'] < 2 * 0.05, report  # restarted at 0.05 rad
         # (d) a track-limit hit with fall_policy continue: ERROR, the loop goes on controlling
         for node, name, value in (('plant', 'fall_policy', 'continue'),
                                   ('plant', 'track_limit', 0.3),
@@ -273,6 +281,7 @@ def test_lockstep_fall_stop_track_limit_continue_and_reset(tmp_path):
         assert np.ptp(going[:, 1]) > 0.05 and np.abs(going[:, 5]).max() > 0.0, \
             'fall_policy continue froze the plant'
         report['cart_after_hit_m'] = float(going[-1, 1])
+        assert report['cart_after_hit_m'] > 0.3, report  # on past the 0.3 m limit to x = 1
         # back to the start: the plant jumps 1.3 m, so the estimator and the controller
         # (integrator) are reset too, and the track limit is lifted
         for node, name, value in (('controller', 'setpoint', 0.0), ('plant', 'track_limit', 0.0),
