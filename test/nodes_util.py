@@ -119,9 +119,11 @@ def stop_all(procs, sig=signal.SIGINT):
     return {n: p.stop(sig) for n, p in procs.items()}
 
 
-def run_config_error(node, params, extra_args=(), timeout=10.0, env=None):
+def run_config_error(node, params, extra_args=(), timeout=60.0, env=None):
     """Run a node expected to refuse its config; return (exit code, stderr, seconds).
 
+    ``timeout`` only catches a node that hangs instead of exiting (exit code None then); it is
+    no pass/fail threshold on the start-up time, which depends on the machine's load.
     ``env`` adds (or, with value None, removes) environment variables.
     """
     cmd = [sys.executable, '-m', 'invpend_ros.nodes.entry', node, '--ros-args',

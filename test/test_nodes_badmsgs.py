@@ -174,25 +174,32 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
     # loss: the estimator saw ~80 % of the measurements and never had to re-initialise
     assert 0.7 < report['lossy_forwarded'] / report['lossy_measurements'] < 0.9, report
     assert report['lossy_reinit'] == 0, report
-    # every bad message refused and counted (best effort: allow a few lost on the way)
+    # every bad message refused and counted.  Never more than were sent: exact, so a good
+    # message refused or a bad one counted twice fails.  Fewer only by the receivers' loss:
+    # they keep 1 sample (realtime, BEST_EFFORT KEEP_LAST 1), and one a node did not take
+    # within its ~10 ms period is overwritten by the next (2 of 19 once at load 11 on 2
+    # cores), so no exact count exists here: a quarter of a kind (at least 2) may be lost.
+    # Each kind was sent several times (a kind never sent cannot pass as 0 ≤ 0).
     c, sent, inj = report['counted'], relay.sent, injected
+    assert min(sent.values()) >= 5 and min(inj.values()) >= 5, report
 
-    def about(count, expected):
-        return 0.6 * expected <= count <= expected
+    def counted(count, expected):
+        return expected - max(2, expected // 4) <= count <= expected
 
-    assert about(c['estimator.non_finite_measurement'], sent['nan']), report
-    assert about(c['estimator.rejected_measurement'], sent['names'] + sent['lengths']), report
-    assert about(c['estimator.future_stamp'], sent['future'] + inj['future_force']), report
-    assert c['estimator.out_of_order'] >= 0.6 * sent['old'], report
     bad_forces = inj['nan_force'] + inj['inf_force'] + inj['absurd_force']
-    assert about(c['plant.rejected_force'], bad_forces), report
-    assert c['plant.stale_force'] >= 0.6 * (inj['old_force'] + inj['future_force']), report
-    assert about(c['estimator.rejected_force'], bad_forces), report
-    assert c['estimator.stale_force'] >= 0.6 * inj['old_force'], report
-    assert about(c['controller.rejected_estimate'],
-                 inj['bad_names_estimate'] + inj['nan_estimate']), report
-    assert c['controller.out_of_order'] >= 0.6 * inj['old_estimate'], report
-    assert about(c['controller.future_stamp'], inj['future_estimate']), report
+    for key, expected in (
+            ('estimator.non_finite_measurement', sent['nan']),
+            ('estimator.rejected_measurement', sent['names'] + sent['lengths']),
+            ('estimator.future_stamp', sent['future'] + inj['future_force']),
+            ('estimator.out_of_order', sent['old']),
+            ('plant.rejected_force', bad_forces),
+            ('plant.stale_force', inj['old_force'] + inj['future_force']),
+            ('estimator.rejected_force', bad_forces),
+            ('estimator.stale_force', inj['old_force']),
+            ('controller.rejected_estimate', inj['bad_names_estimate'] + inj['nan_estimate']),
+            ('controller.out_of_order', inj['old_estimate']),
+            ('controller.future_stamp', inj['future_estimate'])):
+        assert counted(c[key], expected), (key, c[key], expected, report)
     # garbage never reached the cart, the loop balanced throughout
     assert report['max_abs_applied_force_N'] < 100.0, report
     assert report['max_theta_rad'] < 0.05, report

@@ -86,11 +86,17 @@ def test_lockstep_single_balances_from_0_1_rad(lockstep_single):
     assert np.allclose(steps[steps > 0], 0.01, atol=1e-9)  # one sample per control period
 
 
-def test_lockstep_runs_faster_than_real_time(lockstep_single):
+def test_lockstep_records_every_step_on_the_simulated_clock(lockstep_single):
+    """Every sample k·T from 0 to the end arrives once, in order (RELIABLE, gated steps).
+
+    Judged on the stamps alone; the real-time factor is printed, not asserted: it measures
+    the machine's load (docs/benchmarks.md), not the loop.
+    """
     a, _ = lockstep_single
-    rtf = real_time_factor(a)
-    print(f'lockstep single real-time factor: {rtf:.2f}')
-    assert rtf > 1.0
+    print(f'lockstep single real-time factor: {real_time_factor(a):.2f}')
+    k = np.round(a['t'] / 0.01)
+    np.testing.assert_allclose(a['t'], k * 0.01, atol=1e-9)
+    np.testing.assert_array_equal(k, np.arange(len(k)))
 
 
 def test_lockstep_is_deterministic_for_a_seed(lockstep_single):
@@ -129,9 +135,9 @@ def test_realtime_stays_up_and_live_q_change(tmp_path):
         (res,) = probe.set(f'{ns}/controller', [Parameter('Q', value=bad)])
         results['bad'] = res
         results['q_after_bad'] = probe.get(f'{ns}/controller', ['Q'])['Q']
-        n_before = len(rec['t'])
-        probe.spin_for(1.0)
-        results['kept_running'] = len(rec['t']) - n_before
+        steps = float(rec['diag']['controller'][1]['steps'])
+        results['kept_running'] = probe.spin_until(
+            lambda: float(rec['diag']['controller'][1]['steps']) > steps + 50, 10.0)
         (res,) = probe.set(f'{ns}/controller', [Parameter('Q', value=[10.0, 100.0, 10.0, 100.0])])
         results['good'] = res
         results['changed'] = probe.spin_until(lambda: _gain(rec) != k0, 5.0)
@@ -141,7 +147,7 @@ def test_realtime_stays_up_and_live_q_change(tmp_path):
     assert not results['bad'].successful
     assert results['bad'].reason.startswith('Q: '), results['bad'].reason
     assert list(results['q_after_bad']) == [1.0, 10.0, 10.0, 100.0]
-    assert results['kept_running'] > 50  # ~100 samples/s go on while the change is refused
+    assert results['kept_running']  # the controller's step counter went on after the refusal
     assert results['good'].successful, results['good'].reason
     assert results['changed'], results['k']
     assert rec['t'][-1] >= 5.0

@@ -124,9 +124,8 @@ def test_bad_configs_exit_2_with_one_line_naming_the_parameter(tmp_path):
              ('plant', [SINGLE, policy], (), 'fall_policy')]
     with ThreadPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(lambda c: run_config_error(c[0], c[1], c[2]), cases))
-    for (node, _, _, param), (code, err, seconds) in zip(cases, results):
-        assert code == 2, (node, param, code, err)
-        assert seconds < 10.0
+    for (node, _, _, param), (code, err, _seconds) in zip(cases, results):
+        assert code == 2, (node, param, code, err)   # exited by itself (None: hung)
         assert 'Traceback' not in err, err
         lines = node_lines(err, node)
         assert len(lines) == 1 and lines[0].startswith(f'[{node}] {param}: '), err
