@@ -14,10 +14,15 @@ from std_srvs.srv import Trigger
 
 
 def record_qos(mode):
-    """Probe-side QoS: matches the loop's writers, deep enough not to drop a burst."""
+    """Probe-side QoS: matches the loop's writers; 100 s deep, so that nothing is dropped.
+
+    DDS fills a reader's queue from its own threads: however long the probe's Python is
+    starved of CPU on a loaded machine, samples wait there (a KEEP_LAST 100 queue, the
+    writers' depth, lost 106 lockstep samples once at load 10).
+    """
     reliability = (ReliabilityPolicy.RELIABLE if mode == 'lockstep'
                    else ReliabilityPolicy.BEST_EFFORT)
-    return QoSProfile(depth=200, reliability=reliability)
+    return QoSProfile(depth=10_000, reliability=reliability)
 
 
 class LoopRun:

@@ -38,7 +38,9 @@ def record(params, until_sim, log_dir, mode='lockstep', timeout=90.0, during=Non
             if s.hardware_id.startswith(ns + '/'):
                 values = {v.key: v.value for v in s.values}
                 rec['diag'][s.hardware_id[len(ns) + 1:]] = (s.message, values)
-    probe.node.create_subscription(JointState, 'true_state', on_state, loop_qos(mode))
+    qos = loop_qos(mode)
+    qos.depth = 10_000  # the probe's own queue: nothing lost while its Python is starved
+    probe.node.create_subscription(JointState, 'true_state', on_state, qos)
     probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     procs = start(ns, params, log_dir)
     try:
