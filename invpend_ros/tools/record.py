@@ -30,7 +30,7 @@ def stamp_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def loop_qos(time_mode: str, depth: int = 100) -> Any:
+def loop_qos(time_mode: str, depth: int = 10_000) -> Any:
     """
     Return the recorder's QoS for the loop topics (reliability per contract §QoS).
 
