@@ -17,6 +17,7 @@ import time
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.messages import set_stamp, stamp_ns
 from invpend_ros.nodes.qos import loop_qos
+from invpend_ros.params import default
 from loop_util import assert_clean_exit, LoopRun, record_qos
 from nodes_util import CONFIG
 import numpy as np
@@ -25,6 +26,7 @@ from sensor_msgs.msg import JointState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 SECOND = 1_000_000_000
+REINIT_GAP_NS = round(default('reinit_gap') * SECOND)   # the configs leave it unset
 AT_REST = '/**/plant:\n  ros__parameters:\n    initial_state: [0.0, 0.0, 0.0, 0.0]\n'
 
 
@@ -38,6 +40,7 @@ class Relay:
         self.seen = self.forwarded = 0
         self.sent = dict.fromkeys(self.KINDS, 0)
         self.last_ns = 0
+        self.forwarded_ns = []   # stamps passed on, in order (the estimator's input)
         self.pub = run.node.create_publisher(JointState, 'measurement_lossy',
                                              loop_qos('realtime'))
         run.node.create_subscription(JointState, 'measurement', self._on, record_qos('realtime'))
@@ -64,6 +67,7 @@ class Relay:
             self.pub.publish(bad)
             return
         self.forwarded += 1
+        self.forwarded_ns.append(self.last_ns)
         self.pub.publish(m)
 
 
@@ -91,6 +95,11 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
         report['lossy_measurements'] = relay.seen - seen0
         report['lossy_forwarded'] = relay.forwarded - fwd0
         report['lossy_reinit'] = float(diag[2]['reinit']) - base['reinit']
+        # Gaps the estimator really saw (stamps it was given, in stamp time): a stall of the
+        # test's relay or of the plant under load can open one; 20 % random loss alone
+        # needs 10 drops in a row (p = 1e-7) to open a gap longer than reinit_gap (0.1 s).
+        fwd = relay.forwarded_ns[max(fwd0 - 1, 0):]
+        report['gaps_over_reinit_gap'] = sum(b - a > REINIT_GAP_NS for a, b in zip(fwd, fwd[1:]))
         # (3) corrupted measurements, garbage forces and estimates
         force_pub = run.node.create_publisher(WrenchStamped, 'force', loop_qos('realtime'))
         est_pub = run.node.create_publisher(JointState, 'state_estimate', loop_qos('realtime'))
@@ -173,7 +182,11 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
     assert_clean_exit(codes)
     # loss: the estimator saw ~80 % of the measurements and never had to re-initialise
     assert 0.7 < report['lossy_forwarded'] / report['lossy_measurements'] < 0.9, report
-    assert report['lossy_reinit'] == 0, report
+    # and re-initialised only where its input had a gap longer than reinit_gap (none, unless
+    # the machine stalled the relay or the plant): never for the loss itself
+    assert report['lossy_reinit'] <= report['gaps_over_reinit_gap'], report
+    if report['gaps_over_reinit_gap'] == 0:
+        assert report['lossy_reinit'] == 0, report
     # every bad message refused and counted.  Never more than were sent: exact, so a good
     # message refused or a bad one counted twice fails.  Fewer only by the receivers' loss:
     # they keep 1 sample (realtime, BEST_EFFORT KEEP_LAST 1), and one a node did not take
