@@ -2,7 +2,8 @@
 
 The node modules import numpy, scipy and python-control (a second or more); installing
 :mod:`invpend_ros.nodes.shutdown` before that makes a Ctrl-C during start-up a clean, quiet
-exit.  BLAS is also limited to one thread before numpy loads it (:func:`single_thread_blas`).
+exit.  BLAS is also limited to one thread before numpy loads it
+(:func:`invpend_ros.blas.single_thread_blas`).
 ``python -m invpend_ros.nodes.entry <node> [args]`` runs the same path as
 ``ros2 run invpend_ros <node> [args]``.
 """
@@ -12,26 +13,11 @@ from __future__ import annotations
 import importlib
 import os
 import sys
-from typing import MutableMapping
 
+from invpend_ros.blas import BLAS_THREAD_VARIABLES, single_thread_blas  # noqa: F401
 from invpend_ros.nodes.shutdown import install
 
 NODES = ("plant", "estimator", "controller", "monitor")
-#: Thread-count variables of the BLAS/OpenMP builds numpy and scipy may load.
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def single_thread_blas(environ: MutableMapping[str, str]) -> None:
-    """Make BLAS single-threaded unless the user chose otherwise (set before numpy loads).
-
-    The nodes' matrices are at most 9 × 9, where BLAS threads cannot help.  They do harm
-    under SCHED_FIFO (``chrt -f``, ``bench --rt-priority``): OpenBLAS workers spin-wait at the
-    node's real-time priority, which the scheduler does not time-slice, and with three nodes on
-    two cores 2 of 3 estimators were still inside ``scipy.linalg.expm`` 8 s after the start
-    (all 3 were spinning with one thread; docs/benchmarks.md).
-    """
-    for name in BLAS_THREAD_VARIABLES:
-        environ.setdefault(name, "1")
 
 
 def prepare() -> None:

@@ -19,12 +19,9 @@ from __future__ import annotations
 
 import os
 
-# Before numpy loads: one BLAS thread.  The matrices are below 40 × 40, where OpenBLAS
-# workers only spin; on the loaded 2-core box the delay-margin search took 16× longer with
-# them.  TODO(lead): share invpend_ros.nodes.entry.single_thread_blas (in nodes/, so not
-# imported here: nodes import rclpy).
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+from invpend_ros.blas import single_thread_blas
+
+single_thread_blas(os.environ)    # before numpy loads: the matrices are below 40 × 40
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -33,13 +30,15 @@ import sys  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from typing import Any, Mapping, NoReturn, Sequence  # noqa: E402
 
+from invpend_ros import paramfile  # noqa: E402
 from invpend_ros.analysis import (Robustness, analyse, fundamental_bound,  # noqa: E402
                                   loop_response)
-from invpend_ros.config import (TIME_MODES, ConfigError,  # noqa: E402
-                                controller_from_params, estimator_from_params,
-                                measurement_matrix, model_from_params, timing_from_params)
+from invpend_ros.config import (ConfigError, controller_from_params,  # noqa: E402
+                                estimator_from_params, measurement_matrix, model_from_params,
+                                timing_from_params)
 from invpend_ros.delay import design_delay  # noqa: E402
 from invpend_ros.design import check_observable, design_controller  # noqa: E402
+from invpend_ros.interface import TIME_MODES  # noqa: E402
 from invpend_ros.loop import SampledLoop, sampled_loop  # noqa: E402
 from invpend_ros.model import CartPendulum  # noqa: E402
 
@@ -49,27 +48,12 @@ class UsageError(Exception):
 
 
 # ------------------------------------------------------------------ params
-# TODO(lead): replace by invpend_ros.paramfile (engineer "tools") once it is merged.
 def node_values(path: str, node: str) -> dict[str, Any]:
-    """``/**`` parameters merged with those of the node's sections (``/**/node``, ``node``)."""
-    import yaml
-
+    """Return the parameters the node ``node`` of the root namespace gets from ``path``."""
     try:
-        with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh) or {}
-    except OSError as exc:
-        raise UsageError(f"--params-file: cannot read {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise UsageError(f"--params-file: {path} is not valid YAML "
-                         f"({str(exc).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise UsageError(f"--params-file: {path} has no parameter sections")
-    values: dict[str, Any] = {}
-    for key in sorted(data, key=lambda k: k != "/**"):     # /** first, node sections over it
-        name = str(key).rstrip("/").rsplit("/", 1)[-1]
-        if key == "/**" or name == node:
-            values.update((data[key] or {}).get("ros__parameters") or {})
-    return values
+        return paramfile.node_params(paramfile.load(path), node)
+    except paramfile.ParamFileError as exc:
+        raise UsageError(f"--params-file: cannot read {' '.join(str(exc).split())}") from None
 
 
 # ------------------------------------------------------------------ the loop

@@ -4,8 +4,9 @@ r"""Print the URDF robot description of the plant's model.
 
     ros2 run invpend_ros urdf [--params-file config/double.yaml] [--model single|double|triple]
 
-The model comes from the ``/**`` section overlaid with the plant's (``/**/plant``,
-``/ns/plant``, ``plant``) exactly as the plant reads them (``config.model_from_params``);
+The model comes from the sections of the file that apply to the plant of the root namespace
+(``/**``, ``/**/plant``, ``plant``; :func:`invpend_ros.paramfile.node_params`), read as the
+plant reads them (``config.model_from_params``);
 ``track_limit`` and ``force_limit`` of the plant become the cart joint's limits.  Without a
 file the core defaults of ``--model`` (default single) are used.  No rclpy.
 """
@@ -16,27 +17,14 @@ import argparse
 import sys
 from typing import Any
 
-import yaml
-
-from invpend_ros.config import ConfigError, model_from_params, plant_from_params
+from invpend_ros import paramfile
+from invpend_ros.config import model_from_params, plant_from_params
 from invpend_ros.urdf import urdf_xml
 
 
 def plant_parameters(path: str) -> dict[str, Any]:
-    """``ros__parameters`` of ``/**`` overlaid with the plant's section of a ROS 2 params file.
-
-    Local reader; the lead swaps it for ``invpend_ros/paramfile.py`` once that lands.
-    """
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"--params-file: {path} is not a mapping of node sections")
-    sections: dict[str, dict[str, Any]] = {}
-    for key, body in data.items():
-        node = str(key).rstrip("/").rsplit("/", 1)[-1]
-        params = body.get("ros__parameters") if isinstance(body, dict) else None
-        sections.setdefault(node, {}).update(params or {})
-    return {**sections.get("**", {}), **sections.get("plant", {})}
+    """Return the parameters the plant of the root namespace gets from the params file."""
+    return paramfile.node_params(paramfile.load(path), "plant")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
             params["model"] = args.model
         model = model_from_params(params)
         plant = plant_from_params(model, params)
-    except (OSError, ValueError, yaml.YAMLError) as exc:
+    except ValueError as exc:     # ConfigError, ParamFileError
         print(f"urdf: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     sys.stdout.write(urdf_xml(model, plant.track_limit, plant.force_limit, args.name))
