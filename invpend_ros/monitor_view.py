@@ -125,7 +125,7 @@ def render(s: Snapshot, tty: bool) -> str:
             for name, u, v in pos] + [
             f'u={_num(s.force, ".3f", "N")}', f'sat={SAT_PLAIN[lim]}',
             f'err={",".join(_num(v[2]) for _, _, v in pos) or NA}',
-            f'hz={_num(s.rates.get("true_state"), ".1f")}', f'lat_p50={p50}', f'lat_p99={p99}',
+            f'hz={_num(s.rates.get(ifc.TRUE_STATE), ".1f")}', f'lat_p50={p50}', f'lat_p99={p99}',
             f'plant={state}' + (f'({plant.message})' if plant and plant.level else '')])
     watch = [f'{k}={pv[k]}' for k in WATCH_KEYS if k in pv]
     lines = [f'invpend monitor   t = {_num(s.t, ".3f")} s   (positions m, angles deg)', '',

@@ -1,10 +1,22 @@
 """Diagnostics contract: every key read in invpend_ros/ is one that its producer writes.
 
-Statically, the consumers (monitor view, harness, bench) are scanned for the keys they read
-from a node's status (``values.get("failure")``, ``plant["latency_max_us"]``,
-``ifc.SATURATION_SHARE``…); each must be in that node's tuple of
-:data:`invpend_ros.interface.DIAGNOSTICS_KEYS`.  Live, one lockstep run checks that every node
-publishes exactly its tuple.
+Statically, every module of invpend_ros/ except ``interface.py`` and the producers (the node
+modules that write the ``<node>: loop`` statuses) is scanned:
+
+* **Keys are read through interface constants.**  A string literal that names a diagnostics
+  key, read from a mapping (``values["failure"]``, ``plant.get("latency_max_us")``,
+  ``"step" in pv``), fails — unless it is also a parameter name (a parameter read) or a key
+  that a non-producer module writes into a dict literal of its own (a summary or benchmark
+  row reusing the name, e.g. the harness summary's ``steps``).
+* **Every constant read belongs to its producer.**  Each ``ifc.NAME`` (or
+  ``from invpend_ros.interface import NAME``) that names a diagnostics key counts as a read;
+  where the expression names its node (``plant``/``pv``, ``controller``/``ctrl``,
+  ``estimator``), the key must be in that node's tuple of
+  :data:`invpend_ros.interface.DIAGNOSTICS_KEYS`, else in one of them.
+* **No read of a key nobody writes:** a literal read from a mapping named like a node that is
+  neither a key, nor a parameter of that node, nor a tool's own key fails.
+
+Live, one lockstep run checks that every node publishes exactly its tuple.
 """
 
 import ast
@@ -14,20 +26,35 @@ import signal
 
 from invpend_ros import interface as ifc
 from invpend_ros.monitor_view import WATCH_KEYS
-from invpend_ros.params import for_node
+from invpend_ros.params import PARAMETERS
 from loop_util import LoopRun
 from nodes_util import CONFIG, lockstep_layer
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
-CONSUMERS = ('monitor_view.py', 'tools/analysis.py', 'bench/loops.py')
+#: Modules that write the statuses (their counters are plain dicts keyed by the names).
+PRODUCERS = ('interface.py', 'nodes/plant.py', 'nodes/plant_report.py', 'nodes/estimator.py',
+             'nodes/controller.py', 'nodes/diagnostics.py')
+#: Consumers the scan must find constant reads in (proof that it sees them).
+KNOWN_CONSUMERS = ('monitor_view.py', 'tools/analysis.py', 'bench/loops.py',
+                   'dashboard/node.py', 'nodes/foxglove_feed.py')
 PRODUCER_HINTS = (('plant', r'plant|\bpv\b'), ('controller', r'controller|\bctrl\b'),
                   ('estimator', r'estimator'))
-#: The harness reads node parameters from dicts named like the node: those keys are not
-#: diagnostics reads (a name that is both, e.g. the controller's force_limit, passes either way).
-PARAMETERS = {n: {p.name for p in for_node(n)} for n in ifc.DIAGNOSTICS_KEYS}
-KEY_CONSTANTS = {getattr(ifc, n): n for n in dir(ifc) if n.isupper()
-                 and isinstance(getattr(ifc, n), str)}
+WRITTEN = set().union(*ifc.DIAGNOSTICS_KEYS.values())
+#: Parameter names (a read of one is a parameter read).
+PARAMETER_NAMES = {p.name for p in PARAMETERS}
+#: Interface constants that name a diagnostics key (not a topic, time mode or frame).
+NOT_KEYS = set(ifc.TOPICS) | set(ifc.TIME_MODES) | {ifc.FORCE_FRAME}
+KEY_CONSTANTS = {n for n in dir(ifc) if n.isupper() and isinstance(getattr(ifc, n), str)
+                 and getattr(ifc, n) not in NOT_KEYS}
+
+
+def _modules():
+    """Every scanned module: ``(path relative to invpend_ros/, syntax tree)``."""
+    for path in sorted(ROOT.rglob('*.py')):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel not in PRODUCERS:
+            yield rel, ast.parse(path.read_text())
 
 
 def _producer(text):
@@ -37,67 +64,137 @@ def _producer(text):
     return None
 
 
-def _key(node):
-    """Return the key an expression names: a string literal or an ``ifc.NAME`` constant."""
-    if isinstance(node, ast.Constant) and isinstance(node.value, str):
-        return node.value
+def _aliases(tree):
+    """Names that stand for the interface module, and names imported from it."""
+    modules, names = set(), {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module == 'invpend_ros':
+            modules |= {a.asname or a.name for a in node.names if a.name == 'interface'}
+        elif isinstance(node, ast.ImportFrom) and node.module == 'invpend_ros.interface':
+            names.update({a.asname or a.name: a.name for a in node.names})
+        elif isinstance(node, ast.Import):
+            modules |= {a.asname for a in node.names
+                        if a.name == 'invpend_ros.interface' and a.asname}
+    return modules, names
+
+
+def _constant(node, aliases):
+    """Return the interface constant ``node`` names (``ifc.FAILURE``, ``FAILURE``), or None."""
+    modules, names = aliases
     if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
-            and node.value.id == 'ifc':
-        return getattr(ifc, node.attr)
+            and node.value.id in modules:
+        return node.attr
+    if isinstance(node, ast.Name) and node.id in names:
+        return names[node.id]
     return None
 
 
-def _reads(path):
-    """List (producer, key, line) for every key read from a node's status in ``path``."""
-    tree = ast.parse(path.read_text())
-    out = []
-    for func in ast.walk(tree):
-        if not isinstance(func, (ast.FunctionDef, ast.Module)):
-            continue
-        for node in ast.walk(func):
-            if isinstance(node, ast.Subscript) and isinstance(node.ctx, ast.Load):
-                receiver, key = node.value, _key(node.slice)
-            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
-                    and node.func.attr == 'get' and node.args:
-                receiver, key = node.func.value, _key(node.args[0])
-            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
-                    and node.func.id == '_val' and len(node.args) == 2:
-                receiver, key = node.args[0], _key(node.args[1])
-            else:
+def _read_key(node):
+    """Return ``(receiver, key expression)`` if ``node`` reads a key from a mapping."""
+    if isinstance(node, ast.Subscript) and isinstance(node.ctx, ast.Load):
+        return node.value, node.slice
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+            and node.func.attr in ('get', 'pop') and node.args:
+        return node.func.value, node.args[0]
+    if isinstance(node, ast.Compare) and len(node.ops) == 1 \
+            and isinstance(node.ops[0], (ast.In, ast.NotIn)):
+        return node.comparators[0], node.left
+    return None
+
+
+def _walk(tree):
+    """Yield ``(node, parent, function words)``: the innermost function's name and arguments."""
+    def visit(node, parent, words):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            words = ' '.join([node.name] + [a.arg for a in node.args.args])
+        yield node, parent, words
+        for child in ast.iter_child_nodes(node):
+            yield from visit(child, node, words)
+    yield from visit(tree, None, '')
+
+
+def _own_keys():
+    """Keys that the scanned modules write into dict literals of their own (rows, summaries)."""
+    return {k.value for _, tree in _modules() for d in ast.walk(tree) if isinstance(d, ast.Dict)
+            for k in d.keys if isinstance(k, ast.Constant) and isinstance(k.value, str)}
+
+
+def scan(modules):
+    """Return ``(constant reads, literal reads)`` of ``[(name, tree)]``.
+
+    A constant read is ``(module, producer or None, key, line)``; a literal read that breaks
+    the contract is ``(module, key, line, why)``.
+    """
+    own = _own_keys()
+    constants, literals = [], []
+    for rel, tree in modules:
+        aliases = _aliases(tree)
+        for node, parent, words in _walk(tree):
+            name = _constant(node, aliases)
+            if name in KEY_CONSTANTS:
+                near = ast.unparse(parent) if isinstance(
+                    parent, (ast.Call, ast.Subscript, ast.Compare)) else ''
+                constants.append((rel, _producer(near) or _producer(words), getattr(ifc, name),
+                                  node.lineno))
+            read = _read_key(node)
+            if read is None or not isinstance(read[1], ast.Constant) \
+                    or not isinstance(read[1].value, str):
                 continue
-            args = func.args.args if isinstance(func, ast.FunctionDef) else []
-            context = ' '.join([ast.unparse(receiver), getattr(func, 'name', '')]
-                               + [a.arg for a in args])
-            producer = _producer(context)
-            if key is not None and producer is not None and key not in ifc.DIAGNOSTICS_KEYS \
-                    and key not in PARAMETERS[producer]:
-                out.append((producer, key, node.lineno))
-    return out
+            receiver = ast.unparse(read[0])
+            if 'param' in receiver:
+                continue        # a parameter dict (``params["plant"].get("actuation")``)
+            key, producer = read[1].value, _producer(f'{receiver} {words}')
+            if key in WRITTEN and key not in PARAMETER_NAMES and (producer or key not in own):
+                literals.append((rel, key, node.lineno, 'a key spelled, not ifc.<NAME>'))
+            elif producer and key not in WRITTEN | PARAMETER_NAMES | own:
+                literals.append((rel, key, node.lineno, f'{producer} writes no such key'))
+    return constants, literals
 
 
-def test_consumers_read_only_keys_their_producer_writes():
-    reads = [(c, *r) for c in CONSUMERS for r in _reads(ROOT / c)]
-    assert {r[0] for r in reads} == set(CONSUMERS), reads   # the scan finds reads in each
-    unknown = [r for r in reads if r[2] not in ifc.DIAGNOSTICS_KEYS[r[1]]]
-    assert not unknown, f'read but not written (file, producer, key, line): {unknown}'
+def test_consumers_read_keys_through_constants():
+    """No module outside the producers and interface.py spells a diagnostics key."""
+    _, literals = scan(_modules())
+    assert not literals, f'(module, key, line, why): {literals}'
+
+
+def test_every_constant_read_is_written_by_its_producer():
+    constants, _ = scan(_modules())
+    assert set(KNOWN_CONSUMERS) <= {c[0] for c in constants}   # the scan sees each of them
+    wrong = [c for c in constants if c[2] not in (ifc.DIAGNOSTICS_KEYS[c[1]] if c[1] else
+                                                  WRITTEN)]
+    assert not wrong, f'read but not written (module, producer, key, line): {wrong}'
+
+
+def _scan_text(tmp_path, text):
+    path = tmp_path / 'view.py'
+    path.write_text(text)
+    return scan([('view.py', ast.parse(path.read_text()))])
 
 
 def test_the_scan_finds_a_key_nobody_writes(tmp_path):
-    old = tmp_path / 'view.py'
-    old.write_text('def at_limit(force, controller):\n'
-                   '    values = controller.values if controller else {}\n'
-                   '    return values.get("at_limit", "")\n')
-    assert _reads(old) == [('controller', 'at_limit', 3)]
+    _, literals = _scan_text(tmp_path, 'def at_limit(force, controller):\n'
+                                       '    values = controller.values if controller else {}\n'
+                                       '    return values.get("at_limit", "")\n')
+    assert literals == [('view.py', 'at_limit', 3, 'controller writes no such key')]
 
 
-def test_substring_and_constant_reads():
-    """The harness finds the plant latency by substring; the monitor lists plant keys."""
-    for q in ('p50', 'p99'):
-        assert any('latency' in k and q in k for k in ifc.PLANT_KEYS), q
+def test_the_scan_finds_a_spelled_key_and_a_misattributed_constant(tmp_path):
+    constants, literals = _scan_text(
+        tmp_path, 'from invpend_ros import interface as face\n'
+                  'from invpend_ros.interface import WATCHDOG_ACTIVE as W\n'
+                  'def show(values, ctrl):\n'
+                  '    return values["failure"], ctrl.get(W), ctrl.get(face.STEP)\n')
+    assert literals == [('view.py', 'failure', 4, 'a key spelled, not ifc.<NAME>')]
+    assert constants == [('view.py', 'controller', ifc.WATCHDOG_ACTIVE, 4),
+                         ('view.py', 'controller', ifc.STEP, 4)]
+    assert ifc.WATCHDOG_ACTIVE not in ifc.CONTROLLER_KEYS   # so the test above would fail
+
+
+def test_named_keys_are_written():
+    """The monitor lists plant keys; every key constant of the interface is written."""
     assert set(WATCH_KEYS) <= set(ifc.PLANT_KEYS)
-    named = set(KEY_CONSTANTS) - set(ifc.TOPICS) - set(ifc.TIME_MODES) - {ifc.FORCE_FRAME}
-    written = set().union(*ifc.DIAGNOSTICS_KEYS.values())
-    assert named <= written, named - written
+    named = {getattr(ifc, n) for n in KEY_CONSTANTS}
+    assert named <= WRITTEN, named - WRITTEN
 
 
 @pytest.mark.ros

@@ -4,14 +4,15 @@ The *pinger* (this process) publishes ``sensor_msgs/JointState`` from a wall tim
 requested rate; the *echo* (a child process) answers every message with a
 ``geometry_msgs/WrenchStamped`` carrying the same header stamp.  The pinger measures the round
 trip against its own clock; the one-hop latency reported is half the round trip.  The QoS is
-the one the loop nodes use in realtime mode: best effort, keep last 1, volatile.  Both sides
+the one the loop nodes use in realtime mode (``interface.LOOP_QOS``: best effort, keep last 1,
+volatile).  Both sides
 spin a SingleThreadedExecutor the way the nodes do (``spin_once()`` without a timeout, i.e.
 what ``spin()`` does; no per-call timeout timer).
 
 ``--closed-loop S`` adds a lockstep-like run: on separate topics with the lockstep QoS
-(reliable, keep last 100), the pinger sends the next ping as soon as the previous pong is back,
-for S seconds: ``round_trips_per_s`` is the DDS ceiling of a loop that waits for its answer
-(a lockstep step makes three such hops).
+(reliable, keep last 100, transient local), the pinger sends the next ping as soon as the
+previous pong is back, for S seconds: ``round_trips_per_s`` is the DDS ceiling of a loop that
+waits for its answer (a lockstep step makes three such hops).
 
 Usage::
 
@@ -29,6 +30,7 @@ import sys
 import time
 from typing import Callable, Dict, List, Optional, Sequence
 
+from invpend_ros import interface as ifc
 from invpend_ros import stats
 from invpend_ros.tools.processes import stdout_to_stderr
 
@@ -62,19 +64,15 @@ def _init_rclpy(argv: Optional[List[str]] = None):
 
 
 def loop_qos():
-    """Return the realtime-mode loop QoS: best effort, keep last 1, volatile."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
+    """Return the contract's realtime-mode loop QoS (``interface.LOOP_QOS``)."""
+    from invpend_ros.nodes.qos import loop_qos as contract_qos
+    return contract_qos(ifc.REALTIME)
 
 
 def lockstep_qos():
-    """Return the lockstep-mode loop QoS: reliable, keep last 100, volatile."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    """Return the contract's lockstep-mode loop QoS (``interface.LOOP_QOS``)."""
+    from invpend_ros.nodes.qos import loop_qos as contract_qos
+    return contract_qos(ifc.LOCKSTEP)
 
 
 #: Executor of both sides: ``rclpy`` (SingleThreadedExecutor) or ``lean`` (the nodes' own,
@@ -103,7 +101,7 @@ def run_echo() -> int:
 
     node = rclpy.create_node('invpend_floor_echo')
     reply = WrenchStamped()
-    reply.header.frame_id = 'cart'
+    reply.header.frame_id = ifc.FORCE_FRAME
 
     def echo(ping_topic: str, pong_topic: str, qos) -> None:
         pub = node.create_publisher(WrenchStamped, pong_topic, qos)

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from invpend_ros import interface as ifc
 from invpend_ros.paramfile import config_file
 from invpend_ros.stats import percentiles
 from invpend_ros.tools.scenario import NODES, HarnessError, Scenario
@@ -81,7 +82,7 @@ def run_realtime(rates: Sequence[float], seconds: float, domain: int | None, tmp
     for rate in rates:
         log(f"bench: realtime {rate:g} Hz for {seconds:g} s"
             + (f" (SCHED_FIFO {rt_priority})" if rt_priority else ""))
-        r = _harness_run(_scenario(config_file("single.yaml"), "realtime", rate, seconds,
+        r = _harness_run(_scenario(config_file("single.yaml"), ifc.REALTIME, rate, seconds,
                                    domain, tmp / f"realtime_{rate:g}{tag}", rt_priority), log)
         s = r["summary"]
         plant = s.get("last_diagnostics", {}).get("plant", {})
@@ -90,21 +91,21 @@ def run_realtime(rates: Sequence[float], seconds: float, domain: int | None, tmp
             "control_rate_hz": rate, "physics_rate_hz": physics_rate(rate),
             "duration_s": seconds, "error": r["error"],
             "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority else "default",
-            "skipped_periods": number(plant.get("skipped_periods")),
+            "skipped_periods": number(plant.get(ifc.SKIPPED_PERIODS)),
             "estimator_reinit": number(s.get("last_diagnostics", {}).get("estimator", {})
-                                       .get("reinit")),
-            "latency_us": {"p50": number(plant.get("latency_run_p50_us")),
-                           "p99": number(plant.get("latency_run_p99_us")),
-                           "max": number(plant.get("latency_max_us")),
-                           "samples": number(plant.get("latency_samples")),
+                                       .get(ifc.REINIT)),
+            "latency_us": {"p50": number(plant.get(ifc.LATENCY_RUN_P50_US)),
+                           "p99": number(plant.get(ifc.LATENCY_RUN_P99_US)),
+                           "max": number(plant.get(ifc.LATENCY_MAX_US)),
+                           "samples": number(plant.get(ifc.LATENCY_SAMPLES)),
                            "source": "plant diagnostics, run-wide histogram: force receipt − "
                                      "publish of the measurement it answers (plant "
                                      "perf_counter), every accepted force, late ones too; "
                                      "last 1 Hz report"},
             "recorder_latency_us": _recorder_latency_us(r.get("out")),
-            "no_fresh_force_share": number(plant.get("no_fresh_force_share")),
-            "watchdog": number(plant.get("watchdog")),
-            "plant_steps": number(plant.get("step")),
+            "no_fresh_force_share": number(plant.get(ifc.NO_FRESH_FORCE_SHARE)),
+            "watchdog": number(plant.get(ifc.WATCHDOG)),
+            "plant_steps": number(plant.get(ifc.STEP)),
             "missing_steps": s.get("missing_steps"),
             "cpu_percent": {k: cpu.get(k) for k in PROCS},
             "stayed_up": bool(s.get("steps")) and not s.get("fell", True),
@@ -122,7 +123,7 @@ def run_lockstep(models: Sequence[str], rates: Sequence[float], steps: int,
         for rate in rates:
             duration = steps / rate
             log(f"bench: lockstep {model} {rate:g} Hz, {duration:g} s simulated")
-            r = _harness_run(_scenario(config_file(LOCKSTEP_CONFIGS[model]), "lockstep", rate,
+            r = _harness_run(_scenario(config_file(LOCKSTEP_CONFIGS[model]), ifc.LOCKSTEP, rate,
                                        duration, domain, tmp / f"lockstep_{model}_{rate:g}"),
                              log)
             s = r["summary"]
@@ -134,7 +135,7 @@ def run_lockstep(models: Sequence[str], rates: Sequence[float], steps: int,
                 "steps_per_s": None if rtf is None else rtf * rate,
                 "wall_us_per_step": None if not rtf else 1e6 / (rtf * rate),
                 "timeouts": number(s.get("last_diagnostics", {}).get("plant", {})
-                                   .get("timeouts")),
+                                   .get(ifc.TIMEOUTS)),
                 "cpu_percent": {k: cpu.get(k) for k in PROCS},
                 "stabilised": bool(s.get("stabilised")),
             })

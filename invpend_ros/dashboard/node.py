@@ -28,12 +28,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from invpend_ros import interface as ifc
 from invpend_ros.model import default_model
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
 
 LOOP_NODES = ("plant", "estimator", "controller")
 #: Diagnostics keys read by the dashboard (the plant's ``<node>: loop`` status values).
-LATENCY_KEYS = {"latency_p50_ms": "latency_p50_us", "latency_p99_ms": "latency_p99_us"}
+LATENCY_KEYS = {"latency_p50_ms": ifc.LATENCY_P50_US, "latency_p99_ms": ifc.LATENCY_P99_US}
 
 
 def _finite(v: float) -> float | None:
@@ -56,14 +57,14 @@ class DashboardNode(Node):
         self._state: dict[str, Any] = {"joints": [], "t": None, "true": [], "estimate": [],
                                        "force": None, "setpoint": None, "lengths": None}
         self._diag: dict[str, dict[str, Any]] = {}
-        qos = loop_qos("realtime")
+        qos = loop_qos(ifc.REALTIME)
         qos.depth = 10
-        self.create_subscription(JointState, "true_state", self._on_true, qos)
-        self.create_subscription(JointState, "state_estimate", self._on_estimate, qos)
-        self.create_subscription(WrenchStamped, "force", self._on_force, qos)
-        self.create_subscription(Float64, "setpoint", self._on_setpoint, DEFAULT_QOS)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DEFAULT_QOS)
-        self._setpoint_pub = self.create_publisher(Float64, "setpoint", DEFAULT_QOS)
+        self.create_subscription(JointState, ifc.TRUE_STATE, self._on_true, qos)
+        self.create_subscription(JointState, ifc.STATE_ESTIMATE, self._on_estimate, qos)
+        self.create_subscription(WrenchStamped, ifc.FORCE, self._on_force, qos)
+        self.create_subscription(Float64, ifc.SETPOINT, self._on_setpoint, DEFAULT_QOS)
+        self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diag, DEFAULT_QOS)
+        self._setpoint_pub = self.create_publisher(Float64, ifc.SETPOINT, DEFAULT_QOS)
         self._push_pub = self.create_publisher(WrenchStamped, "disturbance", DEFAULT_QOS)
         self._reset = self.create_client(Trigger, "plant/reset")
         self.params = {n: AsyncParameterClient(self, n) for n in LOOP_NODES}
@@ -92,8 +93,8 @@ class DashboardNode(Node):
     def _on_diag(self, m: DiagnosticArray) -> None:
         ns = self.get_namespace().rstrip("/")
         for st in m.status:
-            node, _, kind = st.name.partition(": ")
-            if kind != "loop" or st.hardware_id != f"{ns}/{node}":
+            node = st.name.partition(": ")[0]
+            if st.name != ifc.status_name(node) or st.hardware_id != f"{ns}/{node}":
                 continue  # not a loop status, or a node of another namespace
             with self._lock:
                 self._diag[node] = {"level": _level(st.level), "message": st.message,
@@ -153,7 +154,7 @@ class DashboardNode(Node):
     def push(self, direction: int) -> None:
         """Publish a ``disturbance`` of ``direction · push_force`` N on the cart, at once."""
         msg = WrenchStamped()
-        msg.header.frame_id = "cart"   # stamp zero: at once
+        msg.header.frame_id = ifc.FORCE_FRAME   # stamp zero: at once
         msg.wrench.force.x = float(direction) * self.push_force
         self._push_pub.publish(msg)
 

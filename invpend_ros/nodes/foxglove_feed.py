@@ -18,10 +18,11 @@ from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
+from invpend_ros import interface as ifc
 from invpend_ros.nodes.foxglove_view import FoxgloveView
 from invpend_ros.urdf import model_from_urdf
 
-PLANT_STATUS = "plant: loop"
+PLANT_STATUS = ifc.status_name("plant")
 
 
 def _seconds(msg: JointState | WrenchStamped) -> float:
@@ -88,5 +89,5 @@ class FoxgloveFeed:
         self.view.on_diagnostics(self.t, statuses)
         if PLANT_STATUS in statuses:
             values = statuses[PLANT_STATUS][2]
-            self.view.on_latency(self.t, _number(values.get("latency_p50_us", "nan")),
-                                 _number(values.get("latency_p99_us", "nan")))
+            self.view.on_latency(self.t, _number(values.get(ifc.LATENCY_P50_US, "nan")),
+                                 _number(values.get(ifc.LATENCY_P99_US, "nan")))

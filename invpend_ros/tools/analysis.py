@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
+from invpend_ros import interface as ifc
 from invpend_ros.paramfile import node_fqn
 from invpend_ros.tools import summary as metrics
 from invpend_ros.tools.record import Sample
@@ -34,7 +35,7 @@ def node_status(diag: Sequence[Sample], ns: str, node: str) -> list[dict[str, st
     out = []
     for s in sorted(diag, key=lambda s: s.recv_ns):
         for st in s.msg.status:
-            if st.name == f"{node}: loop" and st.hardware_id in (want, ""):
+            if st.name == ifc.status_name(node) and st.hardware_id in (want, ""):
                 out.append({kv.key: kv.value for kv in st.values})
     return out
 
@@ -42,11 +43,8 @@ def node_status(diag: Sequence[Sample], ns: str, node: str) -> list[dict[str, st
 def plant_latency(diag: Sequence[Sample], ns: str) -> tuple[float | None, float | None]:
     """p50/p99 in ms from the plant's last ``plant: loop`` status that reports both."""
     for values in reversed(plant_status(diag, ns)):
-        got = []
-        for q in ("p50", "p99"):
-            kv = next(((k, v) for k, v in values.items()
-                       if "latency" in k.lower() and q in k.lower()), None)
-            got.append(to_ms(*kv) if kv else None)
+        got = [to_ms(k, values[k]) if k in values else None
+               for k in (ifc.LATENCY_P50_US, ifc.LATENCY_P99_US)]
         if all(g is not None for g in got):
             return got[0], got[1]
     return None, None
@@ -68,7 +66,7 @@ def to_ms(key: str, value: str) -> float | None:
 def plant_failure(diag: Sequence[Sample], ns: str) -> str:
     """Return the plant's last reported ``failure`` (fell, track limit, …) or ``""``."""
     for values in plant_status(diag, ns)[-1:]:
-        v = values.get("failure", "").strip()
+        v = values.get(ifc.FAILURE, "").strip()
         return "" if v.lower() in ("", "none") else v
     return ""
 
@@ -104,11 +102,11 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
     out = metrics.summarize(
         table["t"], true, state_block(table, "est"),
         force, table["setpoint"], table["latency_ms"], table["wall_t"], names,
-        thresholds, plant_failure=plant_failure(rec.samples["/diagnostics"], sc.namespace))
+        thresholds, plant_failure=plant_failure(rec.samples[ifc.DIAGNOSTICS], sc.namespace))
     if swingup:
         out["time_to_upright_s"] = metrics.time_to_upright(table["t"], true,
                                                            thresholds.final_angle)
-    p50, p99 = plant_latency(rec.samples["/diagnostics"], sc.namespace)
+    p50, p99 = plant_latency(rec.samples[ifc.DIAGNOSTICS], sc.namespace)
     if p50 is not None:
         out["latency_ms"] = {"p50": p50, "p99": p99,
                              "source": "plant diagnostics (force receipt − stamp, last report)"}
@@ -128,7 +126,7 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
         "steps_without_force": int(np.isnan(table["force"]).sum()),
         "wall_s": rec.wall_s,
         "cpu_percent": rec.cpu,
-        "last_diagnostics": {n: (node_status(rec.samples["/diagnostics"], sc.namespace, n)
+        "last_diagnostics": {n: (node_status(rec.samples[ifc.DIAGNOSTICS], sc.namespace, n)
                                  or [{}])[-1] for n in NODES},
         "setpoint": setpoint,
         "force_limit": force_limit or None,

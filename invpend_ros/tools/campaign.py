@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Callable, NoReturn, Sequence
 
 from invpend_ros import campaign_sim, variation
+from invpend_ros import interface as ifc
 from invpend_ros.config import ConfigError
 from invpend_ros.tools import harness
 from invpend_ros.tools.campaign_report import format_report, write_outputs
@@ -89,7 +90,7 @@ def make_plan(args: argparse.Namespace) -> Plan:
     if args.nodes and any(v.name in NOT_IN_NODES for v in varies):
         raise CampaignError(f"--nodes: the nodes do not read {' / '.join(NOT_IN_NODES)} yet; "
                             "replay varies physical parameters and noise scales only")
-    if args.nodes and belief.timing.time_mode != "lockstep":
+    if args.nodes and belief.timing.time_mode != ifc.LOCKSTEP:
         raise CampaignError("--nodes: replay is deterministic in lockstep only; add "
                             "--time-mode lockstep")
     return Plan(params, belief, cases, steps, belief.timing.time_mode)
@@ -163,7 +164,7 @@ def replay(plan: Plan, args: argparse.Namespace, verdicts: Sequence[dict],
     for i in range(k):
         sets = [f"plant.{name}={json.dumps(value)}" for name, value in plan.cases[i].items()]
         sc = harness.Scenario(params_file=args.params_file, duration=args.duration,
-                              time_mode="lockstep", sets=sets, plot=False, namespace=namespace,
+                              time_mode=ifc.LOCKSTEP, sets=sets, plot=False, namespace=namespace,
                               out=base / f"{i:04d}")
         result = harness.run(sc, log=lambda _msg: None)
         if not result.completed:
@@ -214,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--samples", type=int, default=100, help="number of samples (default 100)")
     ap.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     ap.add_argument("--duration", type=float, default=15.0, help="simulated s (default 15)")
-    ap.add_argument("--time-mode", choices=("realtime", "lockstep"),
+    ap.add_argument("--time-mode", choices=ifc.TIME_MODES,
                     help="default: the params file's time_mode")
     ap.add_argument("--scheduler", metavar="ADDRESS",
                     help="an existing Dask scheduler, e.g. tcp://host:8786 (default: a local "

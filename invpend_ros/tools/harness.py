@@ -28,6 +28,7 @@ from typing import Sequence
 
 import yaml
 
+from invpend_ros import interface as ifc
 from invpend_ros.tools.processes import stdout_to_stderr
 from invpend_ros.tools.report import format_report
 from invpend_ros.tools.scenario import (HarnessError, Scenario, default_params_file,
@@ -55,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=10.0,
                     help="simulated seconds to record (lockstep: by the true_state stamps; "
                          "realtime: wall time); default 10")
-    ap.add_argument("--time-mode", choices=("realtime", "lockstep"),
+    ap.add_argument("--time-mode", choices=ifc.TIME_MODES,
                     help="default: the params file's time_mode")
     ap.add_argument("--seed", type=int, help="plant noise seed (plant.seed)")
     ap.add_argument("--initial-state", type=_floats, metavar="X,TH1,..,XD,TH1D,..",

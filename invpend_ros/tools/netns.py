@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from invpend_ros import interface as ifc
 from invpend_ros.paramfile import config_file
 from invpend_ros.tools.netns_link import NetnsError, netem_available, unavailable
 from invpend_ros.tools.netns_relay import relay
@@ -43,7 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in ("run", "sweep"):
         s = sub.add_parser(name)
         s.add_argument("--duration", type=float, default=15.0)
-        s.add_argument("--time-mode", choices=("realtime", "lockstep"))
+        s.add_argument("--time-mode", choices=ifc.TIME_MODES)
         s.add_argument("--set", dest="sets", action="append", default=[])
         s.add_argument("--domain-id", type=int)
         s.add_argument("--backend", choices=("auto", "netem", "relay"), default="auto")

@@ -9,11 +9,13 @@ into one row per control step and :mod:`.mcap_io` stores them.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
-LOOP_TOPICS = ("true_state", "measurement", "state_estimate", "state_covariance", "force")
-OTHER_TOPICS = ("setpoint", "/diagnostics")
+from invpend_ros import interface as ifc
+
+LOOP_TOPICS = ifc.LOOP_TOPICS
+OTHER_TOPICS = (ifc.SETPOINT, ifc.DIAGNOSTICS)
 
 
 @dataclass
@@ -32,20 +34,17 @@ def stamp_ns(stamp: Any) -> int:
 
 def loop_qos(time_mode: str, depth: int = 100) -> Any:
     """
-    Return the recorder's QoS for the loop topics (reliability per contract §QoS).
+    Return the recorder's QoS for the loop topics: the contract's, with its own depth.
 
-    realtime: BEST_EFFORT, VOLATILE; lockstep: RELIABLE, VOLATILE.  The contract's KEEP_LAST
-    depth (1 realtime, 100 lockstep) is the nodes' choice; a reader's depth does not take part
-    in QoS matching, so the recorder keeps a deeper queue (``depth``) and loses nothing in a
-    burst without changing what the nodes see.
+    Reliability and durability are those of ``interface.LOOP_QOS[time_mode]``.  The
+    contract's KEEP_LAST depth (1 realtime, 100 lockstep) is the nodes' choice; a reader's
+    depth does not take part in QoS matching, so the recorder keeps a deeper queue (``depth``)
+    and loses nothing in a burst without changing what the nodes see.
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    if time_mode not in ("realtime", "lockstep"):
-        raise ValueError(f"time_mode: must be realtime or lockstep, got {time_mode!r}")
-    reliability = (ReliabilityPolicy.RELIABLE if time_mode == "lockstep"
-                   else ReliabilityPolicy.BEST_EFFORT)
-    return QoSProfile(reliability=reliability, history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      durability=DurabilityPolicy.VOLATILE)
+    from invpend_ros.config import choice
+    from invpend_ros.nodes.qos import profile
+    mode = choice("time_mode", time_mode, ifc.TIME_MODES)
+    return profile(replace(ifc.LOOP_QOS[mode], depth=depth))
 
 
 def message_types() -> dict[str, type]:
@@ -54,16 +53,17 @@ def message_types() -> dict[str, type]:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Float64MultiArray
-    return {"true_state": JointState, "measurement": JointState, "state_estimate": JointState,
-            "state_covariance": Float64MultiArray, "force": WrenchStamped, "setpoint": Float64,
-            "/diagnostics": DiagnosticArray}
+    return {ifc.TRUE_STATE: JointState, ifc.MEASUREMENT: JointState,
+            ifc.STATE_ESTIMATE: JointState, ifc.STATE_COVARIANCE: Float64MultiArray,
+            ifc.FORCE: WrenchStamped, ifc.SETPOINT: Float64, ifc.DIAGNOSTICS: DiagnosticArray}
 
 
 def make_recorder(context: Any, time_mode: str, namespace: str = "",
                   name: str = "harness_recorder") -> Any:
     """Create the recorder node (a :class:`rclpy.node.Node`) in ``context``."""
     from rclpy.node import Node
-    from rclpy.qos import QoSProfile
+
+    from invpend_ros.nodes.qos import profile
 
     class Recorder(Node):
         """Subscribe to every loop topic, ``setpoint`` and ``/diagnostics``; keep all samples."""
@@ -74,8 +74,9 @@ def make_recorder(context: Any, time_mode: str, namespace: str = "",
             self.topic_names: dict[str, str] = {}
             self.subs: dict[str, Any] = {}
             loop = loop_qos(time_mode)
+            other = profile(replace(ifc.DEFAULT_QOS, depth=100))
             for topic, msg_type in message_types().items():
-                qos = loop if topic in LOOP_TOPICS else QoSProfile(depth=100)
+                qos = loop if topic in LOOP_TOPICS else other
                 sub = self.create_subscription(msg_type, topic, self._keeper(topic), qos)
                 self.topic_names[topic] = sub.topic_name
                 self.subs[topic] = sub

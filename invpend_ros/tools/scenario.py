@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import yaml
 
+from invpend_ros import interface as ifc
 from invpend_ros import paramfile
 
 NODES = ("plant", "estimator", "controller")
@@ -111,9 +112,9 @@ class Scenario:
         mode = self.time_mode
         if mode is None:
             plant = paramfile.node_params(load_params(self.params_file), "plant", self.namespace)
-            mode = plant.get("time_mode", "realtime")
-        if mode not in ("realtime", "lockstep"):
-            raise HarnessError(f"time_mode: must be realtime or lockstep, got {mode!r}")
+            mode = plant.get("time_mode", ifc.REALTIME)
+        if mode not in ifc.TIME_MODES:
+            raise HarnessError(f"time_mode: must be {' or '.join(ifc.TIME_MODES)}, got {mode!r}")
         return mode
 
     def overrides(self) -> dict[str, dict]:
@@ -123,7 +124,7 @@ class Scenario:
         mode = self.resolved_time_mode()
         out: dict[str, dict] = {n: {"time_mode": mode} for n in NODES}
         out["plant"]["observers"] = 1   # the plant waits for the recorder before sample 0
-        if mode == "lockstep":
+        if mode == ifc.LOCKSTEP:
             for n in NODES:
                 out[n]["use_sim_time"] = True
         if self.seed is not None:

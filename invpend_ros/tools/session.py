@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from invpend_ros import interface as ifc
 from invpend_ros.tools import record
 from invpend_ros.tools.analysis import analyse
 from invpend_ros.tools.processes import (NodeProcess, child_env, cpu_percent, cpu_snapshot,
@@ -79,7 +80,7 @@ class Watch:
             code = p.poll()
             if code is not None:
                 return True, f"{p.name} exited early with code {code}: {p.reason()}"
-        trues = self.rec.samples["true_state"]
+        trues = self.rec.samples[ifc.TRUE_STATE]
         if len(trues) > self.seen:
             if self.first is None:
                 self.first = now
@@ -90,7 +91,7 @@ class Watch:
                 return True, (f"no true_state received within {self.sc.startup_timeout:g} s "
                               "of starting the nodes")
             return False, None
-        if self.mode == "lockstep":
+        if self.mode == ifc.LOCKSTEP:
             latest = max(record.stamp_ns(s.msg.header.stamp) for s in trues[-20:])
             if (latest - self.origin) / 1e9 >= self.sc.duration - 1e-9:
                 return True, None
