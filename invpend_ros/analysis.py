@@ -43,17 +43,42 @@ _GRID_LOG, _GRID_LIN = 400, 2000
 
 
 def frequency_grid(period: float) -> np.ndarray:
-    """ω in rad/s from 1e-3 to the Nyquist frequency π/T (log and linear parts)."""
+    """
+    Frequency grid for the loop's response.
+
+    Parameters
+    ----------
+    period : float
+        Sample period T (s).
+
+    Returns
+    -------
+    numpy.ndarray
+        ω (rad/s) from 1e-3 to the Nyquist frequency π/T, increasing (log and linear parts).
+    """
     w_n = math.pi / period
     log = np.logspace(-3, math.log10(w_n), int(_GRID_LOG * (math.log10(w_n) + 3)))
     return np.unique(np.concatenate([log, np.linspace(w_n / _GRID_LIN, w_n, _GRID_LIN)]))
 
 
 def loop_response(loop: SampledLoop, w: np.ndarray) -> np.ndarray:
-    """L(e^{jωT}) = C_L (zI − A_L)⁻¹ B_L + D_L on the frequencies w.
+    """
+    L(e^{jωT}) = C_L (zI − A_L)⁻¹ B_L + D_L on the frequencies w.
 
     One batched LAPACK solve for the whole grid: the same values as python-control's
     ``frequency_response`` (a test checks), which solves point by point (~50× slower).
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop broken at the plant input.
+    w : array_like
+        Frequencies ω (rad/s).
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex L(e^{jωT}), one per ω.
     """
     Lg = loop.loop_gain
     z = np.exp(1j * np.asarray(w, dtype=float) * loop.period)
@@ -71,7 +96,24 @@ def _roots(f: callable, w: np.ndarray, values: np.ndarray) -> list[float]:
 
 def gain_margins(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
                  ) -> tuple[float | None, float | None]:
-    """[g₋, g₊]: nearest real-negative crossings of L below/above gain 1 (module docstring)."""
+    """
+    Gain margins [g₋, g₊]: where 1 + g L(z) = 0 nearest below and above g = 1.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop broken at the plant input.
+    w : numpy.ndarray
+        Frequencies ω (rad/s), increasing (:func:`frequency_grid`).
+    Lw : numpy.ndarray
+        L(e^{jωT}) on ``w`` (:func:`loop_response`).
+
+    Returns
+    -------
+    tuple of (float or None)
+        g₋ < 1 < g₊ at the real-negative crossings of L (g = −1/L, module docstring); None
+        on a side that never destabilises.
+    """
     T = loop.period
 
     def L(om: float) -> complex:
@@ -87,7 +129,23 @@ def gain_margins(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
 
 def gain_crossovers(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
                     ) -> list[tuple[float, float]]:
-    """(ω_c, ∠L(ω_c) + π wrapped to (−π, π]) at every |L| = 1."""
+    """
+    Gain crossovers |L(e^{jωT})| = 1 and the phase margin at each.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop broken at the plant input.
+    w : numpy.ndarray
+        Frequencies ω (rad/s), increasing (:func:`frequency_grid`).
+    Lw : numpy.ndarray
+        L(e^{jωT}) on ``w`` (:func:`loop_response`).
+
+    Returns
+    -------
+    list of tuple of float
+        (ω_c, ∠L(ω_c) + π wrapped to (−π, π]) per crossover.
+    """
     def L(om: float) -> complex:
         return complex(loop_response(loop, np.array([om]))[0])
 
@@ -100,11 +158,25 @@ def gain_crossovers(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
 
 def delay_margin(loop: SampledLoop, crossovers: Sequence[tuple[float, float]],
                  tol: float = 1e-6) -> float | None:
-    """Smallest extra plant delay (s) with spectral radius ≥ 1, by scan and bisection.
+    """
+    Smallest extra plant delay (s) with spectral radius ≥ 1, by scan and bisection.
 
     The scan runs in steps of T/4 from 0 to three times the frequency-domain estimate
-    min (pm mod 2π)/ω_c (exact for whole periods), at least 4 T; None if the loop stays
-    stable that far.
+    min (pm mod 2π)/ω_c (exact for whole periods), at least 4 T.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop broken at the plant input.
+    crossovers : sequence of tuple of float
+        (ω_c, phase margin) from :func:`gain_crossovers`.
+    tol : float
+        Bisection tolerance (s).
+
+    Returns
+    -------
+    float or None
+        The delay margin (s); None if the loop stays stable over the whole scan.
     """
     T = loop.period
     guesses = [(pm % (2 * math.pi)) / om for om, pm in crossovers if om > 0]
@@ -123,7 +195,23 @@ def delay_margin(loop: SampledLoop, crossovers: Sequence[tuple[float, float]],
 
 def sensitivity_peaks(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
                       ) -> tuple[float, float]:
-    """(Ms, Mt) = (max |1/(1+L)|, max |L/(1+L)|), grid maxima refined between neighbours."""
+    """
+    Peaks of the sensitivity S = 1/(1 + L) and of T = L/(1 + L) at the plant input.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop broken at the plant input.
+    w : numpy.ndarray
+        Frequencies ω (rad/s), increasing (:func:`frequency_grid`).
+    Lw : numpy.ndarray
+        L(e^{jωT}) on ``w`` (:func:`loop_response`).
+
+    Returns
+    -------
+    tuple of float
+        (Ms, Mt) = (max |S|, max |T|), grid maxima refined between their neighbours.
+    """
     def peak(f: callable, values: np.ndarray) -> float:
         i = int(np.argmax(values))
         lo, hi = w[max(i - 1, 0)], w[min(i + 1, w.size - 1)]
@@ -142,10 +230,23 @@ def sensitivity_peaks(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
 
 
 def transmission_zeros(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """Zeros of the one-input plant C(sI − A)⁻¹B common to every output channel.
+    """
+    Zeros of the one-input plant C(sI − A)⁻¹B common to every output channel.
 
     The candidates are the zeros of the first channel (``control.ss(...).zeros()``); a
     candidate z is kept when the Rosenbrock matrix [[A − zI, B], [C, 0]] loses rank.
+
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        Continuous upright linearisation ẋ = A x + B u (one input).
+    C : numpy.ndarray
+        Measurement matrix of the measured channels.
+
+    Returns
+    -------
+    numpy.ndarray
+        The transmission zeros (complex).
     """
     n = A.shape[0]
     cand = control.ss(A, B, C[:1], np.zeros((1, 1))).zeros()
@@ -159,7 +260,22 @@ def transmission_zeros(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarra
 
 
 def fundamental_bound(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> float:
-    """Return max over RHP transmission zeros z of ∏_p |z + p̄|/|z − p| (1 without one)."""
+    """
+    Lower bound on ‖S‖∞ of any stabilising controller (module docstring; S&P Thm 5.3).
+
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        Continuous upright linearisation ẋ = A x + B u (one input).
+    C : numpy.ndarray
+        Measurement matrix of the measured channels.
+
+    Returns
+    -------
+    float
+        max over RHP transmission zeros z of ∏ over RHP poles p of |z + p̄|/|z − p|; 1 when
+        the measured channels have no RHP zero.
+    """
     poles = [p for p in np.linalg.eigvals(A) if p.real > 1e-9]
     zeros = [z for z in transmission_zeros(A, B, C) if z.real > 1e-9]
     bound = 1.0
@@ -204,7 +320,24 @@ def lqg_cost(loop: SampledLoop, Q: np.ndarray, R: np.ndarray, Qd: np.ndarray,
 
 @dataclass(frozen=True)
 class Robustness:
-    """Margins of one loop (None where a margin is infinite)."""
+    """
+    Margins of one loop (None where a margin is infinite).
+
+    Parameters
+    ----------
+    spectral_radius : float
+        Largest |eigenvalue| of the closed loop (< 1: stable).
+    gain_margin : tuple of (float or None)
+        [g₋, g₊] (:func:`gain_margins`).
+    phase_margin_deg : float
+        Smallest phase margin over the crossovers (degrees).
+    delay_margin_s : float or None
+        :func:`delay_margin` (s).
+    sensitivity_peak, complementary_sensitivity_peak : float
+        Ms and Mt (:func:`sensitivity_peaks`).
+    fundamental_sensitivity_bound : float
+        :func:`fundamental_bound`.
+    """
 
     spectral_radius: float
     gain_margin: tuple[float | None, float | None]
@@ -216,7 +349,19 @@ class Robustness:
 
 
 def analyse(loop: SampledLoop) -> Robustness:
-    """All margins of the loop; an unstable loop gets no margin (factors 1, 0°, 0 s)."""
+    """
+    All margins of the loop.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop broken at the plant input.
+
+    Returns
+    -------
+    Robustness
+        The margins; an unstable loop gets none (gain factors 1, 0°, 0 s).
+    """
     bound = fundamental_bound(loop.A, loop.B, loop.C)
     rho = loop.spectral_radius()
     w = frequency_grid(loop.period)

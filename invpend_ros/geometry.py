@@ -36,7 +36,16 @@ COLOURS = {"cart": (0.2, 0.4, 0.8, 1.0), "pole": (0.9, 0.5, 0.1, 1.0),
 
 @dataclass(frozen=True)
 class Shapes:
-    """Sizes drawn for the cart (box) and the links (cylinders), in m, scaled to the model."""
+    """
+    Sizes drawn for the cart (box) and the links (cylinders), in m, scaled to the model.
+
+    Parameters
+    ----------
+    cart_size : tuple of float
+        The cart box's (x, y, z) extent.
+    pole_radius : float
+        The links' cylinder radius.
+    """
 
     cart_size: tuple[float, float, float]
     pole_radius: float
@@ -44,11 +53,21 @@ class Shapes:
 
 @dataclass(frozen=True)
 class Joint:
-    """One joint of the kinematic chain (the URDF's ``<joint>``).
+    """
+    One joint of the kinematic chain (the URDF's ``<joint>``).
 
-    ``kind`` is ``fixed``, ``prismatic`` (along +x) or ``continuous`` (about +y);
-    ``origin`` the child's offset in the parent frame at joint position 0; ``mimic`` the
-    joint whose position, times −1, this one takes (``None``: its own JointState value).
+    Parameters
+    ----------
+    name : str
+        The joint's name (a JointState name, or ``pole<K>_level`` / ``_tip``).
+    kind : str
+        ``fixed``, ``prismatic`` (along +x) or ``continuous`` (about +y).
+    parent, child : str
+        The frames it connects.
+    origin : tuple of float
+        The child's offset in the parent frame at joint position 0 (m).
+    mimic : str or None
+        The joint whose position, times −1, this one takes (``None``: its own value).
     """
 
     name: str
@@ -61,7 +80,22 @@ class Joint:
 
 @dataclass(frozen=True)
 class Body:
-    """A drawn solid in the world frame: ``box`` or ``cylinder`` (axis along its local z)."""
+    """
+    A drawn solid in the world frame.
+
+    Parameters
+    ----------
+    name : str
+        ``cart`` or ``pole<K>``.
+    kind : str
+        ``box`` or ``cylinder`` (axis along its local z).
+    position : numpy.ndarray
+        Its centre (m).
+    quaternion : tuple of float
+        Its orientation (x, y, z, w).
+    size : tuple of float
+        Its (x, y, z) extent (m; a cylinder's diameter twice, then its length).
+    """
 
     name: str
     kind: str
@@ -71,18 +105,56 @@ class Body:
 
 
 def shapes(model: CartPendulum) -> Shapes:
-    """Cart box and link radius proportional to the total link length Σ L_i."""
+    """
+    Sizes drawn for ``model``, proportional to the total link length Σ L_i.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+
+    Returns
+    -------
+    Shapes
+        Cart box 0.3 × 0.15 × 0.1 Σ L_i, link radius 0.02 Σ L_i.
+    """
     s = float(sum(model.link_lengths))
     return Shapes(cart_size=(0.3 * s, 0.15 * s, 0.1 * s), pole_radius=0.02 * s)
 
 
 def pitch_quaternion(theta: float) -> tuple[float, float, float, float]:
-    """Return the quaternion (x, y, z, w) of a turn by θ about +y: (0, sin θ/2, 0, cos θ/2)."""
+    """
+    Return the quaternion of a turn about +y.
+
+    Parameters
+    ----------
+    theta : float
+        The angle θ (rad).
+
+    Returns
+    -------
+    tuple of float
+        (x, y, z, w) = (0, sin θ/2, 0, cos θ/2).
+    """
     return (0.0, math.sin(theta / 2.0), 0.0, math.cos(theta / 2.0))
 
 
 def link_ends(model: CartPendulum, q: Sequence[float]) -> np.ndarray:
-    """World positions p_0 (pivot) … p_N (end of link N), shape ``(N + 1, 3)``."""
+    """
+    World positions of the pivot and of the link ends (module docstring, model.py's x_i, y_i).
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+    q : sequence of float
+        Generalised coordinates [x, θ1 … θN] (m, rad; absolute angles from the upright).
+
+    Returns
+    -------
+    numpy.ndarray
+        p_0 (pivot) … p_N (end of link N), shape ``(N + 1, 3)``.
+    """
     q = np.asarray(q, dtype=float)
     th = q[1:model.n_q]
     L = np.asarray(model.link_lengths)
@@ -92,7 +164,21 @@ def link_ends(model: CartPendulum, q: Sequence[float]) -> np.ndarray:
 
 
 def bodies(model: CartPendulum, q: Sequence[float]) -> list[Body]:
-    """Return the cart box (top face at the pivot) and one cylinder per link (world frame)."""
+    """
+    Return the solids drawn at configuration ``q``.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+    q : sequence of float
+        Generalised coordinates [x, θ1 … θN] (m, rad; absolute angles from the upright).
+
+    Returns
+    -------
+    list of Body
+        The cart box (top face at the pivot), then one cylinder per link (world frame).
+    """
     ends = link_ends(model, q)
     look = shapes(model)
     cart = Body("cart", "box", ends[0] - [0.0, 0.0, look.cart_size[2] / 2],
@@ -106,9 +192,25 @@ def bodies(model: CartPendulum, q: Sequence[float]) -> list[Body]:
 
 def force_arrow(model: CartPendulum, q: Sequence[float], u: float,
                 scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end of the force arrow: from the cart's centre along x by ``scale`` · u.
+    """
+    Start and end of the force arrow: from the cart's centre along x by ``scale`` · u.
 
-    ``scale`` in m/N; by default Σ L_i / 20 N (a 20 N force is as long as the pendulum).
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+    q : sequence of float
+        Generalised coordinates [x, θ1 … θN] (m, rad; absolute angles from the upright).
+    u : float
+        The force on the cart (N).
+    scale : float, optional
+        Arrow length per force, m/N; by default Σ L_i / 20 N (a 20 N force is as long as
+        the pendulum).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (start, end) in the world frame.
     """
     if scale is None:
         scale = sum(model.link_lengths) / 20.0
@@ -117,14 +219,37 @@ def force_arrow(model: CartPendulum, q: Sequence[float], u: float,
 
 
 def rail_height(model: CartPendulum) -> float:
-    """Height of the track (the cart's bottom face) in the world frame, m."""
+    """
+    Height of the track (the cart's bottom face) in the world frame.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+
+    Returns
+    -------
+    float
+        z of the rail (m, negative: below the pivot).
+    """
     return -shapes(model).cart_size[2]
 
 
 def track_lines(model: CartPendulum, track_limit: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Segments of the track ±track_limit and of its two end stops (up to the pivot height).
+    """
+    Segments of the track ±track_limit and of its two end stops (up to the pivot height).
 
-    Empty for ``track_limit`` ≤ 0 (no limit: nothing to draw).
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+    track_limit : float
+        Cart travel bound (m); ≤ 0: no limit.
+
+    Returns
+    -------
+    list of tuple of numpy.ndarray
+        (start, end) of the rail and of each end stop; empty without a limit.
     """
     if track_limit <= 0:
         return []
@@ -134,12 +259,39 @@ def track_lines(model: CartPendulum, track_limit: float) -> list[tuple[np.ndarra
 
 
 def setpoint_position(model: CartPendulum, setpoint: float) -> np.ndarray:
-    """Where the cart's setpoint is drawn: on the track at x = setpoint."""
+    """
+    Where the cart's setpoint is drawn.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+    setpoint : float
+        The cart position setpoint (m).
+
+    Returns
+    -------
+    numpy.ndarray
+        The point on the track at x = setpoint.
+    """
     return np.array([float(setpoint), 0.0, rail_height(model)])
 
 
 def chain(model: CartPendulum) -> list[Joint]:
-    """Joints from ``world`` to every ``pole<K>_tip`` frame (see the module docstring)."""
+    """
+    Joints from ``world`` to every ``pole<K>_tip`` frame (see the module docstring).
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+
+    Returns
+    -------
+    list of Joint
+        ``base``, ``cart``, then per link ``pole<K>_level`` (from K = 2), ``pole<K>`` and
+        ``pole<K>_tip``.
+    """
     joints = [Joint("base", "fixed", "world", "base_link"),
               Joint("cart", "prismatic", "base_link", "cart")]
     parent = "cart"
@@ -157,7 +309,21 @@ def chain(model: CartPendulum) -> list[Joint]:
 
 def joint_transforms(model: CartPendulum, q: Sequence[float]
                      ) -> list[tuple[Joint, np.ndarray, tuple[float, float, float, float]]]:
-    """Each joint of :func:`chain` with its child's translation and rotation in the parent."""
+    """
+    Each joint of :func:`chain` with its child's pose in the parent frame at ``q``.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model drawn.
+    q : sequence of float
+        Generalised coordinates [x, θ1 … θN] (m, rad; absolute angles from the upright).
+
+    Returns
+    -------
+    list of tuple
+        (joint, translation (m), quaternion (x, y, z, w)) per joint.
+    """
     value = dict(zip(model.joint_names(), np.asarray(q, dtype=float).tolist()))
     out = []
     for joint in chain(model):

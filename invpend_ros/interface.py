@@ -33,10 +33,21 @@ TIME_MODES = (REALTIME, LOCKSTEP)
 # --------------------------------------------------------------------- QoS
 @dataclass(frozen=True)
 class Qos:
-    """A QoS as the contract states it: KEEP_LAST ``depth``."""
+    """
+    A QoS as the contract states it: KEEP_LAST ``depth``.
 
-    reliability: str    # "reliable" or "best_effort"
-    durability: str     # "volatile" or "transient_local"
+    Parameters
+    ----------
+    reliability : str
+        ``"reliable"`` or ``"best_effort"``.
+    durability : str
+        ``"volatile"`` or ``"transient_local"``.
+    depth : int
+        History depth.
+    """
+
+    reliability: str
+    durability: str
     depth: int
 
 
@@ -71,7 +82,19 @@ DIAGNOSTICS_PERIOD = 1.0
 
 
 def status_name(node: str) -> str:
-    """Name of a node's loop status on ``/diagnostics``."""
+    """
+    Name of a node's loop status on ``/diagnostics``.
+
+    Parameters
+    ----------
+    node : str
+        The node's name (``plant``, ``estimator``, ``controller``).
+
+    Returns
+    -------
+    str
+        ``"<node>: loop"``.
+    """
     return f"{node}: loop"
 
 

@@ -32,10 +32,28 @@ from invpend_ros.model import CartPendulum
 
 
 def filter_gain(Phi: np.ndarray, C: np.ndarray, Qd: np.ndarray, Vn: np.ndarray) -> np.ndarray:
-    """Steady-state measurement-update gain L = P⁻Cᵀ(CP⁻Cᵀ + Vn)⁻¹.
+    """
+    Steady-state measurement-update gain L = P⁻Cᵀ(CP⁻Cᵀ + Vn)⁻¹.
 
     ``control.dlqe`` returns the predictor gain Φ P⁻Cᵀ(…)⁻¹ and the prior P⁻; the nodes'
-    filter updates first and predicts after, so it needs the gain without Φ.
+    filter updates first and predicts after, so it needs the gain without Φ (the discrete
+    form of seed 002's Kalman filter, eq 23).
+
+    Parameters
+    ----------
+    Phi : numpy.ndarray
+        Discrete state matrix Φ (n × n).
+    C : numpy.ndarray
+        Measurement matrix (m × n).
+    Qd : numpy.ndarray
+        Discrete process-noise covariance (n × n).
+    Vn : numpy.ndarray
+        Measurement-noise covariance (m × m).
+
+    Returns
+    -------
+    numpy.ndarray
+        L (n × m).
     """
     _, P = steady_state_gain(Phi, C, Qd, Vn)
     return P @ C.T @ np.linalg.inv(C @ P @ C.T + Vn)
@@ -43,14 +61,50 @@ def filter_gain(Phi: np.ndarray, C: np.ndarray, Qd: np.ndarray, Vn: np.ndarray) 
 
 def plant_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, period: float,
                    delay: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A_a, B_a, C_a) of the sampled plant v → y with input delay ``delay`` s."""
+    """
+    State-space matrices of the sampled plant v → y with an input delay.
+
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        Continuous upright linearisation ẋ = A x + B v.
+    C : numpy.ndarray
+        Measurement matrix.
+    period : float
+        Sample period T (s).
+    delay : float
+        Input delay (s), :func:`invpend_ros.delay.delayed_zoh`.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (A_a, B_a, C_a) on the state [x; past forces].
+    """
     Aa, Ba = delayed_zoh(A, B, period, delay).augmented()
     return Aa, Ba, np.hstack([C, np.zeros((C.shape[0], Aa.shape[0] - A.shape[0]))])
 
 
 def plant_system(A: np.ndarray, B: np.ndarray, C: np.ndarray, period: float,
                  delay: float) -> control.StateSpace:
-    """Return the sampled plant v → y with input delay ``delay`` s, state [x; past forces]."""
+    """
+    Return the sampled plant v → y with an input delay, state [x; past forces].
+
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        Continuous upright linearisation ẋ = A x + B v.
+    C : numpy.ndarray
+        Measurement matrix.
+    period : float
+        Sample period T (s).
+    delay : float
+        Input delay (s).
+
+    Returns
+    -------
+    control.StateSpace
+        The discrete system of :func:`plant_matrices`, no feedthrough.
+    """
     Aa, Ba, Ca = plant_matrices(A, B, C, period, delay)
     return control.ss(Aa, Ba, Ca, np.zeros((C.shape[0], 1)), period)
 
@@ -75,7 +129,27 @@ def _input_columns(dm: DelayedModel, n: int) -> list[tuple[int, np.ndarray]]:
 
 def compensator_system(design: Design, Phi: np.ndarray, dm: DelayedModel, C: np.ndarray,
                        L: np.ndarray) -> control.StateSpace:
-    """Estimator + controller y → u of the module docstring, state [x̂⁻; p; ζ]."""
+    """
+    Estimator + controller y → u of the module docstring, state [x̂⁻; p; ζ].
+
+    Parameters
+    ----------
+    design : Design
+        The gains K, K_u and the integral action.
+    Phi : numpy.ndarray
+        Discrete state matrix of the belief.
+    dm : DelayedModel
+        The belief sampled with the design's delay (Γ0, Γ1, past forces).
+    C : numpy.ndarray
+        Measurement matrix.
+    L : numpy.ndarray
+        Measurement-update gain (:func:`filter_gain`).
+
+    Returns
+    -------
+    control.StateSpace
+        The compensator K(z), discrete with the design's period.
+    """
     n, N, T = Phi.shape[0], dm.n_past, design.period
     E, K_zeta = _integral_action(design)
     nz = E.shape[0]
@@ -104,10 +178,29 @@ def compensator_system(design: Design, Phi: np.ndarray, dm: DelayedModel, C: np.
 
 @dataclass(frozen=True)
 class SampledLoop:
-    """Plant and compensator of one configured loop; the plant may differ from the design."""
+    """
+    Plant and compensator of one configured loop; the plant may differ from the design.
 
-    model: CartPendulum     # the plant's (the truth); the compensator has its own belief
-    A: np.ndarray           # the plant's upright linearisation (continuous)
+    Parameters
+    ----------
+    model : CartPendulum
+        The plant's model (the truth); the compensator has its own belief.
+    A, B : numpy.ndarray
+        The plant's continuous upright linearisation.
+    C : numpy.ndarray
+        Measurement matrix.
+    plant : control.StateSpace
+        Sampled plant v → y (:func:`plant_system`).
+    compensator : control.StateSpace
+        Estimator + controller y → u (:func:`compensator_system`).
+    period : float
+        Sample period T (s).
+    design_delay, plant_delay : float
+        Input delay the compensator assumes, and the one the plant has (s).
+    """
+
+    model: CartPendulum
+    A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     plant: control.StateSpace
@@ -159,6 +252,7 @@ def sampled_loop(model: CartPendulum, estimator: EstimatorSettings, design: Desi
     Returns
     -------
     SampledLoop
+        The true plant and the compensator of the belief, broken at the plant input.
     """
     A, B = model.linearize()
     T = design.period

@@ -25,7 +25,16 @@ SETTLE_S = 0.3
 
 @dataclass(frozen=True)
 class WatchdogEvent:
-    """A watchdog transition: ``tripped`` (``seconds``: the force's age) or ``resumed``."""
+    """
+    A watchdog transition.
+
+    Parameters
+    ----------
+    kind : str
+        ``"tripped"`` or ``"resumed"``.
+    seconds : float
+        ``tripped``: the age of the last force (s).
+    """
 
     kind: str
     seconds: float
@@ -40,7 +49,18 @@ class WatchdogEvent:
 
 
 class LoopClock:
-    """Sample stamps, the last good force and the watchdog of one plant run."""
+    """
+    Sample stamps, the last good force and the watchdog of one plant run.
+
+    Parameters
+    ----------
+    period_ns : int
+        Control period T in ns: sample j is stamped t0 + j·T (realtime) or j·T (lockstep).
+    lockstep : bool
+        Lockstep time mode (each awaited force steps the loop) rather than realtime.
+    watchdog_timeout : float
+        Age (s) of the newest force at the start of a period beyond which zero force is held.
+    """
 
     def __init__(self, period_ns: int, lockstep: bool, watchdog_timeout: float) -> None:
         """Make a clock that has not started: no sample published, no force heard."""

@@ -28,7 +28,18 @@ SAT_TTY = {None: 'unknown', True: 'YES', False: 'no'}
 
 @dataclass
 class Status:
-    """One node's ``<node>: loop`` diagnostic status."""
+    """
+    One node's ``<node>: loop`` diagnostic status.
+
+    Parameters
+    ----------
+    level : int
+        ``interface.OK``, ``WARN`` or ``ERROR`` (3: stale).
+    message : str
+        The status message.
+    values : dict of str to str
+        Its key/values (``interface.DIAGNOSTICS_KEYS`` of the node).
+    """
 
     level: int
     message: str
@@ -40,8 +51,24 @@ class Snapshot:
     """
     Everything one refresh shows; NaN or empty mean *not received (yet)*.
 
-    Values as received (m, rad, N); ``sigma`` is √diag(P) in the state order
-    [x, θ1..θN, ẋ, θ̇1..θ̇N]; ``rates`` in Hz per topic; ``diagnostics`` by node name.
+    Parameters
+    ----------
+    t : float
+        Stamp of the newest ``true_state`` (s).
+    joints : list of str
+        Joint names (``cart``, ``pole1`` …).
+    true_pos, true_vel : list of float
+        The true positions (m, rad) and velocities.
+    est_pos, est_vel : list of float
+        The estimate's positions and velocities.
+    sigma : list of float
+        √diag(P) in the state order [x, θ1..θN, ẋ, θ̇1..θ̇N].
+    force : float
+        The newest ``force`` (N).
+    rates : dict of str to float
+        Arrival rate per loop topic (Hz).
+    diagnostics : dict of str to Status
+        The newest loop status by node name.
     """
 
     t: float = math.nan
@@ -80,10 +107,20 @@ def _val(values: dict[str, str], key: str) -> str:
 
 def at_limit(force: float, controller: Status | None) -> bool | None:
     """
-    Whether the force is at the controller's limit; ``None`` if the controller doesn't say.
+    Whether the force is at the controller's limit.
 
-    ``|force| >= force_limit`` when the controller reports ``force_limit`` (0: no limit,
-    never at it).
+    Parameters
+    ----------
+    force : float
+        The force (N).
+    controller : Status or None
+        The controller's loop status.
+
+    Returns
+    -------
+    bool or None
+        ``|force| >= force_limit`` when the controller reports ``force_limit`` (0: no limit,
+        never at it); ``None`` if the controller doesn't say or the force is not finite.
     """
     values = controller.values if controller else {}
     try:
@@ -110,7 +147,21 @@ def _joint_rows(s: Snapshot) -> list[tuple[str, str, list[float]]]:
 
 
 def render(s: Snapshot, tty: bool) -> str:
-    """Render the full screen (``tty``: ANSI redraw, fixed-width table) or one plain line."""
+    """
+    Render one refresh of the monitor.
+
+    Parameters
+    ----------
+    s : Snapshot
+        What to show.
+    tty : bool
+        True: the full screen (ANSI redraw, fixed-width table); False: one plain line.
+
+    Returns
+    -------
+    str
+        The text to write.
+    """
     plant = s.diagnostics.get('plant')
     pv = plant.values if plant else {}
     ctrl = s.diagnostics.get('controller')

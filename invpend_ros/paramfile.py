@@ -40,7 +40,24 @@ class ParamFileError(ValueError):
 
 
 def load(path: str | os.PathLike) -> dict:
-    """Read a parameter file as a mapping of node keys (see the module docstring)."""
+    """
+    Read a parameter file as a mapping of node keys (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The YAML file.
+
+    Returns
+    -------
+    dict
+        Its top-level mapping (empty for an empty file).
+
+    Raises
+    ------
+    ParamFileError
+        The file cannot be read, is not YAML or is not a mapping (one line naming it).
+    """
     try:
         doc = yaml.safe_load(Path(path).read_text()) or {}
     except OSError as exc:
@@ -53,13 +70,39 @@ def load(path: str | os.PathLike) -> dict:
 
 
 def node_fqn(node: str, namespace: str = "") -> str:
-    """Return the fully qualified name of ``node`` in ``namespace``: ``/ns/node`` or ``/node``."""
+    """
+    Return the fully qualified name of ``node`` in ``namespace``.
+
+    Parameters
+    ----------
+    node : str
+        The node's name.
+    namespace : str
+        Its namespace; ``""`` or ``"/"`` is the root namespace.
+
+    Returns
+    -------
+    str
+        ``/ns/node``, or ``/node`` in the root namespace.
+    """
     ns = namespace.strip("/")
     return f"/{ns}/{node}" if ns else f"/{node}"
 
 
 def key_pattern(key: str) -> re.Pattern:
-    """Regular expression of the fully qualified node names a section key matches."""
+    """
+    Regular expression of the fully qualified node names a section key matches.
+
+    Parameters
+    ----------
+    key : str
+        A section key: a node name, a path, ``*`` (one segment) or ``**`` (any number).
+
+    Returns
+    -------
+    re.Pattern
+        A pattern to ``fullmatch`` against a name from :func:`node_fqn`.
+    """
     regex = ""
     for part in str(key).strip("/").split("/"):
         if part == "**":
@@ -72,7 +115,21 @@ def key_pattern(key: str) -> re.Pattern:
 
 
 def flatten(params: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested parameter groups as dotted names: ``{a: {b: 1}}`` → ``{"a.b": 1}``."""
+    """
+    Nested parameter groups as dotted names: ``{a: {b: 1}}`` → ``{"a.b": 1}``.
+
+    Parameters
+    ----------
+    params : mapping
+        A ``ros__parameters`` mapping, groups nested.
+    prefix : str
+        Prepended to every name (the enclosing groups, with their dots).
+
+    Returns
+    -------
+    dict
+        One entry per parameter, named ``group.name``.
+    """
     out: dict[str, Any] = {}
     for name, value in params.items():
         if isinstance(value, dict):
@@ -83,7 +140,20 @@ def flatten(params: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def sections(docs: Mapping[str, Any] | Sequence[Mapping[str, Any]]) -> dict[str, dict]:
-    """Merge files into ``{"/key": parameters}`` in first-appearance order (module docstring)."""
+    """
+    Merge files into ``{"/key": parameters}`` in first-appearance order (module docstring).
+
+    Parameters
+    ----------
+    docs : mapping or sequence of mappings
+        Parameter files as :func:`load` returns them, in command-line order.
+
+    Returns
+    -------
+    dict
+        Flattened parameters per section key (with a leading ``/``); a key repeated in a
+        later file updates its first section.
+    """
     out: dict[str, dict] = {}
     for doc in [docs] if isinstance(docs, Mapping) else docs:
         for key, body in doc.items():
@@ -119,12 +189,26 @@ def node_params(docs: Mapping[str, Any] | Sequence[Mapping[str, Any]], node: str
 
 
 def source_config_dir() -> Path:
-    """Return the ``config/`` directory next to this package (the source checkout's)."""
+    """
+    Return the ``config/`` directory next to this package.
+
+    Returns
+    -------
+    pathlib.Path
+        The source checkout's ``config/`` (it may not exist in an installed package).
+    """
     return Path(__file__).resolve().parents[1] / "config"
 
 
 def installed_config_dir() -> Path | None:
-    """Return the installed ``share/invpend_ros/config``, ``None`` when not installed."""
+    """
+    Return the installed ``share/invpend_ros/config``.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The directory, or ``None`` when the package is not installed (or ament is absent).
+    """
     try:
         from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory(PACKAGE), "config")

@@ -92,6 +92,14 @@ def urdf_xml(model: CartPendulum, track_limit: float = 0.0, force_limit: float =
         Cart travel bound ±track_limit in m; 0 writes ±:data:`geometry.UNBOUNDED_TRACK`.
     force_limit : float
         Effort limit of the cart joint in N; 0 writes :data:`UNBOUNDED_EFFORT`.
+    name : str
+        The robot's name.
+
+    Returns
+    -------
+    str
+        The URDF document: links with the inertials of seed 000 §2.1 (mass m_i, centre of
+        mass l_i along the link, inertia I_i), the prismatic cart and revolute pole joints.
     """
     track = track_limit if track_limit > 0 else UNBOUNDED_TRACK
     effort = force_limit if force_limit > 0 else UNBOUNDED_EFFORT
@@ -116,6 +124,16 @@ def model_from_urdf(xml: str) -> CartPendulum:
 
     Friction and gravity are not in a URDF: the model has none and standard gravity (for a
     viewer that only draws it, such as the monitor's Foxglove view fed ``robot_description``).
+
+    Parameters
+    ----------
+    xml : str
+        A URDF document.
+
+    Returns
+    -------
+    CartPendulum
+        The cart mass, link masses, lengths, centres of mass and inertias it describes.
 
     Raises
     ------

@@ -34,7 +34,20 @@ class VaryError(ValueError):
 
 @dataclass(frozen=True)
 class Vary:
-    """One varied parameter: ``relative`` (a = fraction, ±a) or ``absolute`` ([a, b])."""
+    """
+    One varied parameter of the plant.
+
+    Parameters
+    ----------
+    name : str
+        The plant parameter (one of :data:`NAMES`).
+    kind : str
+        ``"relative"``: uniform in nominal·(1 ± a); ``"absolute"``: uniform in [a, b].
+    a : float
+        The relative spread (a fraction in (0, 1)), or the lower bound.
+    b : float
+        The upper bound (``absolute`` only).
+    """
 
     name: str
     kind: str
@@ -50,7 +63,24 @@ class Vary:
 
 
 def parse_vary(item: str) -> Vary:
-    """Parse ``NAME=SPEC`` (see the module docstring); VaryError with a one-line reason."""
+    """
+    Parse a ``--vary`` item (see the module docstring).
+
+    Parameters
+    ----------
+    item : str
+        ``NAME=P%`` (±P % around the nominal) or ``NAME=a..b`` (a uniform range).
+
+    Returns
+    -------
+    Vary
+        The parsed item.
+
+    Raises
+    ------
+    VaryError
+        With a one-line reason naming the item.
+    """
     name, eq, spec = (s.strip() for s in item.partition("="))
     if not eq or not name:
         raise VaryError(f"--vary {item!r}: expected NAME=SPEC, e.g. link_masses=20%")
@@ -72,7 +102,21 @@ def parse_vary(item: str) -> Vary:
 
 
 def nominal_value(name: str, plant: Mapping[str, Any]) -> list[float]:
-    """Return the plant's nominal ``name`` as a flat list (the model's default if unset)."""
+    """
+    Return the plant's nominal value of a varied parameter as a flat list.
+
+    Parameters
+    ----------
+    name : str
+        The parameter (one of :data:`NAMES`).
+    plant : mapping
+        The plant's parameters (``/**`` and its section).
+
+    Returns
+    -------
+    list of float
+        The value, one entry per element (the model's or the schema's default if unset).
+    """
     if name in PHYSICAL:
         return [float(v) for v in np.atleast_1d(getattr(model_from_params(plant), name))]
     if name in NOISE:
@@ -84,19 +128,66 @@ def nominal_value(name: str, plant: Mapping[str, Any]) -> list[float]:
 
 
 def as_parameter(name: str, values: list[float]) -> Any:
-    """Return the value as the plant parameter takes it: a list, or a float for scalars."""
+    """
+    Return the value as the plant parameter takes it.
+
+    Parameters
+    ----------
+    name : str
+        The parameter.
+    values : list of float
+        Its drawn elements.
+
+    Returns
+    -------
+    float or list of float
+        A float for the scalar parameters, else the list.
+    """
     scalar = name in ("cart_mass", "cart_friction", "gravity") + ACTUATION
     return values[0] if scalar else values
 
 
 def plant_seed(seed: int, i: int) -> int:
-    """Plant noise seed of sample ``i`` (non-negative, fits a ROS integer parameter)."""
+    """
+    Plant noise seed of one sample, independent of the other samples'.
+
+    Parameters
+    ----------
+    seed : int
+        The campaign's seed.
+    i : int
+        The sample's index.
+
+    Returns
+    -------
+    int
+        A non-negative seed that fits a ROS integer parameter (``numpy.random.SeedSequence``).
+    """
     return int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
 
 
 def draw_cases(varies: Sequence[Vary], plant: Mapping[str, Any], samples: int,
                seed: int) -> list[dict[str, Any]]:
-    """Plant overrides of every sample: the varied parameters and the sample's ``seed``."""
+    """
+    Plant overrides of every sample of a campaign.
+
+    Parameters
+    ----------
+    varies : sequence of Vary
+        The varied parameters, drawn in this order from one generator.
+    plant : mapping
+        The plant's nominal parameters.
+    samples : int
+        The number of samples.
+    seed : int
+        The campaign's seed.
+
+    Returns
+    -------
+    list of dict
+        Per sample, the drawn value of every varied parameter and the plant's ``seed``
+        (:func:`plant_seed`).
+    """
     nominal = {v.name: nominal_value(v.name, plant) for v in varies}
     rng = np.random.default_rng(seed)
     cases = []
