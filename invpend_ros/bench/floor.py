@@ -317,7 +317,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='unrecorded seconds before each measurement (default: 0.5)')
     parser.add_argument('--closed-loop', type=float, default=0.0, metavar='S',
                         help='also S seconds of lockstep-like closed-loop ping-pong '
-                             '(reliable, depth 100; default 0: off)')
+                             '(reliable, depth 100, transient local; default 0: off)')
     parser.add_argument('--executor', choices=['rclpy', 'lean'], default=None,
                         help='rclpy: SingleThreadedExecutor (default); lean: the nodes\' '
                              'LeanExecutor')
