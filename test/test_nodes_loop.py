@@ -145,7 +145,11 @@ def test_realtime_stays_up_and_live_q_change(tmp_path):
         results['changed'] = probe.spin_until(lambda: _gain(rec) != k0, 5.0)
         results['k'] = (k0, _gain(rec))
 
-    rec = record([CONFIG / 'single.yaml'], 5.0, tmp_path, mode='realtime', during=during)
+    # single_full_state, not the cart-only single.yaml: realtime latency is a real input delay,
+    # and the cart-only loop's delay margin (7.8 ms, docs/robustness.md) is within the
+    # scheduling jitter of a loaded 2-core machine; this test is about live changes.
+    rec = record([CONFIG / 'single_full_state.yaml'], 5.0, tmp_path, mode='realtime',
+                 during=during)
     assert not results['bad'].successful
     assert results['bad'].reason.startswith('Q: '), results['bad'].reason
     assert list(results['q_after_bad']) == [1.0, 10.0, 10.0, 100.0]
