@@ -29,8 +29,9 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from invpend_ros.config import ConfigError, non_negative
+from invpend_ros.delay import ACTUATIONS, design_delay
 
-ACTUATION_MODES = ("on_arrival", "next_tick")
+ACTUATION_MODES = ACTUATIONS
 
 
 @dataclass(frozen=True)
@@ -55,11 +56,11 @@ def actuator_from_params(params: Mapping[str, Any]) -> Actuator:
 
 
 def mode_delay(time_mode: str, actuation: str, period: float) -> float:
-    """Return the time mode's own actuation delay in s (on_arrival: 0 + the arrival latency)."""
-    if actuation not in ACTUATION_MODES:
-        raise ConfigError(f"actuation: must be one of {', '.join(ACTUATION_MODES)}; "
-                          f"got {actuation!r}")
-    return period if time_mode == "realtime" and actuation == "next_tick" else 0.0
+    """Return the time mode's own actuation delay in s (on_arrival: 0 + the arrival latency).
+
+    The rule is :func:`invpend_ros.delay.design_delay` without ``actuation_delay``.
+    """
+    return design_delay(0.0, time_mode, actuation, period)
 
 
 def delay_steps(delay: float, h: float) -> int:

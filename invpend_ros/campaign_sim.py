@@ -8,8 +8,11 @@ run in lockstep, vectorised over the samples with numpy:
 * period k: the plant applies g_a·sat(u) with the delay resolved on the physics grid
   (:mod:`invpend_ros.actuation`), ``substeps`` RK4 steps each followed by an Euler–Maruyama
   increment N(0, Vd h); then the failure check (a failed sample freezes), y_{k+1}; the filter
-  predicts with u_k (the force it heard: the belief knows no gain or delay) and updates; the
-  controller computes u_{k+1} (:func:`invpend_ros.feedback.step_batch`).
+  predicts with the forces it heard that are in effect over period k for the delay the
+  belief knows (``actuation_delay`` of ``/**`` plus the time mode's own,
+  :func:`invpend_ros.delay.DelayedModel.forces_in_effect`; it knows no actuator gain) and
+  updates; the controller computes u_{k+1} from x̂ and the past forces
+  (:func:`invpend_ros.feedback.step_batch`), its gain designed on the delay-augmented model.
 
 Each sample draws from ``default_rng(seed)`` in the plant's order (y₀, then per period the
 physics steps' n-vectors and the next sample's m-vector), so a sample equals the single plant
@@ -33,6 +36,7 @@ from invpend_ros.config import (ConfigError, ControllerSettings, PlantSettings, 
                                 controller_from_params, estimator_from_params,
                                 initial_estimate_from_params, model_from_params,
                                 plant_from_params, timing_from_params)
+from invpend_ros.delay import DelayedModel
 from invpend_ros.design import Design, design_controller
 from invpend_ros.estimation import KalmanEstimator, make_estimator
 from invpend_ros.feedback import step_batch
@@ -46,11 +50,11 @@ def belief_design(model: CartPendulum, settings: ControllerSettings, period: flo
                   design_delay: float) -> Design:
     """Design the controller's gain as the controller node does.
 
-    DESIGN DELAY PLUG-IN: ``design_delay`` (s) is the delay the loop knows — ``actuation_delay``
-    of ``/**`` plus the time mode's own.  Today's :func:`design_controller` has no delay
-    argument and the value is not used; the delay-aware design takes it here.
+    ``design_delay`` (s) is the delay the loop knows, ``actuation_delay`` of ``/**`` plus the
+    time mode's own (:func:`invpend_ros.node_configs.loop_delay`); > 0 designs on the
+    past-input augmented model (:func:`invpend_ros.design.design_controller`).
     """
-    return design_controller(model, settings, period)
+    return design_controller(model, settings, period, design_delay)
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,7 @@ class Belief:
     prior: np.ndarray
     design_delay: float
     mode_delay: float          # the time mode's own delay, applied to every truth
+    delayed: DelayedModel      # the filter's sampled model with the known delay
 
     @property
     def measured(self) -> np.ndarray:
@@ -103,10 +108,10 @@ def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
     est = estimator_from_params(emodel, estimator)
     if est.filter != "kf":
         raise ConfigError("filter: the campaign simulates the linear Kalman filter (kf) only")
-    kf = make_estimator(emodel, est, timing.period)
+    kf = make_estimator(emodel, est, timing.period, delay=known)
     prior = initial_estimate_from_params(emodel, estimator)
     return Belief(timing, design, settings, kf.Ad, kf.Bd, kf.C, _kalman_gains(kf, steps),
-                  np.zeros(emodel.n_x) if prior is None else prior, known, own)
+                  np.zeros(emodel.n_x) if prior is None else prior, known, own, kf.delayed)
 
 
 @dataclass(frozen=True)
@@ -227,12 +232,13 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
     xh = np.repeat(belief.prior[None], S, axis=0)
     xh[:, idx] = y
     w, z = np.zeros((S, n)), np.zeros(S)
+    past = np.zeros((S, belief.delayed.n_past))   # forces sent, newest first
     failure = [""] * S
     failed = np.zeros(S, dtype=bool)
     qe = None
     for k in range(steps):
         u, _, w, z = step_batch(belief.design, xh, w, z, belief.settings.setpoint,
-                                belief.settings.force_limit)
+                                belief.settings.force_limit, past)
         U[k] = u
         applied[k] = gain * np.where(limit > 0, np.clip(u, -limit, limit), u)
         dx, dy = draws.period(k)
@@ -249,10 +255,24 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
         x = _check(np.stack(xs, axis=1), x, failed, failure, limits)
         X[k + 1] = x
         y = x[:, idx] + dy
-        xh = xh @ belief.Ad.T + u[:, None] * belief.Bd[None]
+        xh, past = _predict(belief.delayed, xh, u, past)
         xh = xh + (y - xh @ belief.C.T) @ belief.gains[k].T
     stamps = np.arange(steps + 1) * int(round(1e9 * tm.period))
     return Batch(stamps / 1e9, X, U, failure)
+
+
+def _predict(dm: DelayedModel, xh: np.ndarray, u: np.ndarray,
+             past: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Time update x̂⁺ = Φ x̂ + Γ0 u[k−d] + Γ1 u[k−d−1] of a batch; the past forces shifted.
+
+    ``u`` (S,) is u[k], ``past`` (S, N) = [u[k−1], …, u[k−N]] (the filter's
+    :meth:`~invpend_ros.estimation.KalmanEstimator.predict` on each sample).
+    """
+    seq = np.concatenate([u[:, None], past, np.zeros((u.size, 1))], axis=1)
+    xh = xh @ dm.Phi.T + seq[:, dm.d, None] * dm.Gamma0[:, 0]
+    if dm.tau_f > 0.0:
+        xh = xh + seq[:, dm.d + 1, None] * dm.Gamma1[:, 0]
+    return xh, seq[:, :past.shape[1]]
 
 
 def _check(x_new: np.ndarray, x_old: np.ndarray, failed: np.ndarray, failure: list[str],

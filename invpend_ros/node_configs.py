@@ -7,6 +7,11 @@ checks of :mod:`invpend_ros.config` they check the whole: the measured channels 
 model observable (estimator), the designed closed loop is stable and, in swing-up mode, the
 catch set is swept (controller).  The plant's counterpart is
 :func:`invpend_ros.simulation.build_plant`.
+
+Both design for the delay the loop has (:func:`loop_delay`): ``actuation_delay`` of ``/**``
+(known to every node) plus the time mode's own (realtime ``next_tick``: one period).  The
+controller's LQR/LQI gain is designed on the past-input augmented model and the estimator
+predicts with the forces in effect (:mod:`invpend_ros.delay`).
 """
 
 from __future__ import annotations
@@ -20,12 +25,24 @@ from invpend_ros.config import (ConfigError, ControllerSettings, EstimatorSettin
                                 choice, controller_from_params, estimator_from_params,
                                 gap_threshold, initial_estimate_from_params, model_from_params,
                                 timing_from_params)
+from invpend_ros.delay import design_delay
 from invpend_ros.design import check_observable, Design, design_controller
 from invpend_ros.feedback import Controller
 from invpend_ros.model import CartPendulum
 from invpend_ros.params import default
 from invpend_ros.swingup import (MODES, resolve_catch, SwingUpController, SwingUpSettings,
                                  swingup_from_params)
+
+
+def loop_delay(values: Mapping[str, Any], timing: Timing) -> float:
+    """Input delay the design compensates, s (:func:`invpend_ros.delay.design_delay`).
+
+    ``actuation_delay`` (finite, ≥ 0) plus one period for realtime ``actuation: next_tick``;
+    a ConfigError names ``actuation_delay`` or ``actuation``.
+    """
+    return design_delay(values.get("actuation_delay", default("actuation_delay")),
+                        timing.time_mode, values.get("actuation", default("actuation")),
+                        timing.period)
 
 
 @dataclass(frozen=True)
@@ -37,6 +54,7 @@ class EstimatorConfig:
     settings: EstimatorSettings
     reinit_gap_ns: int      # ``reinit_gap``
     prior: np.ndarray | None = None
+    delay: float = 0.0      # the input delay the filter predicts with, s (:func:`loop_delay`)
 
 
 def build_estimator(values: Mapping[str, Any]) -> EstimatorConfig:
@@ -50,7 +68,8 @@ def build_estimator(values: Mapping[str, Any]) -> EstimatorConfig:
     Returns
     -------
     EstimatorConfig
-        The model, timing, noise settings (Vd, Vn, C) and the re-initialisation gap in ns.
+        The model, timing, noise settings (Vd, Vn, C), the re-initialisation gap in ns and
+        the input delay of :func:`loop_delay`.
 
     Raises
     ------
@@ -65,7 +84,7 @@ def build_estimator(values: Mapping[str, Any]) -> EstimatorConfig:
     check_observable(A, settings.C, settings.channels)
     gap = gap_threshold("reinit_gap", values["reinit_gap"], timing.period)
     return EstimatorConfig(model, timing, settings, round(1e9 * gap),
-                           initial_estimate_from_params(model, values))
+                           initial_estimate_from_params(model, values), loop_delay(values, timing))
 
 
 @dataclass(frozen=True)
@@ -98,12 +117,13 @@ def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
     ------
     ConfigError
         Naming the parameter: an invalid value, a closed loop with an eigenvalue outside the
-        unit circle (discrete) or the left half-plane (continuous), swing-up on more links.
+        unit circle (discrete) or the left half-plane (continuous), swing-up on more links,
+        ``design: continuous`` with an input delay (:func:`loop_delay` > 0), swing-up with one.
     """
     model = model_from_params(values)
     timing = timing_from_params(values)
     settings = controller_from_params(model, values)
-    design = design_controller(model, settings, timing.period)
+    design = design_controller(model, settings, timing.period, loop_delay(values, timing))
     if not design.stable:
         name = "K_I" if settings.integral == "seed" else "Q"
         raise ConfigError(f"{name}: the designed closed loop is unstable "
@@ -113,6 +133,9 @@ def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
         if model.n_links != 1:
             raise ConfigError(f"mode: swingup needs model single (no reliable catch for more "
                               f"links), got {values.get('model')!r}")
+        if design.delay > 0.0:
+            raise ConfigError(f"mode: swingup does not compensate an input delay "
+                              f"({design.delay:g} s); use actuation_delay 0")
         swingup = resolve_catch(model, design, settings.force_limit, swingup_from_params(values))
     gap = gap_threshold("reset_gap", values["reset_gap"], timing.period)
     return ControllerConfig(timing, settings, design, round(1e9 * gap), model, swingup)

@@ -75,6 +75,12 @@ PARAMETERS: tuple[Param, ...] = (
           "measured channels: cart_position, poleK_angle, cart_velocity, poleK_velocity"),
     Param("control_rate", "float", 100.0, "Hz", False, _ALL, "control (sampling) rate"),
     Param("time_mode", "str", "realtime", "", False, _ALL, "realtime or lockstep"),
+    Param("actuation_delay", "float", 0.0, "s", False, _ALL,
+          "transport delay before a force takes effect (known to every node; the design "
+          "compensates it)"),
+    Param("actuation", "str", "on_arrival", "", False, _ALL,
+          "realtime: on_arrival (a force acts when the plant receives it) or next_tick (one "
+          "period later)"),
     # plant
     Param("physics_rate", "float", None, "Hz", False, _P,
           "RK4 rate, a whole multiple of control_rate (unset: control_rate)"),

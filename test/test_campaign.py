@@ -170,3 +170,34 @@ def test_replay_through_the_nodes_agrees(tmp_path):
         true = table_io.state_block(table, "true")
         assert len(k) > 0.8 * (plan.steps + 1), "too many steps lost by the recorder"
         assert np.abs(true - batch.x[k, i]).max() < 1e-9, i
+
+
+def _single_with(tmp_path, name, shared):
+    """config/single.yaml with ``shared`` added to its ``/**`` section."""
+    import yaml
+
+    data = yaml.safe_load(SINGLE.read_text())
+    data["/**"]["ros__parameters"].update(shared)
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_a_known_delay_is_designed_for_and_an_unknown_one_fails(tmp_path, capsys):
+    """--vary actuation_delay around 2T: known in /** the loop balances, plant-only it falls.
+
+    single.yaml's delay margin is below one period (robustness: 7.8 ms), so 2T unknown is
+    far outside it; designed for (the belief's actuation_delay = 2T) it is the nominal loop.
+    """
+    vary = ["--time-mode", "lockstep", "--vary", "actuation_delay=0.018..0.022",
+            "--samples", "12", "--seed", "3", "--workers", "1", "--json"]
+    rates = {}
+    for name, shared in (("known", {"actuation_delay": 0.02}), ("unknown", {})):
+        path = _single_with(tmp_path, f"{name}.yaml", shared)
+        assert campaign.main(["--params-file", str(path), *vary]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        delays = [c["plant"]["actuation_delay"] for c in doc["cases"]]
+        assert all(0.018 <= d <= 0.022 for d in delays)
+        rates[name] = (doc["success_rate"], sum(c["fell"] for c in doc["cases"]))
+    assert rates["known"][0] >= 0.9 and rates["known"][1] == 0, rates
+    assert rates["unknown"] == (0.0, 12), rates

@@ -32,29 +32,31 @@ def belief(params):
     return cs.build_belief(params["estimator"], params["controller"], STEPS)
 
 
-def reference(params, case, steps, lag=False, gain=1.0, push=lambda k: 0.0):
+def reference(params, case, steps, lag=0, gain=1.0, push=lambda k: 0.0, known=0.0):
     """One sample the slow way: the plant's Simulation, the core filter and controller.
 
-    ``lag``: the plant applies the previous command (a one-period transport delay);
-    ``push(k)``: a force added to the plant's in period k, unknown to the filter.
+    ``lag``: the plant applies the command of ``lag`` periods before (a transport delay);
+    ``push(k)``: a force added to the plant's in period k, unknown to the filter;
+    ``known``: the input delay (s) the filter and the gain are designed for.
     """
     plant = {"watchdog_timeout": 0.2, "lockstep_timeout": 1.0, "fall_policy": "stop",
              **params["plant"], **case}
     sim = Simulation(build_plant(plant))
     est = params["estimator"]
     emodel = model_from_params(est)
-    kf = make_estimator(emodel, estimator_from_params(emodel, est), sim.cfg.timing.period)
+    kf = make_estimator(emodel, estimator_from_params(emodel, est), sim.cfg.timing.period,
+                        delay=known)
     design = cs.belief_design(model_from_params(params["controller"]),
                               cs.controller_from_params(model_from_params(params["controller"]),
                                                         params["controller"]),
-                              sim.cfg.timing.period, 0.0)
+                              sim.cfg.timing.period, known)
     ctl = Controller(design, 0.0, 0.0)
     kf.reset(sim.sample(), x0=initial_estimate_from_params(emodel, est))
-    xs, prev = [sim.x.copy()], 0.0
+    xs, sent = [sim.x.copy()], [0.0] * int(lag)
     for k in range(steps):
         u = ctl.step(kf.x)
-        sim.step(gain * (prev if lag else u) + push(k))
-        prev = u
+        sent.append(u)
+        sim.step(gain * sent.pop(0) + push(k))
         y = sim.sample()
         kf.predict(u)
         kf.update(y)
@@ -80,11 +82,29 @@ def test_each_sample_agrees_with_the_single_sample_loop(params, belief):
     assert batch.failure == failures and "fell" in failures and "" in failures
 
 
+def test_a_known_two_period_delay_agrees_with_the_delay_aware_filter_and_gain(params):
+    """A known 2T delay: the batch is the delay-aware filter and gain, sample by sample.
+
+    ``actuation_delay`` 2T in ``/**``: the nodes' KalmanEstimator(delay) and
+    Controller(u_past) with the gain of the augmented design.
+    """
+    known = {"actuation_delay": 0.02}
+    belief = cs.build_belief({**params["estimator"], **known},
+                             {**params["controller"], **known}, STEPS)
+    assert belief.design.K_u.size == 2 and belief.delayed.d == 2
+    truths = [cs.truth_from_params(params["plant"], {**known, **c}) for c in CASES[:3]]
+    batch = cs.simulate(belief, truths, STEPS)
+    for i, case in enumerate(CASES[:3]):
+        ref, failure = reference(params, case, STEPS, lag=2, known=0.02)
+        assert np.abs(ref - batch.x[:, i]).max() < 1e-9, (i, case)
+        assert failure == batch.failure[i]
+
+
 def test_a_one_period_delay_and_a_gain_agree_with_the_lagged_loop(params, belief):
     """actuation_delay = T (plant only) is the plant applying the previous command; gain 1.1."""
     case = {"actuation_delay": 0.01, "actuator_gain": 1.1, "seed": 4}
     batch = cs.simulate(belief, [cs.truth_from_params(params["plant"], case)], STEPS)
-    ref, _ = reference(params, {"seed": 4}, STEPS, lag=True, gain=1.1)
+    ref, _ = reference(params, {"seed": 4}, STEPS, lag=1, gain=1.1)
     assert np.abs(ref - batch.x[:, 0]).max() < 1e-9
     undelayed = cs.simulate(belief, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
     assert np.abs(undelayed.x - batch.x).max() > 1e-4   # the delay is not a no-op
@@ -101,14 +121,22 @@ def test_a_cart_push_is_a_force_the_filter_does_not_know(params, belief):
 
 
 def test_realtime_next_tick_is_one_period_of_delay(params):
-    """The time mode's own delay: realtime next_tick equals lockstep with a 1-period delay."""
+    """The time mode's own delay: realtime next_tick equals lockstep with a known 1-period delay.
+
+    Both designs know the delay (the belief's ``actuation_delay`` of ``/**`` = T), so the
+    gains, the filter and the plant's schedule are the same.
+    """
     realtime = Scenario(params_file=ROOT / "config" / "single.yaml",
                         time_mode="realtime").params()
     rt = cs.build_belief(realtime["estimator"], realtime["controller"], STEPS, "next_tick")
     assert rt.mode_delay == 0.01 and rt.design_delay == 0.01
-    lock = cs.build_belief(params["estimator"], params["controller"], STEPS)
+    known = {"actuation_delay": 0.01}
+    lock = cs.build_belief({**params["estimator"], **known}, {**params["controller"], **known},
+                           STEPS)
+    assert lock.mode_delay == 0.0 and lock.design_delay == 0.01
+    assert np.array_equal(rt.design.K, lock.design.K) and rt.design.K_u.size == 1
     a = cs.simulate(rt, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
-    delayed = cs.truth_from_params(params["plant"], {"seed": 4, "actuation_delay": 0.01})
+    delayed = cs.truth_from_params(params["plant"], {"seed": 4, **known})
     b = cs.simulate(lock, [delayed], STEPS)
     assert np.array_equal(a.x, b.x)
 

@@ -1,8 +1,10 @@
 """Estimator node: Kalman filter (kf) or EKF from ``measurement`` and ``force`` to the estimate.
 
 Each measurement is predicted over the periods elapsed since the last one with the last force
-heard on ``force`` (ZOH), then incorporated; the first one initialises the filter (measured
-channels from y, ``initial_estimate`` elsewhere, default zero; so does a re-initialisation).
+heard on ``force`` (ZOH; with an input delay, ``actuation_delay`` and ``actuation``, the
+forces heard that are in effect over the period), then incorporated; the first one
+initialises the filter (measured channels from y, ``initial_estimate`` elsewhere, default
+zero; so does a re-initialisation).
 A non-finite measurement means predict only (counted).
 ``state_estimate`` carries the measurement's stamp; ``state_covariance`` follows it.
 
@@ -47,7 +49,7 @@ class EstimatorNode(ThrottledLogging, Node):
         c = self.live.active
         self.lockstep = c.timing.time_mode == ifc.LOCKSTEP
         self.period_ns = int(round(1e9 * c.timing.period))
-        self.kf = make_estimator(c.model, c.settings, c.timing.period)
+        self.kf = make_estimator(c.model, c.settings, c.timing.period, delay=c.delay)
         self.reader = MeasurementReader(MeasurementLayout(c.settings.channels, c.model.n_links))
         self._est_out = StateWriter(c.model.joint_names())
         self._cov_out = CovarianceWriter(c.model.n_x)
