@@ -115,7 +115,10 @@ CONTROLLER_COUNTERS = ("steps", "rejected_estimate", "out_of_order", "saturated"
 #: Every key of ``controller: loop``.
 CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_abs_eig",
                    "design", "setpoint", FORCE_LIMIT, "integrator_z", "mode",
-                   "mode_switches", SATURATION_SHARE) + CONTROLLER_COUNTERS + (CONFIG_CHANGES,)
+                   "mode_switches", SATURATION_SHARE) + CONTROLLER_COUNTERS + (
+                       CONFIG_CHANGES, "K_u", "design_delay_s", "delay_margin_s",
+                       "gain_margin_lower", "gain_margin_upper", "sensitivity_peak",
+                       "margins_noise", "control_latency_p99_us")
 #: Keys per producing node.
 DIAGNOSTICS_KEYS = {"plant": PLANT_KEYS, "estimator": ESTIMATOR_KEYS,
                     "controller": CONTROLLER_KEYS}

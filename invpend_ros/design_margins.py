@@ -1,0 +1,156 @@
+"""The controller's robustness report: margins of the designed loop at every (re)design.
+
+At start, after a live redesign, and when the estimator's Vd or Vn change, the controller
+node hands its design to :class:`MarginsWorker`, which runs :func:`invpend_ros.analysis.analyse`
+on :func:`invpend_ros.loop.sampled_loop` of the believed model (delay known: the loop as
+designed) in a background thread.  The analysis takes 30-70 ms (single to triple), several
+control periods, so it never runs in the control step: the new gain is swapped in first and
+the margins follow when ready.
+
+The filter's Vd and Vn belong to the estimator; the controller reads them from it
+(``nodes/peer_params.py``).  Until it has, the margins use the schema defaults and
+:attr:`Margins.noise` says so, so a margin is never silently computed on stale noise.
+
+Warnings (:func:`warnings`): the delay margin below the measured sensor-to-actuation latency
+p99 (realtime), or Ms > :data:`MS_LIMIT` (|S| = 6 is a return difference of 1/6: 17 % gain or
+about 10° of phase from instability).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from invpend_ros.analysis import analyse, Robustness
+from invpend_ros.config import estimator_from_params, model_from_params
+from invpend_ros.design import Design
+from invpend_ros.loop import sampled_loop
+
+#: Ms above this warns.
+MS_LIMIT = 6.0
+
+#: :attr:`Margins.noise` when the estimator's Vd/Vn were read, and before.
+FROM_ESTIMATOR = "estimator"
+FROM_DEFAULTS = "schema defaults (estimator not heard yet)"
+
+
+@dataclass(frozen=True)
+class Margins:
+    """The robustness of one design, where its noise came from, and how long it took."""
+
+    robustness: Robustness
+    design_delay: float
+    noise: str
+    seconds: float
+
+
+def design_margins(values: Mapping[str, Any], design: Design,
+                   noise: Mapping[str, Any] | None) -> Margins:
+    """Analyse the loop the controller's ``values`` describe with the estimator's ``noise``.
+
+    Parameters
+    ----------
+    values : Mapping[str, Any]
+        The controller's parameter values (model rows, ``measured``).
+    design : Design
+        The gains in use (``design.delay`` the delay designed for).
+    noise : Mapping[str, Any] or None
+        The estimator's ``Vd`` and ``Vn`` (``None``: not heard, the schema defaults).
+
+    Returns
+    -------
+    Margins
+    """
+    t0 = time.perf_counter()
+    model = model_from_params(values)
+    estimator = estimator_from_params(model, {**values, **(noise or {})})
+    r = analyse(sampled_loop(model, estimator, design))
+    return Margins(r, design.delay, FROM_DEFAULTS if noise is None else FROM_ESTIMATOR,
+                   time.perf_counter() - t0)
+
+
+def _ms(v: float | None) -> str:
+    return "inf" if v is None else f"{1e3 * v:.3g} ms"
+
+
+def summary_line(m: Margins) -> str:
+    """One log line: delay margin, gain margins, phase margin, Ms."""
+    r = m.robustness
+    lo, hi = ("inf" if g is None else f"{g:.3g}" for g in r.gain_margin)
+    return (f"margins (design delay {1e3 * m.design_delay:.3g} ms, Vd/Vn from {m.noise}): "
+            f"delay {_ms(r.delay_margin_s)}, gain {lo}..{hi}, phase {r.phase_margin_deg:.3g} "
+            f"deg, Ms {r.sensitivity_peak:.3g} (any controller >= "
+            f"{r.fundamental_sensitivity_bound:.3g}); analysed in {1e3 * m.seconds:.0f} ms")
+
+
+def diagnostics_values(m: Margins | None, error: str | None = None) -> dict[str, Any]:
+    """Return the margins' keys of ``controller: loop`` (NaN before any analysis; inf: none).
+
+    ``margins_noise`` says where Vd/Vn came from, or why there are no margins (``error``).
+    """
+    if m is None:
+        nan = math.nan
+        return {"delay_margin_s": nan, "gain_margin_lower": nan, "gain_margin_upper": nan,
+                "sensitivity_peak": nan, "margins_noise": error or "not analysed yet"}
+    r = m.robustness
+    lo, hi = (math.inf if g is None else float(g) for g in r.gain_margin)
+    return {"delay_margin_s": math.inf if r.delay_margin_s is None else r.delay_margin_s,
+            "gain_margin_lower": lo, "gain_margin_upper": hi,
+            "sensitivity_peak": r.sensitivity_peak, "margins_noise": m.noise}
+
+
+def warnings(m: Margins | None, latency_p99: float) -> list[str]:
+    """Reasons to warn: delay margin below the latency p99 (s; NaN: not measured), Ms > 6."""
+    if m is None:
+        return []
+    r, out = m.robustness, []
+    dm = r.delay_margin_s
+    if dm is not None and math.isfinite(latency_p99) and dm < latency_p99:
+        out.append(f"delay margin {_ms(dm)} < measured sensor-to-actuation latency p99 "
+                   f"{_ms(latency_p99)}")
+    if r.sensitivity_peak > MS_LIMIT:
+        out.append(f"Ms {r.sensitivity_peak:.3g} > {MS_LIMIT:g} (fragile: a small model or "
+                   f"gain error destabilises)")
+    return out
+
+
+class MarginsWorker:
+    """Runs :func:`design_margins` in one background thread; :attr:`latest` is the newest.
+
+    A result of an older request than the newest one submitted is dropped, so a slow analysis
+    of a replaced design can never overwrite the margins of the design in use.
+    """
+
+    def __init__(self) -> None:
+        """Start with no result and an idle worker thread."""
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="margins")
+        self._lock = threading.Lock()
+        self._submitted = 0
+        self.latest: Margins | None = None
+        self.error: str | None = None
+
+    def submit(self, values: Mapping[str, Any], design: Design,
+               noise: Mapping[str, Any] | None) -> Future:
+        """Queue the analysis of ``design``; returns at once (the future of its run)."""
+        with self._lock:
+            self._submitted += 1
+            ticket = self._submitted
+        return self._pool.submit(self._run, ticket, dict(values), design,
+                                 None if noise is None else dict(noise))
+
+    def _run(self, ticket: int, values: dict, design: Design, noise: dict | None) -> None:
+        try:
+            result, error = design_margins(values, design, noise), None
+        except Exception as exc:  # a refused Vd/Vn, a singular loop: reported, not raised
+            result, error = None, f"{type(exc).__name__}: {exc}"
+        with self._lock:
+            if ticket == self._submitted:
+                self.latest, self.error = result, error
+
+    def close(self) -> None:
+        """Stop the thread (a running analysis finishes first)."""
+        self._pool.shutdown(wait=True, cancel_futures=True)

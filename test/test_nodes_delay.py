@@ -1,0 +1,154 @@
+"""Delay-aware design through the nodes (lockstep): gains, margins in /diagnostics, live Vd/Vn.
+
+The expected gains come from an augmented model built here by hand (past inputs as states,
+Åström & Wittenmark §2.3) and ``control.dlqr``, not from :mod:`invpend_ros.delay`.
+"""
+
+import math
+
+import control
+from invpend_ros import design_margins as dm
+from invpend_ros.config import controller_from_params, model_from_params
+from invpend_ros.node_configs import build_controller
+from invpend_ros.params import for_node
+from invpend_ros.tools.robustness import node_values
+from loop_util import assert_clean_exit, LoopRun
+from nodes_util import CONFIG, lockstep_layer
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _layer(tmp_path, shared):
+    path = tmp_path / 'shared.yaml'
+    body = ''.join(f'    {k}: {v}\n' for k, v in shared.items())
+    path.write_text(f'/**:\n  ros__parameters:\n{body}')
+    return path
+
+
+def expected_gains(config, d):
+    """LQI on [x; u[k-1..k-d]; z] from c2d and a hand-built shift register, dlqr."""
+    values = {**node_values(str(CONFIG / config), 'controller'), 'time_mode': 'lockstep'}
+    model = model_from_params(values)
+    s = controller_from_params(model, values)
+    A, B = model.linearize()
+    T = 1.0 / values['control_rate']
+    sysd = control.c2d(control.ss(A, B, np.eye(A.shape[0]), 0), T, 'zoh')
+    Phi, G = np.asarray(sysd.A), np.asarray(sysd.B)
+    n = A.shape[0]
+    N = n + d + 1
+    Aa, Ba = np.zeros((N, N)), np.zeros((N, 1))
+    Aa[:n, :n] = Phi
+    Aa[:n, n + d - 1:n + d] = G            # x⁺ = Φx + Γ u[k−d]
+    Ba[n, 0] = 1.0                          # u[k−1]⁺ = u[k]
+    for j in range(1, d):
+        Aa[n + j, n + j - 1] = 1.0          # u[k−j−1]⁺ = u[k−j]
+    Aa[N - 1, 0], Aa[N - 1, N - 1] = T, 1.0  # z⁺ = z + T x_cart
+    Qa = np.zeros((N, N))
+    Qa[:n, :n], Qa[N - 1, N - 1] = s.Q, s.Qi
+    K, _, _ = control.dlqr(Aa, Ba, Qa, s.R)
+    K = np.asarray(K)[0]
+    return K[:n], K[n:n + d], K[N - 1]
+
+
+def _from_estimator(_level, _message, values):
+    return values['margins_noise'] == dm.FROM_ESTIMATOR
+
+
+def _floats(text):
+    return np.array([float(v) for v in text.split()]) if text.strip() else np.zeros(0)
+
+
+@pytest.mark.parametrize('config, periods', [('single_full_state.yaml', 2),
+                                             ('double.yaml', 1)])
+def test_a_known_delay_is_designed_for_by_the_nodes(tmp_path, config, periods):
+    """/** actuation_delay = d periods: K, K_u, k_z = the hand-built augmented dlqr."""
+    delay = 0.01 * periods
+    shared = _layer(tmp_path, {'actuation_delay': delay})
+    params = [CONFIG / config, lockstep_layer(tmp_path), shared]
+    run = LoopRun(params, tmp_path, 'lockstep')
+    try:
+        run.wait_started()
+        entry = run.wait_diag('controller', _from_estimator, timeout=30.0, after=0.0)
+    finally:
+        codes = run.stop()
+    assert_clean_exit(codes)
+    assert entry is not None, 'no margins from the estimator in the controller diagnostics'
+    v = entry[2]
+    K, K_u, k_z = expected_gains(config, periods)
+    assert np.allclose(_floats(v['K']), K, rtol=1e-5)
+    assert np.allclose(_floats(v['K_u']), K_u, rtol=1e-5) and K_u.size == periods
+    assert math.isclose(float(v['k_z']), k_z, rel_tol=1e-5)
+    assert math.isclose(float(v['design_delay_s']), delay)
+    dmargin, ms = float(v['delay_margin_s']), float(v['sensitivity_peak'])
+    assert 0 < dmargin < math.inf and 1 <= ms < math.inf
+    assert float(v['gain_margin_lower']) < 1 < float(v['gain_margin_upper'])
+    assert 'margins (design delay' in codes['controller'][1]
+
+
+def test_live_estimator_noise_updates_the_controller_margins(tmp_path):
+    """A live Vd change on the estimator: the controller's Ms follows it (not stale)."""
+    params = [CONFIG / 'single.yaml', lockstep_layer(tmp_path)]
+    run = LoopRun(params, tmp_path, 'lockstep')
+    new_vd = [1e-4, 1e-2, 1e-4, 1e-2]
+    try:
+        run.wait_started()
+        first = run.wait_diag('controller', _from_estimator, timeout=30.0, after=0.0)
+        (res,) = run.probe.set(f'{run.ns}/estimator', [Parameter('Vd', value=new_vd)])
+        assert res.successful, res.reason
+        values = {**{p.name: p.default for p in for_node('controller')},
+                  **node_values(str(CONFIG / 'single.yaml'), 'controller'),
+                  'time_mode': 'lockstep'}
+        est = node_values(str(CONFIG / 'single.yaml'), 'estimator')
+        want = dm.design_margins(values, build_controller(values).design,
+                                 {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
+        later = run.wait_diag('controller', lambda lv, msg, v: math.isclose(
+            float(v['sensitivity_peak']), want, rel_tol=1e-5), timeout=20.0)
+    finally:
+        codes = run.stop()
+    assert_clean_exit(codes)
+    assert first is not None and later is not None
+    assert not math.isclose(float(first[2]['sensitivity_peak']), want, rel_tol=1e-3)
+    assert first[0] == 1 and 'Ms ' in first[1]      # single.yaml: WARN, Ms ≈ 150 > 6
+
+
+@pytest.mark.skip(reason='LEAD: enable once the plant applies actuation_delay (plantrob)')
+@pytest.mark.parametrize('config, periods', [('single_full_state.yaml', 2),
+                                             ('double.yaml', 1)])
+def test_known_delay_balances_through_the_nodes(tmp_path, config, periods):
+    """/** actuation_delay = d periods, applied by the plant: the poles stay up and settle."""
+    params = [CONFIG / config, lockstep_layer(tmp_path),
+              _layer(tmp_path, {'actuation_delay': 0.01 * periods})]
+    run = LoopRun(params, tmp_path, 'lockstep')
+    try:
+        run.wait_started()
+        assert run.spin_until(lambda: run.x()[-1, 0] >= 10.0, 120.0)
+        x = run.x()
+    finally:
+        codes = run.stop()
+    assert_clean_exit(codes)
+    n_links = 1 if config.startswith('single') else 2
+    angles = x[:, 1:1 + n_links]
+    assert np.all(np.abs(angles) < 0.5) and np.abs(angles[x[:, 0] >= 9.0]).max() < 0.02
+
+
+@pytest.mark.skip(reason='LEAD: enable once the plant applies actuation_delay (plantrob)')
+def test_unknown_delay_fails_single_through_the_nodes(tmp_path):
+    """Plant-only actuation_delay 2T on single.yaml (delay margin 7.8 ms): it falls."""
+    plant = tmp_path / 'plant.yaml'
+    plant.write_text('/**/plant:\n  ros__parameters:\n    actuation_delay: 0.02\n')
+    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path), plant], tmp_path,
+                  'lockstep')
+    try:
+        run.wait_started()
+
+        def done():
+            return run.x()[-1, 0] >= 10.0 or run.value('plant', 'failure', str) not in (None, '')
+        run.spin_until(done, 120.0)
+        x = run.x()
+    finally:
+        codes = run.stop()
+    assert_clean_exit(codes)
+    assert np.abs(x[:, 1]).max() > 0.5, 'single.yaml stayed up with 2T of unknown delay'
