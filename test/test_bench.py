@@ -37,7 +37,7 @@ def test_bench_smoke(tmp_path):
                           timeout=300, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())
-    for section in ('machine', 'floor', 'realtime', 'lockstep', 'core', 'goals'):
+    for section in ('machine', 'floor', 'realtime', 'lockstep', 'core', 'robustness', 'goals'):
         assert section in result, section
     assert 'error' not in result['floor'], result['floor']
     hop = result['floor']['500']['one_hop_us']
@@ -50,7 +50,11 @@ def test_bench_smoke(tmp_path):
                 ls['real_time_factor'], result['core']['step'][0]['ours']['p50_us'],
                 result['core']['batch'][0]['state_steps_per_s']]
     required += [rt['cpu_percent'][k] for k in ('plant', 'estimator', 'controller')]
+    rob = result['robustness']
+    required += [r['cli']['wall_s'] for r in rob['robustness']]
+    required += [r['samples_per_s'] for r in rob['campaign']['rows']]
     assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in required), required
     for path, v in _numbers(result):
         assert math.isfinite(v), path   # JSON has no NaN/inf: missing values are null
     assert '### Realtime loop' in proc.stdout and '### Lockstep' in proc.stdout
+    assert '### Robustness and campaigns' in proc.stdout

@@ -104,3 +104,31 @@ def test_a_refused_noise_is_an_error_not_a_crash():
     assert w.latest is None and w.error.startswith('ConfigError: Vd')
     with pytest.raises(ConfigError):
         dm.design_margins(values, design, {'Vd': [-1.0] * 4})
+
+
+def _layered(tmp_path, name, shared, plant):
+    import yaml
+
+    data = yaml.safe_load((ROOT / 'config' / name).read_text())
+    data['/**']['ros__parameters'].update(shared)
+    data.setdefault('/**/plant', {'ros__parameters': {}})['ros__parameters'].update(plant)
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def test_why_an_unknown_delay_fails_single_and_a_known_one_does_not(tmp_path):
+    """single.yaml: delay margin 7.8 ms < 2T, so 2T unknown is unstable; known it is not."""
+    nominal = analyse(configured_loop(str(ROOT / 'config' / 'single.yaml'), 'lockstep').loop)
+    assert nominal.delay_margin_s < 0.01
+    unknown = configured_loop(_layered(tmp_path, 'single.yaml', {}, {'actuation_delay': 0.02}),
+                              'lockstep').loop
+    assert unknown.design_delay == 0.0 and unknown.plant_delay == 0.02
+    assert unknown.spectral_radius() > 1.0
+    known = configured_loop(_layered(tmp_path, 'single.yaml', {'actuation_delay': 0.02}, {}),
+                            'lockstep').loop
+    assert known.design_delay == known.plant_delay == 0.02
+    assert known.spectral_radius() < 1.0
+    full = configured_loop(_layered(tmp_path, 'single_full_state.yaml', {},
+                                    {'actuation_delay': 0.02}), 'lockstep').loop
+    assert full.spectral_radius() < 1.0     # 2T is inside the full-state loop's 172 ms

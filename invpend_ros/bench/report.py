@@ -118,6 +118,9 @@ def tables(result: dict[str, Any]) -> str:
     if "core" in result:
         from invpend_ros.bench import core
         out += ["### Core", "", core.table(result["core"]), ""]
+    if "robustness" in result:
+        from invpend_ros.bench import robust
+        out += ["### Robustness and campaigns", "", robust.markdown(result["robustness"]), ""]
     if result.get("goals"):
         out += ["### Goals", ""]
         for g in result["goals"]:

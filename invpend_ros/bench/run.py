@@ -21,6 +21,8 @@ Sections, all measured in the same run so that the ratios compare like with like
   (SCHED_FIFO): what the loop does when the OS runs it on time, next to the default.
 * **lockstep** — real-time factor (simulated s per wall s) of the single and double pendulum.
 * **core** — :mod:`invpend_ros.bench.core` (µs per estimator+controller step, DPIC batch).
+* **robustness** — :mod:`invpend_ros.bench.robust`: ``robustness`` run time per shipped config
+  and the campaign throughput with 1 vs 2 Dask workers (medians and ratios).
 
 Writes a JSON file (``--json``, default ``bench.json``) and prints markdown tables on stdout.
 The sections live in :mod:`.floor`, :mod:`.loops` and :mod:`.core`; ratios, goals and tables
@@ -51,13 +53,16 @@ FULL = {"floor_rates": [200.0, 500.0, 1000.0], "floor_s": 10.0, "closed_loop_s":
         "rt_rates": [200.0, 500.0, 1000.0], "rt_s": 20.0,
         "ls_models": ["single", "double"], "ls_rates": [100.0, 500.0], "ls_steps": 2000,
         "core_steps": 5000, "core_sizes": [1, 10, 100, 1000, 10000, 100000],
-        "core_links": [1, 2, 3], "core_repeats": 5, "core_work": 20000}
+        "core_links": [1, 2, 3], "core_repeats": 5, "core_work": 20000,
+        "rob_repeats": 5, "camp_samples": 1000, "camp_duration": 15.0, "camp_repeats": 3}
 QUICK = {"floor_s": 1.0, "closed_loop_s": 1.0, "rt_s": 3.0, "ls_steps": 200,
-         "core_steps": 300, "core_sizes": [1, 100, 10000]}
+         "core_steps": 300, "core_sizes": [1, 100, 10000], "rob_repeats": 2,
+         "camp_samples": 200, "camp_repeats": 1}
 #: ``--smoke``: one row per section, as short as it goes (the test; numbers mean nothing).
 SMOKE = dict(QUICK, floor_rates=[500.0], floor_s=0.5, closed_loop_s=0.5, rt_rates=[500.0],
              rt_s=1.5, ls_models=["single"], ls_rates=[100.0], ls_steps=100, core_steps=100,
-             core_sizes=[1, 100], core_links=[1], core_repeats=1, core_work=1000)
+             core_sizes=[1, 100], core_links=[1], core_repeats=1, core_work=1000,
+             rob_repeats=1, camp_samples=8, camp_duration=1.0)
 
 
 def machine() -> dict[str, Any]:
@@ -116,6 +121,11 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
         result["core"] = core.run(opts["core_steps"], list(opts["core_sizes"]),
                                   tuple(opts["core_links"]), opts["core_repeats"],
                                   opts["core_work"])
+    if "robustness" in sections:
+        from invpend_ros.bench import robust
+        log("bench: robustness")
+        result["robustness"] = robust.measure(opts["rob_repeats"], opts["camp_samples"],
+                                              opts["camp_duration"], opts["camp_repeats"])
     result["machine"]["loadavg_end"] = list(os.getloadavg())
     result["wall_s"] = time.monotonic() - t0
     derive(result)
@@ -133,8 +143,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="write the results here (default bench.json)")
     ap.add_argument("--domain-id", type=int,
                     help="ROS_DOMAIN_ID for every run (default: the environment's)")
-    ap.add_argument("--sections", nargs="+", default=["floor", "realtime", "lockstep", "core"],
-                    choices=["floor", "realtime", "lockstep", "core"])
+    ap.add_argument("--sections", nargs="+",
+                    default=["floor", "realtime", "lockstep", "core", "robustness"],
+                    choices=["floor", "realtime", "lockstep", "core", "robustness"])
     ap.add_argument("--rates", type=float, nargs="+",
                     help="realtime (and floor) control rates in Hz (default 200 500 1000)")
     ap.add_argument("--lockstep-rates", type=float, nargs="+", help="default 100 500")
