@@ -5,7 +5,8 @@ node hands its design to :class:`MarginsWorker`, which runs :func:`invpend_ros.a
 on :func:`invpend_ros.loop.sampled_loop` of the believed model (delay known: the loop as
 designed) in a background thread.  The analysis takes 30-70 ms (single to triple), several
 control periods, so it never runs in the control step: the new gain is swapped in first and
-the margins follow when ready.
+the margins follow when ready.  While it runs the GIL switch interval is lowered to
+:data:`SWITCH_INTERVAL_S`, so the control step's callback is not held for Python's 5 ms.
 
 The filter's Vd and Vn belong to the estimator; the controller reads them from it
 (``nodes/peer_params.py``).  Until it has, the margins use the schema defaults and
@@ -19,6 +20,7 @@ about 10° of phase from instability).
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -32,6 +34,10 @@ from invpend_ros.loop import sampled_loop
 
 #: Ms above this warns.
 MS_LIMIT = 6.0
+
+#: GIL switch interval while an analysis runs: the control step waits at most this long for
+#: the interpreter (Python's default 5 ms made the step's p99 3.8 ms during an analysis).
+SWITCH_INTERVAL_S = 2e-4
 
 #: :attr:`Margins.noise` when the estimator's Vd/Vn were read, and before.
 FROM_ESTIMATOR = "estimator"
@@ -143,10 +149,14 @@ class MarginsWorker:
                                  None if noise is None else dict(noise))
 
     def _run(self, ticket: int, values: dict, design: Design, noise: dict | None) -> None:
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch, SWITCH_INTERVAL_S))
         try:
             result, error = design_margins(values, design, noise), None
         except Exception as exc:  # a refused Vd/Vn, a singular loop: reported, not raised
             result, error = None, f"{type(exc).__name__}: {exc}"
+        finally:
+            sys.setswitchinterval(switch)
         with self._lock:
             if ticket == self._submitted:
                 self.latest, self.error = result, error
