@@ -24,6 +24,9 @@ CASES = [
     ('estimator', 'measured: [pole1_angle]', 'measured', 'observ'),
     ('estimator', 'reinit_gap: 0.015', 'reinit_gap', 'shorter than two control periods'),
     ('controller', 'reset_gap: -1.0', 'reset_gap', 'positive'),
+    ('estimator', 'actuation_delay: -0.01', 'actuation_delay', 'non-negative'),
+    ('controller', 'actuation_delay: .inf', 'actuation_delay', 'finite'),
+    ('controller', 'actuation: sometimes', 'actuation', 'on_arrival, next_tick'),
     # the plant starts fastest; it shares the validators of the others (matrices, numbers)
     ('plant', 'Vd: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, '
      '14.0, 15.0, 16.0]', 'Vd', 'symmetric'),
