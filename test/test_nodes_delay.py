@@ -88,8 +88,14 @@ def test_a_known_delay_is_designed_for_by_the_nodes(tmp_path, config, periods):
     assert 'margins (design delay' in codes['controller'][1]
 
 
+def _peak_is(want):
+    def match(_level, _message, values):
+        return math.isclose(float(values['sensitivity_peak']), want, rel_tol=1e-5)
+    return match
+
+
 def test_live_estimator_noise_updates_the_controller_margins(tmp_path):
-    """A live Vd change on the estimator: the controller's Ms follows it (not stale)."""
+    """A live Vd change on the estimator, then a live Q: the controller's Ms follows both."""
     params = [CONFIG / 'single.yaml', lockstep_layer(tmp_path)]
     run = LoopRun(params, tmp_path, 'lockstep')
     new_vd = [1e-4, 1e-2, 1e-4, 1e-2]
@@ -104,12 +110,19 @@ def test_live_estimator_noise_updates_the_controller_margins(tmp_path):
         est = node_values(str(CONFIG / 'single.yaml'), 'estimator')
         want = dm.design_margins(values, build_controller(values).design,
                                  {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
-        later = run.wait_diag('controller', lambda lv, msg, v: math.isclose(
-            float(v['sensitivity_peak']), want, rel_tol=1e-5), timeout=20.0)
+        later = run.wait_diag('controller', _peak_is(want), timeout=20.0)
+        new_q = [10.0, 100.0, 10.0, 100.0]
+        (res,) = run.probe.set(f'{run.ns}/controller', [Parameter('Q', value=new_q)])
+        assert res.successful, res.reason
+        values['Q'] = new_q
+        want_q = dm.design_margins(values, build_controller(values).design,
+                                   {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
+        redesigned = run.wait_diag('controller', _peak_is(want_q), timeout=20.0)
     finally:
         codes = run.stop()
     assert_clean_exit(codes)
-    assert first is not None and later is not None
+    assert first is not None and later is not None and redesigned is not None
+    assert not math.isclose(want, want_q, rel_tol=1e-3)
     assert not math.isclose(float(first[2]['sensitivity_peak']), want, rel_tol=1e-3)
     assert first[0] == 1 and 'Ms ' in first[1]      # single.yaml: WARN, Ms ≈ 150 > 6
 
