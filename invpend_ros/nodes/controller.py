@@ -7,11 +7,9 @@ more than ``reset_gap`` seconds (0.05 s: 5 periods at 100 Hz).  ``setpoint`` (to
 first and swapped in whole before the next control step.  ``mode: swingup`` (single pendulum) runs
 :class:`~invpend_ros.swingup.SwingUpController`: energy swing-up, hand-over to the same
 balance law inside the catch set (the automatic one is swept when a configuration is built).
-
-Every (re)design is analysed off the control step (:mod:`invpend_ros.design_margins`, with the
-estimator's Vd/Vn read from its parameters): one log line, the margins in ``/diagnostics``,
-and a warning when the delay margin is below the measured estimate-stamp → force-publish
-latency p99 (realtime) or Ms > 6.
+Every (re)design is analysed off the control step (:mod:`invpend_ros.nodes.margins_report`):
+one log line, the margins in ``/diagnostics``, WARN when the delay margin is below the
+measured latency p99 (realtime) or Ms > 6.
 """
 
 from __future__ import annotations
@@ -28,13 +26,12 @@ from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
 from invpend_ros.config import model_from_params
-from invpend_ros.design_margins import diagnostics_values, MarginsWorker, summary_line, warnings
 from invpend_ros.node_configs import build_controller, make_controller
-from invpend_ros.nodes.diagnostics import Diagnostics, RecentStats
+from invpend_ros.nodes.diagnostics import Diagnostics
 from invpend_ros.nodes.log import ThrottledLogging
+from invpend_ros.nodes.margins_report import DesignMargins
 from invpend_ros.nodes.messages import ForceWriter, refuse_future, StateReader, stamp_ns
 from invpend_ros.nodes.parameters import LiveConfig
-from invpend_ros.nodes.peer_params import PeerParameters
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
 from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
@@ -61,16 +58,9 @@ class ControllerNode(ThrottledLogging, Node):
         self.n = dict.fromkeys(ifc.CONTROLLER_COUNTERS, 0)
         self.last_ns: int | None = None
         self._diag_steps = 0
-        self._realtime = c.timing.time_mode == ifc.REALTIME
-        self.latency = RecentStats(1000)
-        self.margins, self._noise, self._logged = MarginsWorker(), None, None
-        self.margins.submit(self.live.values, c.design, None)
-        PeerParameters(self, "estimator", ("Vd", "Vn"), self._on_noise)
+        self.margins = DesignMargins(self, self.live.values, c.design,
+                                     c.timing.time_mode == ifc.REALTIME)
         Diagnostics(self, self._report, ifc.CONTROLLER_KEYS)
-
-    def _on_noise(self, noise: dict[str, Any]) -> None:
-        self._noise = noise
-        self.margins.submit(self.live.values, self.ctl.design, noise)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.ctl.reset()
@@ -106,27 +96,19 @@ class ControllerNode(ThrottledLogging, Node):
         if new is not None:
             extra = () if new.swingup is None else (new.swingup,)
             self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit, *extra)
-            self.margins.submit(self.live.values, new.design, self._noise)
+            self.margins.redesigned(self.live.values, new.design)
         u = self.ctl.step(x)
         self.n["steps"] += 1
         self.n["saturated"] += self.ctl.saturated
         self._force_pub.publish(self._force_out.fill(u, ns))
-        if self._realtime:
-            self.latency.add(1e-9 * (self.get_clock().now().nanoseconds - ns))
+        self.margins.published(ns)
 
     def _report(self, dt: float) -> tuple[int, str, dict[str, Any]]:
         steps = self.n["steps"]
         rate = (steps - self._diag_steps) / dt
         self._diag_steps = steps
         d = self.ctl.design
-        m = self.margins.latest
-        if m is not None and m is not self._logged:
-            self._logged = m
-            self.get_logger().info(summary_line(m))
-        (p99,) = self.latency.percentiles(99)
-        warn = warnings(m, p99)
-        for reason in warn:
-            self.get_logger().warning(reason, throttle_duration_sec=10.0)
+        warn, margins = self.margins.report()
         level = ifc.WARN if self.n["rejected_estimate"] or warn else ifc.OK
         return (level, "; ".join(warn) or ("running" if rate else "idle"), {
             "rate_hz": rate, "K": d.K, "k_z": d.k_z, "K_I": d.K_I, "integral": d.integral,
@@ -135,8 +117,7 @@ class ControllerNode(ThrottledLogging, Node):
             "integrator_z": self.ctl.z, "mode": getattr(self.ctl, "mode", "balance"),
             "mode_switches": getattr(self.ctl, "switches", 0),
             ifc.SATURATION_SHARE: self.n["saturated"] / max(steps, 1), **self.n,
-            ifc.CONFIG_CHANGES: self.live.changes, "K_u": d.K_u, "design_delay_s": d.delay,
-            **diagnostics_values(m, self.margins.error), "control_latency_p99_us": 1e6 * p99})
+            ifc.CONFIG_CHANGES: self.live.changes, **margins})
 
     def destroy_node(self) -> None:
         """Stop the margins thread, then the node."""
