@@ -7,6 +7,9 @@ more than ``reset_gap`` seconds (0.05 s: 5 periods at 100 Hz).  ``setpoint`` (to
 first and swapped in whole before the next control step.  ``mode: swingup`` (single pendulum) runs
 :class:`~invpend_ros.swingup.SwingUpController`: energy swing-up, hand-over to the same
 balance law inside the catch set (the automatic one is swept when a configuration is built).
+Every (re)design is analysed off the control step (:mod:`invpend_ros.nodes.margins_report`):
+one log line, the margins in ``/diagnostics``, WARN when the delay margin is below the
+measured latency p99 (realtime) or Ms > 6.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from invpend_ros.config import model_from_params
 from invpend_ros.node_configs import build_controller, make_controller
 from invpend_ros.nodes.diagnostics import Diagnostics
 from invpend_ros.nodes.log import ThrottledLogging
+from invpend_ros.nodes.margins_report import DesignMargins
 from invpend_ros.nodes.messages import ForceWriter, refuse_future, StateReader, stamp_ns
 from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
@@ -54,6 +58,8 @@ class ControllerNode(ThrottledLogging, Node):
         self.n = dict.fromkeys(ifc.CONTROLLER_COUNTERS, 0)
         self.last_ns: int | None = None
         self._diag_steps = 0
+        self.margins = DesignMargins(self, self.live.values, c.design,
+                                     c.timing.time_mode == ifc.REALTIME)
         Diagnostics(self, self._report, ifc.CONTROLLER_KEYS)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -90,25 +96,33 @@ class ControllerNode(ThrottledLogging, Node):
         if new is not None:
             extra = () if new.swingup is None else (new.swingup,)
             self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit, *extra)
+            self.margins.redesigned(self.live.values, new.design)
         u = self.ctl.step(x)
         self.n["steps"] += 1
         self.n["saturated"] += self.ctl.saturated
         self._force_pub.publish(self._force_out.fill(u, ns))
+        self.margins.published(ns)
 
     def _report(self, dt: float) -> tuple[int, str, dict[str, Any]]:
         steps = self.n["steps"]
         rate = (steps - self._diag_steps) / dt
         self._diag_steps = steps
         d = self.ctl.design
-        level = ifc.WARN if self.n["rejected_estimate"] else ifc.OK
-        return (level, "running" if rate else "idle", {
+        warn, margins = self.margins.report()
+        level = ifc.WARN if self.n["rejected_estimate"] or warn else ifc.OK
+        return (level, "; ".join(warn) or ("running" if rate else "idle"), {
             "rate_hz": rate, "K": d.K, "k_z": d.k_z, "K_I": d.K_I, "integral": d.integral,
             "closed_loop_max_abs_eig": float(abs(d.eigenvalues).max()), "design": d.design,
             "setpoint": self.ctl.setpoint, ifc.FORCE_LIMIT: self.ctl.force_limit,
             "integrator_z": self.ctl.z, "mode": getattr(self.ctl, "mode", "balance"),
             "mode_switches": getattr(self.ctl, "switches", 0),
             ifc.SATURATION_SHARE: self.n["saturated"] / max(steps, 1), **self.n,
-            ifc.CONFIG_CHANGES: self.live.changes})
+            ifc.CONFIG_CHANGES: self.live.changes, **margins})
+
+    def destroy_node(self) -> None:
+        """Stop the margins thread, then the node."""
+        self.margins.close()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
