@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Sequence
 
 import control
@@ -94,6 +95,11 @@ def _roots(f: callable, w: np.ndarray, values: np.ndarray) -> list[float]:
     return [scipy.optimize.brentq(f, w[i], w[i + 1], xtol=1e-12) for i in idx]
 
 
+def _loop_at(loop: SampledLoop, om: float) -> complex:
+    """L(e^{jωT}) at one frequency ω (rad/s)."""
+    return complex(loop_response(loop, np.array([om]))[0])
+
+
 def gain_margins(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
                  ) -> tuple[float | None, float | None]:
     """
@@ -115,10 +121,7 @@ def gain_margins(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
         on a side that never destabilises.
     """
     T = loop.period
-
-    def L(om: float) -> complex:
-        return complex(loop_response(loop, np.array([om]))[0])
-
+    L = partial(_loop_at, loop)
     crossings = _roots(lambda om: L(om).imag, w, Lw.imag)
     crossings.append(math.pi / T)       # L is real at z = −1; at z = 1 the free cart's pole
     k = [-1.0 / L(om).real for om in crossings if L(om).real < 0.0]
@@ -146,9 +149,7 @@ def gain_crossovers(loop: SampledLoop, w: np.ndarray, Lw: np.ndarray
     list of tuple of float
         (ω_c, ∠L(ω_c) + π wrapped to (−π, π]) per crossover.
     """
-    def L(om: float) -> complex:
-        return complex(loop_response(loop, np.array([om]))[0])
-
+    L = partial(_loop_at, loop)
     out = []
     for om in _roots(lambda om: abs(L(om)) - 1.0, w, np.abs(Lw) - 1.0):
         pm = math.remainder(np.angle(L(om)) + math.pi, 2 * math.pi)
