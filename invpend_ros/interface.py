@@ -17,12 +17,18 @@ STATE_ESTIMATE = "state_estimate"
 STATE_COVARIANCE = "state_covariance"
 FORCE = "force"
 SETPOINT = "setpoint"
+#: Pushes on the plant (geometry_msgs/WrenchStamped; QoS :data:`DEFAULT_QOS`, as a user's
+#: ``ros2 topic pub`` or the dashboard publishes).
+DISTURBANCE = "disturbance"
+#: The push the plant applied over the period ending at the stamp (mean; published only for
+#: periods a push acted in).
+APPLIED_DISTURBANCE = "applied_disturbance"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 #: Topics of the loop, published every control period (relative names: a namespace works).
 LOOP_TOPICS = (TRUE_STATE, STATE_ESTIMATE, STATE_COVARIANCE, MEASUREMENT, FORCE)
 #: Every topic of the contract.
-TOPICS = LOOP_TOPICS + (SETPOINT, DIAGNOSTICS, CLOCK)
+TOPICS = LOOP_TOPICS + (SETPOINT, DISTURBANCE, APPLIED_DISTURBANCE, DIAGNOSTICS, CLOCK)
 
 # -------------------------------------------------------------- time modes
 REALTIME = "realtime"
@@ -62,6 +68,11 @@ FUTURE_TOLERANCE_NS = 100_000_000
 ABSURD_FORCE = 1e6
 #: ``header.frame_id`` of ``force``.
 FORCE_FRAME = "cart"
+#: ``disturbance``: ``wrench.force.x`` N on the cart, ``wrench.torque.z`` N·m about pole 1's
+#: pivot read in the model's plane (x along the track, y up, z = x × y towards the viewer):
+#: counter-clockwise positive, which tilts pole 1 towards −x, so the model's τ (positive like
+#: θ1) is ``TORQUE_Z_SIGN`` × torque.z.  Same limit as a force (:data:`ABSURD_FORCE`).
+TORQUE_Z_SIGN = -1.0
 
 # ------------------------------------------------------------- diagnostics
 #: Diagnostic levels (diagnostic_msgs/DiagnosticStatus).
@@ -95,13 +106,16 @@ WATCHDOG = "watchdog"
 REINIT = "reinit"
 
 #: Counters of the plant (also published).
-PLANT_COUNTERS = ("rejected_force", "stale_force", TIMEOUTS, WATCHDOG, "saturated", "falls")
+PLANT_COUNTERS = ("rejected_force", "stale_force", TIMEOUTS, WATCHDOG, "saturated", "falls",
+                  "disturbances", "rejected_disturbance")
+#: Plant key: the physical parameters where the plant's truth differs from its peers' belief.
+TRUTH_DIFFERS = "truth_differs"
 #: Every key of ``plant: loop``.
 PLANT_KEYS = (WATCHDOG_ACTIVE, "time_mode", STEP, "sim_time_s", "steps_per_s",
               "real_time_factor", LATENCY_P50_US, LATENCY_P99_US, LATENCY_RUN_P50_US,
               LATENCY_RUN_P99_US, LATENCY_MAX_US, LATENCY_SAMPLES, SKIPPED_PERIODS,
-              NO_FRESH_FORCE_SHARE, SATURATION_SHARE) + PLANT_COUNTERS + (FAILURE,
-                                                                          CONFIG_CHANGES)
+              NO_FRESH_FORCE_SHARE, SATURATION_SHARE, "actuation") + PLANT_COUNTERS + (
+                  TRUTH_DIFFERS, FAILURE, CONFIG_CHANGES)
 #: Counters of the estimator (also published).
 ESTIMATOR_COUNTERS = ("estimates", "rejected_measurement", "out_of_order",
                       "non_finite_measurement", "rejected_force", "stale_force",

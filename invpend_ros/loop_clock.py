@@ -102,6 +102,23 @@ class LoopClock:
         self.skipped_periods += n - 1
         return n
 
+    def arrival_ns(self, monotonic_ns: int) -> int:
+        """Realtime: the instant ``monotonic_ns`` on the stamps' timeline (slot 0 mapped)."""
+        return self._slot0[1] + (monotonic_ns - self._slot0[0])
+
+    def effect_ns(self, monotonic_ns: int, actuation: str, delay: float) -> int:
+        """Realtime: when a force received at ``monotonic_ns`` takes effect, on the stamps' time.
+
+        ``on_arrival``: at its arrival; ``next_tick``: at the start of the slot after the one
+        it arrived in (the force received during period k acts from t_{k+1}); plus ``delay``
+        s (``actuation_delay``).
+        """
+        t = self.arrival_ns(monotonic_ns)
+        if actuation == "next_tick":
+            slot = (monotonic_ns - self._slot0[0]) // self.period_ns + 1
+            t = self._slot0[1] + slot * self.period_ns
+        return t + int(round(delay * 1e9))
+
     def awaited(self, ns: int) -> bool:
         """Lockstep: whether a force stamped ``ns`` is the one the current step waits for."""
         return self.lockstep and self.started and ns == self.t_ns

@@ -217,13 +217,14 @@ class CartPendulum:
         Qs = None if Qe is None else [np.asarray(Qe)[..., i] for i in range(self.n_q)]
         return np.stack(self._accelerations(qs, qds, u, np.sin, np.cos, Qs), axis=-1)
 
-    def accelerations_floats(self, q: list, qd: list, u: float) -> list:
-        """q̈ of eq 2.7 for one state on Python floats (lists in, list out).
+    def accelerations_floats(self, q: list, qd: list, u: float,
+                             Qe: list | None = None) -> list:
+        """q̈ of eq 2.7 for one state on Python floats (lists in, list out; ``Qe`` optional).
 
         The arithmetic of :meth:`accelerations` without its array conversions, which cost more
         than the arithmetic for one state: the plant's RK4 inner loop calls this.
         """
-        return self._accelerations(q, qd, u, math.sin, math.cos)
+        return self._accelerations(q, qd, u, math.sin, math.cos, Qe)
 
     def _accelerations(self, q: list, qd: list, u: Any, sin: Any, cos: Any,
                        Qe: list | None = None) -> list:

@@ -75,6 +75,12 @@ PARAMETERS: tuple[Param, ...] = (
           "measured channels: cart_position, poleK_angle, cart_velocity, poleK_velocity"),
     Param("control_rate", "float", 100.0, "Hz", False, _ALL, "control (sampling) rate"),
     Param("time_mode", "str", "realtime", "", False, _ALL, "realtime or lockstep"),
+    Param("actuation_delay", "float", 0.0, "s", False, _ALL,
+          "transport delay before a force takes effect, both time modes (set in /**: known "
+          "to the design; in the plant's section only: unknown)"),
+    Param("actuation", "str", "on_arrival", "", False, _ALL,
+          "realtime: a force takes effect on_arrival (when the plant receives it) or "
+          "next_tick (the tick after it arrives)"),
     # plant
     Param("physics_rate", "float", None, "Hz", False, _P,
           "RK4 rate, a whole multiple of control_rate (unset: control_rate)"),
@@ -86,6 +92,10 @@ PARAMETERS: tuple[Param, ...] = (
           "true measurement noise covariance per sample (zeros allowed)"),
     Param("seed", "int", 0, "", False, _P, "random seed (default_rng); reset re-seeds"),
     Param("force_limit", "float", 0.0, "N", True, _P, "actuator limit (0: none)"),
+    Param("actuator_gain", "float", 1.0, "", False, _P,
+          "applied force = actuator_gain x command, after force_limit"),
+    Param("disturbance_duration", "float", 0.1, "s", False, _P,
+          "how long a push on the disturbance topic is held"),
     Param("track_limit", "float", 0.0, "m", True, _P, "|x| beyond this is a failure (0: none)"),
     Param("fall_angle", "float", 0.0, "rad", True, _P,
           "|theta| beyond this is a fall (0: none)"),

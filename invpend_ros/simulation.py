@@ -10,16 +10,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Mapping
 
 import numpy as np
 
-from invpend_ros.config import (PlantSettings, Timing, choice, model_from_params,
-                                plant_from_params, positive, timing_from_params)
+from invpend_ros.actuation import (ACTUATION_MODES, Actuator, Disturbance, ForceSchedule,
+                                   actuator_from_params, lockstep_effect_ns)
+from invpend_ros.config import (ConfigError, PlantSettings, Timing, choice, model_from_params,
+                                non_negative, plant_from_params, positive, timing_from_params)
 from invpend_ros.integrate import rk4_step_floats
 from invpend_ros.model import CartPendulum
+from invpend_ros.params import default
 
 FALL_POLICIES = ("stop", "continue")
+#: Pushes the plant holds at once (a flood of stamped pushes is refused beyond this).
+MAX_PUSHES = 64
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,9 @@ class PlantConfig:
     watchdog_timeout: float
     lockstep_timeout: float
     fall_policy: str
+    actuator: Actuator          # actuator_gain, actuation_delay (eq A1)
+    actuation: str              # realtime: on_arrival or next_tick
+    disturbance_duration: float  # s a push is held
     Sd: np.ndarray | None   # factor of Vd (Sd Sdᵀ = Vd); None when Vd = 0
     Sn: np.ndarray | None   # factor of Vn
 
@@ -53,8 +62,9 @@ def build_plant(values: Mapping[str, Any]) -> PlantConfig:
     Returns
     -------
     PlantConfig
-        Model, timing, settings, timeouts and the factors Sd, Sn of the true noise
-        (Sd Sdᵀ = Vd, Sn Snᵀ = Vn).
+        Model, timing, settings, timeouts, the actuator (``actuator_gain``,
+        ``actuation_delay``), ``actuation``, ``disturbance_duration`` and the factors Sd, Sn
+        of the true noise (Sd Sdᵀ = Vd, Sn Snᵀ = Vn).
 
     Raises
     ------
@@ -67,54 +77,143 @@ def build_plant(values: Mapping[str, Any]) -> PlantConfig:
                        positive("watchdog_timeout", values["watchdog_timeout"]),
                        positive("lockstep_timeout", values["lockstep_timeout"]),
                        choice("fall_policy", values["fall_policy"], FALL_POLICIES),
+                       actuator_from_params(values),
+                       choice("actuation", values.get("actuation", default("actuation")),
+                              ACTUATION_MODES),
+                       non_negative("disturbance_duration",
+                                    values.get("disturbance_duration",
+                                               default("disturbance_duration"))),
                        noise_factor(s.Vd), noise_factor(s.Vn))
 
 
 class Simulation:
-    """State, random stream and failure flag of the simulated cart-pendulum."""
+    """State, random stream, scheduled forces, pushes and failure flag of the cart-pendulum.
+
+    Time is integer ns on the plant's timeline (lockstep: k·T from 0; realtime: the plant's
+    clock from :meth:`start`).  :meth:`command` schedules a force (limit, then gain) at its
+    effect time; :meth:`advance` integrates the next period [t, t + T) with the forces in
+    effect (:class:`~invpend_ros.actuation.ForceSchedule`, a physics step split where a force
+    takes effect inside it) and the pushes (:meth:`push`, on the physics steps that start
+    inside them); :meth:`step` is both in lockstep.
+    """
 
     def __init__(self, cfg: PlantConfig) -> None:
-        """Start at the initial state."""
+        """Start at the initial state, at time 0."""
         self.cfg = cfg
         self.index = np.array([int(np.argmax(row)) for row in cfg.settings.C])
+        self.t_ns = self.origin_ns = 0
         self.reset()
 
+    def start(self, origin_ns: int) -> None:
+        """Put the start of the next period (and the pushes' time origin) at ``origin_ns``."""
+        self.t_ns = self.origin_ns = int(origin_ns)
+
     def reset(self) -> None:
-        """Restore the initial state, re-seed the random stream, clear the failure."""
+        """Restore the initial state, re-seed, clear the failure, the forces and the pushes."""
         s = self.cfg.settings
         self.x = s.initial_state.astype(float).copy()
         self.rng = np.random.default_rng(s.seed)
         self.failure = ""
-        self.u = 0.0
+        self.schedule = ForceSchedule()
+        self.pushes: list[Disturbance] = []
+        self.u = 0.0                # applied force in effect at the end of the last period
+        self.saturated = False      # whether the last command was limited
+        self.push_mean = (0.0, 0.0)  # mean push (F N, τ N·m) over the last period
+        self._last_effect = -(1 << 62)
+
+    @property
+    def period_ns(self) -> int:
+        """The control period T in integer ns."""
+        return int(round(1e9 * self.cfg.timing.period))
+
+    def effect_ns(self, stamp_ns: int) -> int:
+        """Lockstep: when a command stamped ``stamp_ns`` takes effect (``actuation_delay``)."""
+        return lockstep_effect_ns(stamp_ns, self.cfg.actuator.delay, self.period_ns,
+                                  self.cfg.timing.substeps)
+
+    def command(self, u: float, effect_ns: int) -> float:
+        """Schedule command ``u`` at ``effect_ns`` as g_a·sat(u) (eq A1); return that force.
+
+        An effect time before the previous one (a clock step back) is taken as the previous.
+        """
+        lim = self.cfg.settings.force_limit
+        sat = math.copysign(lim, u) if lim > 0.0 and abs(u) > lim else u
+        self.saturated = sat != u
+        applied = self.cfg.actuator.gain * sat
+        self._last_effect = max(int(effect_ns), self._last_effect)
+        self.schedule.push(self._last_effect, applied)
+        return applied
+
+    def push(self, force: float, torque: float, start_ns: int, now_ns: int) -> Disturbance:
+        """Hold F on the cart and τ about pole 1's pivot from ``start_ns``; return the push.
+
+        The push lasts ``disturbance_duration``; ``now_ns`` is the plant's time.  ConfigError:
+        refused like a force (non-finite, beyond 1e6), and when it starts before the time
+        origin, ends before ``now_ns`` or :data:`MAX_PUSHES` are pending.
+        """
+        d = Disturbance(force, torque, (start_ns - self.origin_ns) * 1e-9,
+                        self.cfg.disturbance_duration)
+        if start_ns + d.duration * 1e9 <= now_ns:
+            raise ConfigError(f"disturbance: over at {(start_ns * 1e-9 + d.duration):.3f} s, "
+                              f"before the plant's time {now_ns * 1e-9:.3f} s")
+        if len(self.pushes) >= MAX_PUSHES:
+            raise ConfigError(f"disturbance: {MAX_PUSHES} pushes already pending")
+        self.pushes.append(d)
+        return d
 
     def step(self, u: float) -> str:
-        """Integrate one control period with u held (saturated); return a *new* failure or ''.
+        """Lockstep: command ``u`` for the period starting now, then :meth:`advance`."""
+        self.command(u, self.effect_ns(self.t_ns))
+        return self.advance()
+
+    def advance(self) -> str:
+        """Integrate the next control period; return a *new* failure or ''.
 
         After a failure with ``fall_policy: stop`` the state is frozen and no force applies.
         A non-finite result is refused (the state freezes) and reported as a failure.
         """
         c = self.cfg
-        lim = c.settings.force_limit
-        if lim > 0.0 and abs(u) > lim:
-            u = math.copysign(lim, u)
+        sub, T_ns = c.timing.substeps, self.period_ns
+        pieces = self.schedule.steps(self.t_ns, T_ns, sub, c.timing.period / sub)
+        t0 = (self.t_ns - self.origin_ns) * 1e-9
+        self.t_ns += T_ns
         if self.failure and c.fall_policy == "stop":
-            self.u = 0.0
+            self.u, self.push_mean = 0.0, (0.0, 0.0)
             return ""
-        self.u = u
-        sub = c.timing.substeps
-        h = c.timing.period / sub
-        x, Sd = self.x, c.Sd
-        acc = c.model.accelerations_floats   # rk4_step's arithmetic, ~2x faster on floats
-        for _ in range(sub):
-            x = np.array(rk4_step_floats(acc, x.tolist(), float(u), h))
-            if Sd is not None:
-                x = x + Sd @ self.rng.standard_normal(x.size) * math.sqrt(h)
+        x = self._integrate(self.x, pieces, t0)
+        self.u = self.schedule.u
+        end = t0 + c.timing.period
+        self.pushes = [d for d in self.pushes if d.start + d.duration > end]
         why = self._failure(x)
         if why != "non-finite state":
             self.x = x
         new = why if why and not self.failure else ""
         self.failure = self.failure or why
         return new
+
+    def _integrate(self, x: np.ndarray, pieces: list[tuple[float, float]],
+                   t0: float) -> np.ndarray:
+        """RK4 over the (duration, force) pieces, each followed by N(0, Vd·duration)."""
+        m, Sd = self.cfg.model, self.cfg.Sd
+        acc = m.accelerations_floats   # rk4_step's arithmetic, ~2x faster on floats
+        t, F, tau = t0, 0.0, 0.0
+        for dt, u in pieces:
+            Qe = None
+            for d in self.pushes:
+                q = d.generalized_force(m.n_q, t)
+                if q is not None:
+                    Qe = q if Qe is None else [a + b for a, b in zip(Qe, q)]
+            f = acc
+            if Qe is not None:
+                F, tau = F + dt * Qe[0], tau + dt * Qe[1]
+                f = partial(m.accelerations_floats, Qe=Qe)
+            x = np.array(rk4_step_floats(f, x.tolist(), float(u), dt))
+            if Sd is not None:
+                x = x + Sd @ self.rng.standard_normal(x.size) * math.sqrt(dt)
+            t += dt
+        T = self.cfg.timing.period
+        self.push_mean = (F / T, tau / T)
+        return x
 
     def _failure(self, x: np.ndarray) -> str:
         s = self.cfg.settings

@@ -1,16 +1,21 @@
 """Plant node: simulates the cart-pendulum, publishes true_state and noisy measurements.
 
-``realtime``: a wall timer at ``control_rate`` applies the held force (zero after the
-watchdog) for the periods elapsed, then samples and publishes.  ``lockstep``: the force
-stamped t_k steps [t_k, t_k + T) from its callback; ``lockstep_timeout`` wall seconds without
-it step with the last good force (sample 0 waits however long).  Both start once the
-estimator and controller (and ``observers`` extra ``true_state`` readers) are matched.
+``realtime``: a force takes effect when it arrives (``actuation: on_arrival``) or from the
+next tick (``next_tick``), plus ``actuation_delay``; a wall timer at ``control_rate``
+integrates the periods elapsed with the forces in effect (zero after the watchdog), then
+samples and publishes.  ``lockstep``: the force stamped t_k takes effect at t_k +
+``actuation_delay`` (on the physics grid) and steps [t_k, t_k + T) from its callback;
+``lockstep_timeout`` wall seconds without it step with the last good force (sample 0 waits
+however long).  ``disturbance`` pushes are held ``disturbance_duration`` from their stamp
+(zero: at once); the plant publishes what it applied on ``applied_disturbance``.  Both start
+once the estimator and controller (and ``observers`` extra ``true_state`` readers) are matched.
 Rules: docs/interface.md "Time modes", :class:`~invpend_ros.loop_clock.LoopClock`;
 physics: :class:`~invpend_ros.simulation.Simulation`.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 
 from geometry_msgs.msg import WrenchStamped
@@ -20,6 +25,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
+from invpend_ros.config import ConfigError
 from invpend_ros.loop_clock import LoopClock
 from invpend_ros.nodes.diagnostics import Diagnostics, steady_clock
 from invpend_ros.nodes.log import ThrottledLogging
@@ -27,10 +33,12 @@ from invpend_ros.nodes.messages import (MeasurementLayout, MeasurementWriter, re
                                         set_stamp, StateWriter, stamp_ns)
 from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.plant_report import PlantStats
-from invpend_ros.nodes.qos import CLOCK_QOS, loop_qos
+from invpend_ros.nodes.qos import CLOCK_QOS, DEFAULT_QOS, loop_qos
 from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
+from invpend_ros.paramfile import ParamFileError
 from invpend_ros.simulation import build_plant, PlantConfig, Simulation
+from invpend_ros.truth import belief_from_files, describe, differing, params_files
 
 
 class PlantNode(ThrottledLogging, Node):
@@ -48,6 +56,7 @@ class PlantNode(ThrottledLogging, Node):
                                c.watchdog_timeout)
         self.sim = Simulation(c)
         self.stats = PlantStats(self)
+        self.truth_differs = self._truth_differs()
         self._state_out = StateWriter(c.model.joint_names(), with_effort=True)
         self._meas_out = MeasurementWriter(MeasurementLayout(c.settings.channels,
                                                              c.model.n_links))
@@ -55,6 +64,10 @@ class PlantNode(ThrottledLogging, Node):
         self._true_pub = self.create_publisher(JointState, ifc.TRUE_STATE, qos)
         self._meas_pub = self.create_publisher(JointState, ifc.MEASUREMENT, qos)
         self._force_sub = self.create_subscription(WrenchStamped, ifc.FORCE, self._on_force, qos)
+        self.create_subscription(WrenchStamped, ifc.DISTURBANCE, self._on_disturbance,
+                                 DEFAULT_QOS)
+        self._push_pub = self.create_publisher(WrenchStamped, ifc.APPLIED_DISTURBANCE, qos)
+        self._push_out = WrenchStamped()
         self.create_service(Trigger, "~/reset", self._on_reset)
         Diagnostics(self, self.stats.report, ifc.PLANT_KEYS)
         if self.lockstep:
@@ -62,6 +75,17 @@ class PlantNode(ThrottledLogging, Node):
             self._clock_msg = Clock()
         self._timeout = None
         self._wait_timer = self.create_timer(0.05, self._wait_for_peers, clock=steady_clock())
+
+    def _truth_differs(self) -> str:
+        """Physical parameters the plant simulates unlike its params files give its peers."""
+        try:
+            belief = belief_from_files(params_files(sys.argv), self.get_namespace())
+        except ParamFileError as exc:
+            return f"unknown ({exc})"
+        text = describe(differing(self.live.values, belief))
+        if text != "none":
+            self.get_logger().info(f"truth differs from the belief: {text}")
+        return text
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         was, self.clock.u_good = self.sim.failure, 0.0
@@ -71,18 +95,19 @@ class PlantNode(ThrottledLogging, Node):
         self.get_logger().info(f"reset at step {self.clock.k}{cleared}")
         return resp
 
-    def _advance(self, u: float, periods: int = 1) -> None:
-        """Step boundary: swap config, integrate ``periods`` periods with u held, publish."""
+    def _advance(self, periods: int = 1) -> None:
+        """Step boundary: swap config, integrate ``periods`` periods, publish."""
         new = self.live.take()
         if new is not None:
             self._swap(new)
-        failure = self.sim.step(u)
-        for _ in range(periods - 1):   # realtime: slots a late tick covers
-            failure = self.sim.step(u) or failure
+        failure = ""
+        for _ in range(periods):   # realtime: the slots a late tick covers
+            failure = self.sim.advance() or failure
+            self._publish_push()
         if failure:
             self.stats.n["falls"] += 1
             self.get_logger().warning(f"plant failure: {failure} at step {self.clock.k}")
-        self.stats.n["saturated"] += self.sim.u != u and not self.sim.failure
+        self.stats.n["saturated"] += self.sim.saturated and not self.sim.failure
         self.stats.n["steps"] += 1
         self.clock.k += 1
         self._publish_sample()
@@ -108,6 +133,32 @@ class PlantNode(ThrottledLogging, Node):
             if self._timeout is not None:
                 self._timeout.reset()
 
+    def _publish_push(self) -> None:
+        """``applied_disturbance`` for a period a push acted in, stamped at its end."""
+        F, tau = self.sim.push_mean
+        if F or tau:
+            m = self._push_out
+            m.wrench.force.x, m.wrench.torque.z = F, ifc.TORQUE_Z_SIGN * tau
+            set_stamp(m.header.stamp, self.sim.t_ns)
+            self._push_pub.publish(m)
+
+    def _on_disturbance(self, msg: WrenchStamped) -> None:
+        """Hold a push from its stamp (zero: now) on the plant's time; refuse an invalid one."""
+        now = self.sim.t_ns if self.lockstep else self.clock.arrival_ns(time.monotonic_ns())
+        start = stamp_ns(msg.header.stamp) or now
+        try:
+            if not (self.lockstep or self.clock.started):
+                raise ConfigError("disturbance: before the loop started")
+            d = self.sim.push(msg.wrench.force.x, ifc.TORQUE_Z_SIGN * msg.wrench.torque.z,
+                              start, now)
+        except ConfigError as exc:
+            self.stats.n["rejected_disturbance"] += 1
+            self.get_logger().warning(f"disturbance refused ({exc})", throttle_duration_sec=5.0)
+            return
+        self.stats.n["disturbances"] += 1
+        self.get_logger().info(f"push {d.force:g} N, {d.torque:g} N m from {start * 1e-9:.3f} s "
+                               f"for {d.duration:g} s")
+
     def _on_force(self, msg: WrenchStamped) -> None:
         """Value first (NaN/absurd: ``rejected_force``), then the stamp (``stale_force``)."""
         u, reason = read_force(msg)
@@ -117,16 +168,21 @@ class PlantNode(ThrottledLogging, Node):
             self.stats.n["rejected_force"] += 1
             self.get_logger().warning(f"force refused ({reason}); holding the last good force",
                                       throttle_duration_sec=5.0)
-            if awaited:
-                self._advance(self.clock.u_good)
+            if awaited:   # the last good force stays scheduled
+                self._advance()
             return
         if self.clock.stale(ns):
             self.stats.n["stale_force"] += 1
             return
         self.clock.accept(u, ns)
         self.stats.force_received(ns)
+        c = self.cfg
         if self.lockstep:
-            self._advance(u)
+            self.sim.command(u, self.sim.effect_ns(ns))
+            self._advance()
+        else:
+            self.sim.command(u, self.clock.effect_ns(time.monotonic_ns(), c.actuation,
+                                                     c.actuator.delay))
 
     def _tick(self) -> None:
         """Realtime timer: apply the latest force (zero after the watchdog) for one period."""
@@ -136,14 +192,17 @@ class PlantNode(ThrottledLogging, Node):
         if not self.clock.loop_up:   # publish x0 until the first valid force arrives
             self.clock.k += 1
             self._publish_sample()
+            self.sim.t_ns = self.clock.t_ns
             return
         self.stats.n["no_fresh"] += not self.clock.fresh()
-        u, event = self.clock.hold(periods, time.perf_counter())
+        _, event = self.clock.hold(periods, time.perf_counter())
         self.stats.n["watchdog"] += self.clock.watchdog_active
+        if self.clock.watchdog_active:
+            self.sim.command(0.0, self.sim.t_ns)
         if event is not None:
             log = self.get_logger()
             (log.warning if event.kind == "tripped" else log.info)(event.message)
-        self._advance(u, periods)
+        self._advance(periods)
 
     def _on_timeout(self) -> None:
         if not self.clock.loop_up:   # sample 0 waits for its force however long
@@ -154,7 +213,7 @@ class PlantNode(ThrottledLogging, Node):
         self.stats.n["no_fresh"] += 1
         self.get_logger().warning("lockstep: no force in time; stepping with the last force",
                                   throttle_duration_sec=5.0)
-        self._advance(self.clock.u_good)
+        self._advance()
 
     def _peers_ready(self) -> bool:
         return (self._meas_pub.get_subscription_count() >= 1
@@ -176,6 +235,7 @@ class PlantNode(ThrottledLogging, Node):
                                               clock=steady_clock())
         else:   # slot 0 starts now, just before the timer's phase
             self.clock.start(time.monotonic_ns(), self.get_clock().now().nanoseconds)
+            self.sim.start(self.clock.next_sample())
             self.create_timer(self.cfg.timing.period, self._tick, clock=steady_clock())
         self._publish_sample()
 

@@ -66,6 +66,6 @@ class PlantStats:
             ifc.LATENCY_MAX_US: h.max * 1e6, ifc.LATENCY_SAMPLES: h.count,
             ifc.SKIPPED_PERIODS: clock.skipped_periods,
             ifc.NO_FRESH_FORCE_SHARE: n["no_fresh"] / max(steps, 1),
-            ifc.SATURATION_SHARE: n["saturated"] / max(steps, 1),
-            **{k: n[k] for k in ifc.PLANT_COUNTERS},
+            ifc.SATURATION_SHARE: n["saturated"] / max(steps, 1), "actuation": p.cfg.actuation,
+            **{k: n[k] for k in ifc.PLANT_COUNTERS}, ifc.TRUTH_DIFFERS: p.truth_differs,
             ifc.FAILURE: failure or "none", ifc.CONFIG_CHANGES: p.live.changes}
