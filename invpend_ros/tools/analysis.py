@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 
 from invpend_ros.paramfile import node_fqn
+from invpend_ros.truth import differing
 from invpend_ros.tools import summary as metrics
 from invpend_ros.tools.record import Sample
 from invpend_ros.tools.scenario import NODES, Scenario
@@ -132,6 +133,7 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
                                  or [{}])[-1] for n in NODES},
         "setpoint": setpoint,
         "force_limit": force_limit or None,
+        "truth_differs": differing(plant, ctrl),
         "params_file": str(sc.params_file),
         "overrides": sc.overrides(),
         "executables": "installed" if rec.installed else "python -m",

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 from invpend_ros.tools.mcap_io import write_mcap
 from invpend_ros.tools.scenario import Scenario
 from invpend_ros.tools.table import write_csv
+from invpend_ros.truth import describe
 
 if TYPE_CHECKING:
     from invpend_ros.tools.session import Recording
@@ -68,6 +69,8 @@ def format_report(s: Mapping[str, Any], out: Path) -> str:
         f"latency p50 / p99: {_fmt(lat.get('p50'), '.3g')} / {_fmt(lat.get('p99'), '.3g')} ms "
         f"[{lat.get('source', '')}]",
         f"real-time factor: {_fmt(s['real_time_factor'], '.3g')} (sim s / wall s)",
+        *([f"truth differs from the belief: {describe(s['truth_differs'])}"]
+          if s.get("truth_differs") else []),
         f"exit codes: {codes}",
     ]
     return "\n".join(lines)
