@@ -58,7 +58,6 @@ def _direct(doc):
     (["--workers", "0"], "--workers: must be >= 1"),
     (["--params-file", "/nonexistent.yaml"], "not found"),
     (["--vary", "cart_mass=-2..-1"], "configuration: cart_mass: must be positive"),
-    (["--vary", "actuator_gain=10%", "--nodes", "2"], "--nodes: the nodes do not read"),
     (["--nodes", "1", "--time-mode", "realtime"], "--nodes: replay is deterministic in"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
@@ -151,13 +150,20 @@ def test_external_scheduler_and_worker_processes(dask_cluster):
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_replay_through_the_nodes_agrees(tmp_path):
-    """Three samples through the real nodes in lockstep: same verdicts, same trajectories."""
+@pytest.mark.parametrize("params, vary", [
+    (SINGLE, ["link_masses=0.6..1.3"]),
+    (SINGLE.with_name("single_full_state.yaml"), ["actuator_gain=0.3..1.5",
+                                                  "actuation_delay=0.0..0.3"])])
+def test_replay_through_the_nodes_agrees(tmp_path, params, vary):
+    """Three samples through the real nodes in lockstep: same verdicts, same trajectories.
+
+    The actuator (plant-only gain and delay, spanning the margins 0.49 and 172 ms) too.
+    """
     from nodes_util import fresh_namespace
     args = campaign.build_parser().parse_args(
-        ["--params-file", str(SINGLE), "--time-mode", "lockstep", "--duration", "4",
-         "--vary", "link_masses=0.6..1.3", "--samples", "3", "--seed", "5", "--nodes", "3",
-         "--out", str(tmp_path)])
+        ["--params-file", str(params), "--time-mode", "lockstep", "--duration", "4",
+         *[a for v in vary for a in ("--vary", v)], "--samples", "3", "--seed", "5",
+         "--nodes", "3", "--out", str(tmp_path)])
     plan = campaign.make_plan(args)
     truths = [cs.truth_from_params(plan.params["plant"], c) for c in plan.cases]
     batch = cs.simulate(plan.belief, truths, plan.steps)

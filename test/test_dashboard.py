@@ -230,18 +230,13 @@ def test_no_request_leaves_loopback(live, page):
     assert any(u.startswith('ws://127.0.0.1:') for u in page.requests)
 
 
-PENDING = ('PENDING (issue 13): needs the plant to subscribe to `disturbance` (the robustness '
-           'work, merged separately); remove this skip after that merge')
+def test_push_deflects_the_true_state(live, page):
+    """A push moves the true state.
 
-
-@pytest.mark.skip(reason=PENDING)
-def test_pending_push_deflects_the_true_state(live, page):
-    """PENDING until the plant subscribes to ``disturbance``: a push moves the true state.
-
-    The dashboard publishes ``disturbance`` (WrenchStamped, force.x = ±F N, stamp zero);
-    this test fails until the plant applies it (another engineer's change, merged by the lead).
-    Assumed: the plant applies +F for at least one control period, which gives the 6 kg cart
-    and pole Δẋ ≈ 50 N · 0.01 s / 6 kg ≈ 0.08 m/s before the controller answers.
+    The dashboard publishes ``disturbance`` (WrenchStamped, force.x = ±F N, stamp zero); the
+    plant holds it from its next period for ``disturbance_duration`` (0.1 s), at least one
+    control period, which gives the 6 kg cart and pole Δẋ ≈ 50 N · 0.01 s / 6 kg ≈ 0.08 m/s
+    before the controller answers.
     """
     loop = live[0]
     assert loop.spin_until(lambda: loop.node.count_subscribers(f'{loop.ns}/disturbance') > 0,

@@ -137,7 +137,10 @@ def test_realtime_stays_up_and_live_q_change(tmp_path):
         results['changed'] = probe.spin_until(lambda: _gain(rec) != k0, 5.0)
         results['k'] = (k0, _gain(rec))
 
-    rec = record([CONFIG / 'single.yaml'], 5.0, tmp_path, mode='realtime', during=during)
+    # all four states measured: the cart-only single.yaml tolerates < 8 ms of delay, less than
+    # the causal arrival latency of a loaded machine (docs/robustness.md)
+    rec = record([CONFIG / 'single_full_state.yaml'], 5.0, tmp_path, mode='realtime',
+                 during=during)
     assert not results['bad'].successful
     assert results['bad'].reason.startswith('Q: '), results['bad'].reason
     assert list(results['q_after_bad']) == [1.0, 10.0, 10.0, 100.0]

@@ -209,3 +209,20 @@ def test_plot_cli_redraws_from_csv(tmp_path, capsys):
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
     assert plot.main([str(tmp_path / "other.csv")]) == 1
     assert "not a run CSV" in capsys.readouterr().err
+
+
+def test_table_has_the_applied_disturbance():
+    """applied_disturbance goes to its step's row (stamp); steps without a push hold 0."""
+    samples = _samples()
+    for k, (force, torque) in {3: (20.0, 0.0), 4: (5.0, -1.5)}.items():
+        w = WrenchStamped()
+        _stamp(w, k * T_NS)
+        w.wrench.force.x, w.wrench.torque.z = force, torque
+        samples["applied_disturbance"].append(r.Sample(1, 1, w))
+    table = tb.build_table(samples)
+    expected = np.zeros(20)
+    expected[3], expected[4] = 20.0, 5.0
+    assert np.array_equal(table["disturbance_force"], expected)
+    assert table["disturbance_torque"][4] == -1.5 and np.count_nonzero(
+        table["disturbance_torque"]) == 1
+    assert np.array_equal(tb.build_table(_samples())["disturbance_force"], np.zeros(20))

@@ -30,8 +30,6 @@ from invpend_ros.config import ConfigError
 from invpend_ros.tools import harness
 from invpend_ros.tools.campaign_report import format_report, write_outputs
 
-#: plant parameters the nodes do not read yet: --nodes refuses to replay them
-NOT_IN_NODES = ("actuator_gain", "actuation_delay")
 CONNECT_TIMEOUT_S = 5.0
 
 
@@ -86,9 +84,6 @@ def make_plan(args: argparse.Namespace) -> Plan:
         raise CampaignError(str(exc)) from None
     except ConfigError as exc:
         raise CampaignError(f"configuration: {exc}") from None
-    if args.nodes and any(v.name in NOT_IN_NODES for v in varies):
-        raise CampaignError(f"--nodes: the nodes do not read {' / '.join(NOT_IN_NODES)} yet; "
-                            "replay varies physical parameters and noise scales only")
     if args.nodes and belief.timing.time_mode != "lockstep":
         raise CampaignError("--nodes: replay is deterministic in lockstep only; add "
                             "--time-mode lockstep")

@@ -77,6 +77,10 @@ def _force_axis(ax: plt.Axes, table: Mapping[str, np.ndarray], limit: float | No
     t = table["t"]
     if "force" in table:
         ax.plot(t, table["force"], color="tab:red", lw=1.0, label="controller force")
+    for col, colour, name in (("disturbance_force", "tab:orange", "push on the cart [N]"),
+                              ("disturbance_torque", "tab:green", "push torque.z [N m]")):
+        if col in table and np.any(np.nan_to_num(table[col]) != 0):
+            ax.step(t, table[col], where="pre", color=colour, lw=1.0, label=name)
     if limit:
         for sign in (1, -1):
             ax.axhline(sign * limit, color="gray", ls="--", lw=0.8,

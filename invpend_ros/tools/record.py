@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 LOOP_TOPICS = ("true_state", "measurement", "state_estimate", "state_covariance", "force")
+#: Published by the plant with the loop's QoS, but only for periods a push acted in.
+PUSH_TOPICS = ("applied_disturbance",)
 OTHER_TOPICS = ("setpoint", "/diagnostics")
 
 
@@ -56,7 +58,7 @@ def message_types() -> dict[str, type]:
     from std_msgs.msg import Float64, Float64MultiArray
     return {"true_state": JointState, "measurement": JointState, "state_estimate": JointState,
             "state_covariance": Float64MultiArray, "force": WrenchStamped, "setpoint": Float64,
-            "/diagnostics": DiagnosticArray}
+            "/diagnostics": DiagnosticArray, "applied_disturbance": WrenchStamped}
 
 
 def make_recorder(context: Any, time_mode: str, namespace: str = "",
@@ -75,7 +77,7 @@ def make_recorder(context: Any, time_mode: str, namespace: str = "",
             self.subs: dict[str, Any] = {}
             loop = loop_qos(time_mode)
             for topic, msg_type in message_types().items():
-                qos = loop if topic in LOOP_TOPICS else QoSProfile(depth=100)
+                qos = loop if topic in LOOP_TOPICS + PUSH_TOPICS else QoSProfile(depth=100)
                 sub = self.create_subscription(msg_type, topic, self._keeper(topic), qos)
                 self.topic_names[topic] = sub.topic_name
                 self.subs[topic] = sub

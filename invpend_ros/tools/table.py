@@ -94,6 +94,7 @@ def build_table(samples: Mapping[str, Sequence[Sample]], setpoint: float = 0.0,
     meas = _by_stamp(samples.get("measurement", ()))
     est = _by_stamp(samples.get("state_estimate", ()))
     force = _by_stamp(samples.get("force", ()))
+    push = _by_stamp(samples.get("applied_disturbance", ()))
     covs = _pair_covariances(list(est.values()), samples.get("state_covariance", ()))
     channels = _measured_channels([m.msg for m in meas.values()], joints)
     rows = len(keys)
@@ -105,6 +106,7 @@ def build_table(samples: Mapping[str, Sequence[Sample]], setpoint: float = 0.0,
     blocks = {p: np.full((rows, n_x), np.nan) for p in ("true", "est", "var")}
     meas_cols = np.full((rows, len(channels)), np.nan)
     cols = {c: np.full(rows, np.nan) for c in ("force", "applied_force", "latency_ms")}
+    cols.update({c: np.zeros(rows) for c in ("disturbance_force", "disturbance_torque")})
     for r, k in enumerate(keys):
         msg = true[k].msg
         blocks["true"][r] = _joint_vector(msg, joints)
@@ -117,6 +119,9 @@ def build_table(samples: Mapping[str, Sequence[Sample]], setpoint: float = 0.0,
         if k in meas:
             vec = _joint_vector(meas[k].msg, joints)
             meas_cols[r] = [vec[names.index(c)] for c in channels]
+        if k in push:
+            w = push[k].msg.wrench
+            cols["disturbance_force"][r], cols["disturbance_torque"][r] = w.force.x, w.torque.z
         if k in force:
             cols["force"][r] = force[k].msg.wrench.force.x
             if k in meas and meas[k].source_ns:
@@ -126,7 +131,8 @@ def build_table(samples: Mapping[str, Sequence[Sample]], setpoint: float = 0.0,
             table[f"{prefix}_{name}"] = block[:, i]
     for i, c in enumerate(channels):
         table[f"meas_{c}"] = meas_cols[:, i]
-    table.update(force=cols["force"], applied_force=cols["applied_force"])
+    table.update({c: cols[c] for c in ("force", "applied_force", "disturbance_force",
+                                       "disturbance_torque")})
     table["setpoint"] = _setpoint_column(samples.get("setpoint", ()),
                                          [true[k].recv_ns for k in keys], setpoint)
     table["latency_ms"] = cols["latency_ms"]
@@ -168,6 +174,8 @@ def write_csv(path: str | os.PathLike, table: Mapping[str, np.ndarray]) -> Path:
     arrival at the recorder), ``true_<state>``, ``est_<state>``, ``var_<state>`` (covariance
     diagonal), ``meas_<channel>`` (measured channels), ``force`` (controller output for the
     step, N), ``applied_force`` (force the plant applied in the period ending at t_k, N),
+    ``disturbance_force``, ``disturbance_torque`` (the push the plant applied, mean over the
+    period ending at t_k: N on the cart, N·m as ``wrench.torque.z``; 0 without one),
     ``setpoint`` (m), ``latency_ms`` (recorder: force arrival − measurement publish time).
     Missing values are empty.
     """
