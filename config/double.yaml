@@ -18,6 +18,8 @@
     Vn: [1.0e-6, 1.0e-6, 1.0e-6]
     seed: 2
     fall_angle: 1.0
+    # a real cart's drive saturates: 20 N (peak ~11 N from the initial state, lockstep)
+    force_limit: 20.0
     fall_policy: stop
 
 /**/estimator:
@@ -35,3 +37,5 @@
     integral: lqi
     Qi: 10.0
     design: discrete
+    # the actuator's limit, known to the controller (anti-windup)
+    force_limit: 20.0

@@ -1,6 +1,15 @@
 # Single inverted pendulum of seed 002: point-mass bob (1 kg at 2 m on a massless rod) on a
 # 5 kg cart, cart position measured only (LQG).  Realtime; for lockstep add a layer with
 #   /**: {ros__parameters: {time_mode: lockstep, use_sim_time: true}}
+# What it tolerates (linear analysis: `robustness --params-file config/single.yaml`,
+# docs/robustness.md): with only the cart measured no controller gets Ms below 23.6; this
+# design has Ms 151, an actuator-gain margin of 0.986 .. 1.007 (-1.4 % / +0.7 %) and 7.8 ms
+# of unknown delay; the loop stays stable (rho < 1) for a true pole mass of 1.0 .. 1.2 kg
+# only (0.95 and 1.3 kg diverge).
+# So: lockstep balances; realtime counts the force's arrival latency as actuation delay
+# (actuation: on_arrival), and on a loaded machine (latency p50 5 ms, p99 > 40 ms) it falls
+# within a second -- use single_full_state.yaml for realtime runs.  No force limit: seed 002
+# has none (with a limit the falling cases of the campaign tables would differ).
 # Every float is written as a float (1.0, not 1): the parameter types are static.
 /**:
   ros__parameters:

@@ -25,7 +25,8 @@
     Vd: [1.0e-8, 1.0e-8, 1.0e-8, 1.0e-8]
     Vn: [1.0e-6, 1.0e-6, 1.0e-6, 1.0e-6]
     seed: 2
-    force_limit: 0.0
+    # a real cart's drive saturates: 40 N (peak 28 N from the initial state, lockstep)
+    force_limit: 40.0
     track_limit: 0.0
     fall_angle: 1.0
     fall_policy: stop
@@ -50,5 +51,6 @@
     integral: lqi
     Qi: 10.0
     setpoint: 0.0
-    force_limit: 0.0
+    # the actuator's limit, known to the controller (anti-windup)
+    force_limit: 40.0
     design: discrete

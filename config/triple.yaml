@@ -20,6 +20,8 @@
     Vn: [1.0e-8, 1.0e-8, 1.0e-8, 1.0e-8]
     seed: 2
     fall_angle: 1.0
+    # a real cart's drive saturates: 20 N (peak ~9 N from the initial state, lockstep)
+    force_limit: 20.0
     fall_policy: stop
 
 /**/estimator:
@@ -35,3 +37,5 @@
     # none: the triple's margins are small and the integrator adds a slow mode (~3 s)
     integral: none
     design: discrete
+    # the actuator's limit, known to the controller (anti-windup)
+    force_limit: 20.0
