@@ -123,7 +123,7 @@ class Simulation:
 
     @property
     def period_ns(self) -> int:
-        """The control period T in integer ns."""
+        """Return the control period T in integer ns."""
         return int(round(1e9 * self.cfg.timing.period))
 
     def effect_ns(self, stamp_ns: int) -> int:

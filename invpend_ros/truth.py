@@ -72,3 +72,12 @@ def params_files(argv: Sequence[str]) -> list[str]:
 def belief_from_files(files: Sequence[str], namespace: str) -> dict[str, Any]:
     """Return what ``files`` give the controller of ``namespace`` (ParamFileError if bad)."""
     return paramfile.node_params([paramfile.load(f) for f in files], "controller", namespace)
+
+
+def truth_report(plant: Mapping[str, Any], argv: Sequence[str], namespace: str) -> str:
+    """Return the plant's ``truth_differs``: :func:`describe` against its files' belief."""
+    try:
+        belief = belief_from_files(params_files(argv), namespace)
+    except paramfile.ParamFileError as exc:
+        return f"unknown ({exc})"
+    return describe(differing(plant, belief))

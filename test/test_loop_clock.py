@@ -89,3 +89,15 @@ def test_start_waits_for_matches_that_hold_for_the_settle_time():
     assert not c.settled(False, 10.0 + SETTLE_S)       # a match lost: start over
     assert not c.settled(True, 11.0)
     assert c.settled(True, 11.0 + SETTLE_S)
+
+
+def test_realtime_effect_times_on_arrival_and_next_tick():
+    """A force received 3.3 ms into slot 2: on_arrival then, next_tick at slot 3; + delay."""
+    c = _realtime()
+    arrival = 5_000 + 2 * T + 3_300_000
+    t2 = 1_000_000_000_000 + 2 * T
+    assert c.arrival_ns(arrival) == t2 + 3_300_000
+    assert c.effect_ns(arrival, "on_arrival", 0.0) == t2 + 3_300_000
+    assert c.effect_ns(arrival, "next_tick", 0.0) == t2 + T
+    assert c.effect_ns(arrival, "on_arrival", 0.0125) == t2 + 3_300_000 + 12_500_000
+    assert c.effect_ns(5_000 + 3 * T, "next_tick", 0.0) == t2 + 2 * T   # at a slot's start

@@ -45,6 +45,13 @@ def _harness(tmp_path, name, sets, duration=DURATION):
     return result, read_csv(result.out / 'run.csv')
 
 
+def _agree(table, case):
+    """Max |Δx| between the recorded true states and the batch run (rows by their stamps)."""
+    k = np.round(table['t'] / 0.01).astype(int)
+    assert len(k) > 0.9 * (k[-1] + 1), 'too many steps lost by the recorder'
+    return np.abs(state_block(table, 'true') - _batch(case, k[-1])[k]).max()
+
+
 def _batch(case, steps, disturbance=None):
     """Return the same truth's states from the batch simulation of the lockstep loop."""
     p = Scenario(params_file=FULL, time_mode='lockstep').params()
@@ -69,8 +76,16 @@ def test_plant_only_gain_and_delay_against_the_margins(tmp_path, margins, name, 
         assert plant['failure'] == 'none' and np.abs(x[-200:, 1]).max() < 0.05
     else:
         assert plant['failure'] == 'fell' and not s['stabilised'], s['stabilised_reason']
-    ref = _batch({name: value}, len(x) - 1)
-    assert np.abs(x - ref).max() < 1e-9
+    assert _agree(table, {name: value}) < 1e-9
+
+
+def test_a_physical_parameter_in_the_plant_section_is_the_truth_alone(tmp_path):
+    """plant.link_masses = [1.2]: the plant simulates 1.2 kg, the belief stays 1.0 kg."""
+    result, table = _harness(tmp_path, 'mass', ['plant.link_masses=[1.2]'], 3.0)
+    assert result.summary['truth_differs'] == {'link_masses': [[1.2], [1.0]]}
+    assert result.summary['last_diagnostics']['plant']['truth_differs'] == \
+        'link_masses [1.2] (belief [1.0])'
+    assert _agree(table, {'link_masses': [1.2]}) < 1e-9 and _agree(table, {}) > 1e-3
 
 
 def test_gain_one_and_no_delay_change_nothing(tmp_path):

@@ -36,9 +36,8 @@ from invpend_ros.nodes.plant_report import PlantStats
 from invpend_ros.nodes.qos import CLOCK_QOS, DEFAULT_QOS, loop_qos
 from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
-from invpend_ros.paramfile import ParamFileError
 from invpend_ros.simulation import build_plant, PlantConfig, Simulation
-from invpend_ros.truth import belief_from_files, describe, differing, params_files
+from invpend_ros.truth import truth_report
 
 
 class PlantNode(ThrottledLogging, Node):
@@ -56,7 +55,9 @@ class PlantNode(ThrottledLogging, Node):
                                c.watchdog_timeout)
         self.sim = Simulation(c)
         self.stats = PlantStats(self)
-        self.truth_differs = self._truth_differs()
+        self.truth_differs = truth_report(self.live.values, sys.argv, self.get_namespace())
+        if self.truth_differs != "none":
+            self.get_logger().info(f"truth differs from the belief: {self.truth_differs}")
         self._state_out = StateWriter(c.model.joint_names(), with_effort=True)
         self._meas_out = MeasurementWriter(MeasurementLayout(c.settings.channels,
                                                              c.model.n_links))
@@ -75,17 +76,6 @@ class PlantNode(ThrottledLogging, Node):
             self._clock_msg = Clock()
         self._timeout = None
         self._wait_timer = self.create_timer(0.05, self._wait_for_peers, clock=steady_clock())
-
-    def _truth_differs(self) -> str:
-        """Physical parameters the plant simulates unlike its params files give its peers."""
-        try:
-            belief = belief_from_files(params_files(sys.argv), self.get_namespace())
-        except ParamFileError as exc:
-            return f"unknown ({exc})"
-        text = describe(differing(self.live.values, belief))
-        if text != "none":
-            self.get_logger().info(f"truth differs from the belief: {text}")
-        return text
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         was, self.clock.u_good = self.sim.failure, 0.0
