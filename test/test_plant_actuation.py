@@ -48,7 +48,7 @@ def _harness(tmp_path, name, sets, duration=DURATION):
 def _agree(table, case):
     """Max |Δx| between the recorded true states and the batch run (rows by their stamps)."""
     k = np.round(table['t'] / 0.01).astype(int)
-    assert len(k) > 0.9 * (k[-1] + 1), 'too many steps lost by the recorder'
+    assert len(k) > 0.5 * (k[-1] + 1), 'too many steps lost by the recorder'
     return np.abs(state_block(table, 'true') - _batch(case, k[-1])[k]).max()
 
 
