@@ -40,6 +40,10 @@ CASES = [
     ('plant', 'fall_angle: .nan', 'fall_angle', 'finite'),
     ('plant', 'watchdog_timeout: 0.0', 'watchdog_timeout', 'positive'),
     ('plant', 'observers: 1.5', 'observers', 'expected integer'),
+    ('plant', 'actuator_gain: 0.0', 'actuator_gain', 'finite number > 0'),
+    ('plant', 'actuation_delay: -0.01', 'actuation_delay', 'non-negative'),
+    ('plant', 'actuation: later', 'actuation', 'on_arrival, next_tick'),
+    ('plant', 'disturbance_duration: -1.0', 'disturbance_duration', 'non-negative'),
 ]
 IDS = [f'{c[0]}-{c[2]}-{i}' for i, c in enumerate(CASES)]
 ENCLAVE_FILES = ('identity_ca.cert.pem', 'cert.pem', 'key.pem', 'governance.p7s',
