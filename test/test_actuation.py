@@ -191,3 +191,51 @@ def test_mode_delay():
     assert mode_delay("realtime", "on_arrival", 0.01) == 0.0
     with pytest.raises(ConfigError, match="actuation"):
         mode_delay("realtime", "later", 0.01)
+
+
+def _quiet_plant(**extra):
+    return build_plant(_plant_values(Vd=[0.0] * 4, Vn=[0.0], **extra))
+
+
+def test_simulation_applies_a_mid_period_force_at_its_instant():
+    """Realtime timeline: a force effective 3.3 ms into a period matches 1 µs RK4 steps."""
+    sim = Simulation(_quiet_plant())
+    t0 = 1_700_000_000_000_000_000
+    sim.start(t0)
+    assert sim.command(50.0, t0 + 3_300_000) == 50.0
+    sim.advance()
+    model = sim.cfg.model
+    ref = [0.0, 0.1, 0.0, 0.0]
+    for i in range(10_000):
+        ref = rk4_step_floats(model.accelerations_floats, ref, 50.0 if i >= 3300 else 0.0, 1e-6)
+    assert np.allclose(sim.x, ref, atol=1e-10, rtol=0) and sim.u == 50.0
+    assert sim.t_ns == t0 + PERIOD_NS
+
+
+def test_simulation_gain_limit_and_lockstep_delay():
+    """g_a·sat(u); with actuation_delay = 1.5 periods command k acts from t_k + 15 ms."""
+    sim = Simulation(_quiet_plant(force_limit=10.0, actuator_gain=0.5, actuation_delay=0.015))
+    assert sim.command(25.0, sim.effect_ns(0)) == 5.0 and sim.saturated
+    assert sim.effect_ns(2 * PERIOD_NS) == 2 * PERIOD_NS + 15_000_000
+    sim.advance()
+    assert sim.u == 0.0   # nothing in effect yet over [0, 10 ms)
+    sim.advance()
+    assert sim.u == 5.0   # from 15 ms
+
+
+def test_simulation_pushes_are_refused_when_over_or_too_many():
+    """A push over before now is refused; so is the 65th pending one; one acts as Qe."""
+    sim = Simulation(_quiet_plant(disturbance_duration=0.05))
+    with pytest.raises(ConfigError, match="before the plant's time"):
+        sim.push(1.0, 0.0, 0, 60_000_000)
+    with pytest.raises(ConfigError, match="disturbance force"):
+        sim.push(float("inf"), 0.0, 0, 0)
+    d = sim.push(3.0, -0.5, 20_000_000, 0)
+    assert (d.force, d.torque, d.start, d.duration) == (3.0, -0.5, 0.02, 0.05)
+    for _ in range(63):
+        sim.push(1.0, 0.0, 10 ** 10, 0)
+    with pytest.raises(ConfigError, match="64 pushes"):
+        sim.push(1.0, 0.0, 10 ** 10, 0)
+    for _ in range(3):
+        sim.advance()
+    assert sim.push_mean == pytest.approx((3.0, -0.5))   # period [20, 30) ms: inside the push
