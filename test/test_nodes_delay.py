@@ -127,7 +127,6 @@ def test_live_estimator_noise_updates_the_controller_margins(tmp_path):
     assert first[0] == 1 and 'Ms ' in first[1]      # single.yaml: WARN, Ms ≈ 150 > 6
 
 
-@pytest.mark.skip(reason='LEAD: enable once the plant applies actuation_delay (plantrob)')
 @pytest.mark.parametrize('config, periods', [('single_full_state.yaml', 2),
                                              ('double.yaml', 1)])
 def test_known_delay_balances_through_the_nodes(tmp_path, config, periods):
@@ -147,7 +146,6 @@ def test_known_delay_balances_through_the_nodes(tmp_path, config, periods):
     assert np.all(np.abs(angles) < 0.5) and np.abs(angles[x[:, 0] >= 9.0]).max() < 0.02
 
 
-@pytest.mark.skip(reason='LEAD: enable once the plant applies actuation_delay (plantrob)')
 def test_unknown_delay_fails_single_through_the_nodes(tmp_path):
     """Plant-only actuation_delay 2T on single.yaml (delay margin 7.8 ms): it falls."""
     plant = tmp_path / 'plant.yaml'

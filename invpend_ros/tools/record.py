@@ -15,6 +15,8 @@ from typing import Any, Mapping
 from invpend_ros import interface as ifc
 
 LOOP_TOPICS = ifc.LOOP_TOPICS
+#: Published by the plant with the loop's QoS, but only for periods a push acted in.
+PUSH_TOPICS = (ifc.APPLIED_DISTURBANCE,)
 OTHER_TOPICS = (ifc.SETPOINT, ifc.DIAGNOSTICS)
 
 
@@ -55,7 +57,8 @@ def message_types() -> dict[str, type]:
     from std_msgs.msg import Float64, Float64MultiArray
     return {ifc.TRUE_STATE: JointState, ifc.MEASUREMENT: JointState,
             ifc.STATE_ESTIMATE: JointState, ifc.STATE_COVARIANCE: Float64MultiArray,
-            ifc.FORCE: WrenchStamped, ifc.SETPOINT: Float64, ifc.DIAGNOSTICS: DiagnosticArray}
+            ifc.FORCE: WrenchStamped, ifc.SETPOINT: Float64, ifc.DIAGNOSTICS: DiagnosticArray,
+            ifc.APPLIED_DISTURBANCE: WrenchStamped}
 
 
 def make_recorder(context: Any, time_mode: str, namespace: str = "",
@@ -76,7 +79,7 @@ def make_recorder(context: Any, time_mode: str, namespace: str = "",
             loop = loop_qos(time_mode)
             other = profile(replace(ifc.DEFAULT_QOS, depth=100))
             for topic, msg_type in message_types().items():
-                qos = loop if topic in LOOP_TOPICS else other
+                qos = loop if topic in LOOP_TOPICS + PUSH_TOPICS else other
                 sub = self.create_subscription(msg_type, topic, self._keeper(topic), qos)
                 self.topic_names[topic] = sub.topic_name
                 self.subs[topic] = sub
