@@ -19,10 +19,13 @@ FORCE = "force"
 SETPOINT = "setpoint"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
+#: The plant's URDF (``std_msgs/String``, :data:`DESCRIPTION_QOS`) and markers (BEST_EFFORT).
+ROBOT_DESCRIPTION = "robot_description"
+VISUALIZATION = "visualization"
 #: Topics of the loop, published every control period (relative names: a namespace works).
 LOOP_TOPICS = (TRUE_STATE, STATE_ESTIMATE, STATE_COVARIANCE, MEASUREMENT, FORCE)
 #: Every topic of the contract.
-TOPICS = LOOP_TOPICS + (SETPOINT, DIAGNOSTICS, CLOCK)
+TOPICS = LOOP_TOPICS + (SETPOINT, DIAGNOSTICS, CLOCK, ROBOT_DESCRIPTION, VISUALIZATION)
 
 # -------------------------------------------------------------- time modes
 REALTIME = "realtime"
@@ -51,6 +54,10 @@ LOOP_QOS = {REALTIME: Qos("best_effort", "volatile", 1),
 DEFAULT_QOS = Qos("reliable", "volatile", 10)
 #: ``/clock``: matches the BEST_EFFORT subscription of rclpy/rclcpp time sources too.
 CLOCK_QOS = Qos("reliable", "volatile", 1)
+#: ``robot_description``: latched, as robot_state_publisher publishes it.
+DESCRIPTION_QOS = Qos("reliable", "transient_local", 1)
+#: ``visualization``: a lost marker array is superseded by the next one.
+VISUALIZATION_QOS = Qos("best_effort", "volatile", 1)
 
 # ------------------------------------------------------------------ stamps
 #: Every loop message is stamped with the sample time t_k of the measurement it derives
@@ -116,6 +123,13 @@ CONTROLLER_COUNTERS = ("steps", "rejected_estimate", "out_of_order", "saturated"
 CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_abs_eig",
                    "design", "setpoint", FORCE_LIMIT, "integrator_z", "mode",
                    "mode_switches", SATURATION_SHARE) + CONTROLLER_COUNTERS + (CONFIG_CHANGES,)
-#: Keys per producing node.
-DIAGNOSTICS_KEYS = {"plant": PLANT_KEYS, "estimator": ESTIMATOR_KEYS,
-                    "controller": CONTROLLER_KEYS}
+#: Lifecycle keys of every loop node (``nodes/managed.py``): the state label (unconfigured,
+#: inactive, active, finalized), the transitions completed, and why the last one was refused.
+LIFECYCLE_STATE = "lifecycle_state"
+LIFECYCLE_TRANSITIONS = "lifecycle_transitions"
+LIFECYCLE_REFUSED = "lifecycle_refused"
+LIFECYCLE_KEYS = (LIFECYCLE_STATE, LIFECYCLE_TRANSITIONS, LIFECYCLE_REFUSED)
+#: Keys per producing node: its loop keys, then the lifecycle keys.
+DIAGNOSTICS_KEYS = {"plant": PLANT_KEYS + LIFECYCLE_KEYS,
+                    "estimator": ESTIMATOR_KEYS + LIFECYCLE_KEYS,
+                    "controller": CONTROLLER_KEYS + LIFECYCLE_KEYS}

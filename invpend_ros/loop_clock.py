@@ -57,6 +57,7 @@ class LoopClock:
         self._slot = 0
         self._watchdog_since: float | None = None
         self._matched_since: float | None = None
+        self._paused_at: int | None = None
 
     def settled(self, matched: bool, now: float) -> bool:
         """Whether the peers have been ``matched`` without a break for :data:`SETTLE_S`.
@@ -74,6 +75,21 @@ class LoopClock:
         """Sample 0 goes out now; realtime: slot 0 starts at these times (monotonic, clock)."""
         self.started = True
         self._slot0 = (monotonic_ns, clock_ns)
+
+    def pause(self, monotonic_ns: int) -> None:
+        """Stop the loop now (the plant deactivates); :meth:`resume` continues it."""
+        self._paused_at = monotonic_ns
+
+    def resume(self, monotonic_ns: int) -> None:
+        """Continue after :meth:`pause`: realtime slots and stamps skip the paused time.
+
+        The next sample is the slot after the last one published, stamped later by the
+        pause (the peers see a gap, as after any stall); the simulation did not advance.
+        """
+        paused_at, self._paused_at = self._paused_at, None
+        if paused_at is not None:
+            shift = monotonic_ns - paused_at
+            self._slot0 = (self._slot0[0] + shift, self._slot0[1] + shift)
 
     @property
     def loop_up(self) -> bool:

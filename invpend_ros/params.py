@@ -66,6 +66,8 @@ PARAMETERS: tuple[Param, ...] = (
           "pivot to centre of mass (unset: L/2)"),
     Param("link_inertias", "float[]", None, "kg m^2", False, _ALL,
           "inertia about the centre of mass (unset: mL^2/12)"),
+    Param("autostart", "bool", True, "", False, _ALL,
+          "configure and activate at start (false: wait for the lifecycle services)"),
     Param("cart_friction", "float", None, "N s/m", False, _ALL,
           "viscous cart friction (unset: model default)"),
     Param("joint_friction", "float[]", None, "N m s/rad", False, _ALL,
@@ -95,6 +97,8 @@ PARAMETERS: tuple[Param, ...] = (
           "lockstep: step with the last force after this long without one (wall time)"),
     Param("fall_policy", "str", "stop", "", True, _P,
           "stop (freeze, no force until reset) or continue"),
+    Param("visualization_rate", "float", 30.0, "Hz", False, _P,
+          "visualization markers per second of stamps (0: off)"),
     Param("observers", "int", 0, "", False, _P,
           "extra true_state subscribers (recorder, monitor) to wait for before sample 0"),
     # estimator

@@ -15,7 +15,6 @@ import math
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -24,8 +23,7 @@ from std_srvs.srv import Trigger
 from invpend_ros import interface as ifc
 from invpend_ros.config import model_from_params
 from invpend_ros.node_configs import build_controller, make_controller
-from invpend_ros.nodes.diagnostics import Diagnostics
-from invpend_ros.nodes.log import ThrottledLogging
+from invpend_ros.nodes.managed import ManagedNode
 from invpend_ros.nodes.messages import ForceWriter, refuse_future, StateReader, stamp_ns
 from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
@@ -33,14 +31,13 @@ from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
 
 
-class ControllerNode(ThrottledLogging, Node):
+class ControllerNode(ManagedNode):
     """Computes u on each state estimate."""
 
     NODE_NAME = "controller"
 
-    def __init__(self) -> None:
+    def configure(self) -> None:
         """Declare and validate parameters, design the gains and create the interfaces."""
-        super().__init__(self.NODE_NAME)
         self.live = LiveConfig(self, for_node(self.NODE_NAME), build_controller)
         c = self.live.active
         self.ctl = make_controller(c)
@@ -54,7 +51,7 @@ class ControllerNode(ThrottledLogging, Node):
         self.n = dict.fromkeys(ifc.CONTROLLER_COUNTERS, 0)
         self.last_ns: int | None = None
         self._diag_steps = 0
-        Diagnostics(self, self._report, ifc.CONTROLLER_KEYS)
+        self.diagnose(self._report)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.ctl.reset()

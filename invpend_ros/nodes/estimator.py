@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -25,8 +24,8 @@ from std_srvs.srv import Trigger
 from invpend_ros import interface as ifc
 from invpend_ros.estimation import make_estimator
 from invpend_ros.node_configs import build_estimator
-from invpend_ros.nodes.diagnostics import Diagnostics, RecentStats
-from invpend_ros.nodes.log import ThrottledLogging
+from invpend_ros.nodes.diagnostics import RecentStats
+from invpend_ros.nodes.managed import ManagedNode
 from invpend_ros.nodes.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
                                         read_force, refuse_future, StateWriter, stamp_ns)
 from invpend_ros.nodes.parameters import LiveConfig
@@ -35,14 +34,13 @@ from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
 
 
-class EstimatorNode(ThrottledLogging, Node):
+class EstimatorNode(ManagedNode):
     """Runs the core filter on every measurement."""
 
     NODE_NAME = "estimator"
 
-    def __init__(self) -> None:
+    def configure(self) -> None:
         """Declare and validate parameters, build the filter and the interfaces."""
-        super().__init__(self.NODE_NAME)
         self.live = LiveConfig(self, for_node(self.NODE_NAME), build_estimator)
         c = self.live.active
         self.lockstep = c.timing.time_mode == ifc.LOCKSTEP
@@ -63,7 +61,7 @@ class EstimatorNode(ThrottledLogging, Node):
         self._pending: tuple[np.ndarray, int] | None = None
         self.nis = RecentStats(200)
         self._diag_count = 0
-        Diagnostics(self, self._report, ifc.ESTIMATOR_KEYS)
+        self.diagnose(self._report)
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.kf.reset()

@@ -67,8 +67,14 @@ def descriptor(p: Param) -> ParameterDescriptor:
 
 
 def declare_table(node: Node, table: Iterable[Param]) -> None:
-    """Declare every row; a wrongly typed or invalid override is a ConfigError."""
+    """Declare every row not declared yet; a wrongly typed or invalid override is a ConfigError.
+
+    (A managed node declares ``autostart`` before it configures, and keeps its parameters
+    declared over a cleanup, so a second configure reads the current values.)
+    """
     for p in table:
+        if node.has_parameter(p.name):
+            continue
         desc = descriptor(p)
         try:
             param = node.declare_parameter(p.name, ros_default(p), desc)

@@ -14,33 +14,33 @@ from __future__ import annotations
 import time
 
 from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
 from invpend_ros.loop_clock import LoopClock
-from invpend_ros.nodes.diagnostics import Diagnostics, steady_clock
-from invpend_ros.nodes.log import ThrottledLogging
+from invpend_ros.nodes.diagnostics import steady_clock
+from invpend_ros.nodes.managed import ManagedNode
 from invpend_ros.nodes.messages import (MeasurementLayout, MeasurementWriter, read_force,
                                         set_stamp, StateWriter, stamp_ns)
 from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.nodes.plant_report import PlantStats
+from invpend_ros.nodes.plant_views import PlantViews, visualization_rate
 from invpend_ros.nodes.qos import CLOCK_QOS, loop_qos
 from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
 from invpend_ros.simulation import build_plant, PlantConfig, Simulation
 
 
-class PlantNode(ThrottledLogging, Node):
+class PlantNode(ManagedNode):
     """Simulated cart-pendulum; see the module docstring for the two time modes."""
 
     NODE_NAME = "plant"
+    ALWAYS_LISTENING = (ifc.FORCE,)   # an awaited force that comes while paused is deferred
 
-    def __init__(self) -> None:
+    def configure(self) -> None:
         """Declare and validate parameters, create the interfaces and start the loop."""
-        super().__init__(self.NODE_NAME)
         self.live = LiveConfig(self, for_node(self.NODE_NAME), build_plant)
         c = self.cfg = self.live.active
         self.lockstep = c.timing.time_mode == ifc.LOCKSTEP
@@ -56,7 +56,10 @@ class PlantNode(ThrottledLogging, Node):
         self._meas_pub = self.create_publisher(JointState, ifc.MEASUREMENT, qos)
         self._force_sub = self.create_subscription(WrenchStamped, ifc.FORCE, self._on_force, qos)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        Diagnostics(self, self.stats.report, ifc.PLANT_KEYS)
+        self.views = PlantViews(self, c.model, c.settings.track_limit, c.settings.force_limit,
+                                visualization_rate(self.live.values))
+        self._deferred: tuple[float, int] | None = None
+        self.diagnose(self.stats.report)
         if self.lockstep:
             self._clock_pub = self.create_publisher(Clock, ifc.CLOCK, CLOCK_QOS)
             self._clock_msg = Clock()
@@ -71,8 +74,25 @@ class PlantNode(ThrottledLogging, Node):
         self.get_logger().info(f"reset at step {self.clock.k}{cleared}")
         return resp
 
+    def resume(self) -> None:
+        """Activated: publish the URDF; after a pause, continue the loop where it stopped."""
+        self.views.describe()
+        self.clock.resume(time.monotonic_ns())
+        if self._timeout is not None:
+            self._timeout.reset()
+        deferred, self._deferred = self._deferred, None
+        if deferred is not None:
+            self._advance(*deferred)
+
+    def pause(self) -> None:
+        """Deactivating: the simulation stops (a force awaited meanwhile steps on resume)."""
+        self.clock.pause(time.monotonic_ns())
+
     def _advance(self, u: float, periods: int = 1) -> None:
         """Step boundary: swap config, integrate ``periods`` periods with u held, publish."""
+        if not self.active:
+            self._deferred = (u, periods)
+            return
         new = self.live.take()
         if new is not None:
             self._swap(new)
@@ -102,6 +122,7 @@ class PlantNode(ThrottledLogging, Node):
         self.stats.published(ns)
         self._meas_pub.publish(self._meas_out.fill(y, ns))
         self._true_pub.publish(self._state_out.fill(self.sim.x, ns, self.sim.u))
+        self.views.sample(ns, self.sim.x, self.sim.u)
         if self.lockstep:
             set_stamp(self._clock_msg.clock, ns)
             self._clock_pub.publish(self._clock_msg)
