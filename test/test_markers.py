@@ -97,7 +97,11 @@ def test_throttle_follows_stamps():
     throttle = Throttle(30.0)
     period = 10_000_000
     due = [k for k in range(13) if throttle.due(k * period)]
-    assert due == [0, 4, 8, 12]
+    # due every 33.33 ms of stamps: the first sample at or after 0, 33.3, 66.7, 100 ms
+    assert due == [0, 4, 7, 10]
+    after_pause = Throttle(30.0)
+    assert after_pause.due(0) and after_pause.due(500_000_000)  # a jump restarts the schedule
+    assert not after_pause.due(510_000_000) and after_pause.due(540_000_000)
     assert not any(Throttle(0.0).due(k * period) for k in range(5))
     with pytest.raises(ValueError, match='^visualization_rate: must be >= 0'):
         Throttle(-1.0)

@@ -27,24 +27,28 @@ NAMESPACE = "invpend"
 class Throttle:
     """Decide by sample stamps when to publish at ``rate`` Hz (0: never).
 
-    Stamps, not the wall clock, so in lockstep the markers follow simulated time: a sample is
-    due once ``1/rate`` s of stamps have passed since the last published one.
+    Stamps, not the wall clock, so in lockstep the markers follow simulated time.  Publish
+    times are due every ``1/rate`` s of stamps from the first sample; each due time takes the
+    first sample at or after it, so the count per second is ``rate`` on average (a sample
+    period that does not divide ``1/rate`` jitters them by up to one period).  After a jump in
+    the stamps of more than ``1/rate`` (a pause) the schedule restarts at the new sample.
     """
 
     def __init__(self, rate: float) -> None:
-        """Publish at most ``rate`` times per second of stamps; 0 turns publishing off."""
+        """Publish ``rate`` times per second of stamps; 0 turns publishing off."""
         if not rate >= 0:
             raise ValueError(f"visualization_rate: must be >= 0 Hz, got {rate}")
         self.period_ns = round(1e9 / rate) if rate > 0 else None
-        self.last_ns: int | None = None
+        self.next_ns: int | None = None
 
     def due(self, stamp_ns: int) -> bool:
         """Return whether the sample stamped ``stamp_ns`` is to be published (and note it)."""
         if self.period_ns is None:
             return False
-        if self.last_ns is not None and stamp_ns - self.last_ns < self.period_ns:
+        if self.next_ns is not None and stamp_ns < self.next_ns:
             return False
-        self.last_ns = stamp_ns
+        behind = self.next_ns is None or stamp_ns - self.next_ns >= self.period_ns
+        self.next_ns = (stamp_ns if behind else self.next_ns) + self.period_ns
         return True
 
 

@@ -1,0 +1,154 @@
+"""Managed nodes: transitions through the lifecycle services of real node processes.
+
+A refused configure (bad parameters: the node stays unconfigured, the reason on
+``/diagnostics`` and in one log line) and a corrected one; in lockstep, an inactive estimator
+publishes no estimate while the plant steps on by its timeout, and pausing all three (the
+dashboard's pause: plant first) then resuming continues the same sample sequence, balanced;
+in realtime, an inactive controller is met by the plant's watchdog (zero force) and
+reactivating it brings the force back.  Times are step counters and stamps; the wall clock
+only bounds the waits.
+"""
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from invpend_ros import interface as ifc
+from invpend_ros.nodes.messages import stamp_ns
+from lifecycle_util import Lifecycle, service_types, SERVICES
+from loop_util import LoopRun, record_qos
+from nodes_util import CONFIG, fresh_namespace, lockstep_layer, NodeProcess, NODES, Probe
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+pytestmark = pytest.mark.ros
+T = 0.01    # single.yaml: control_rate 100 Hz
+
+
+def _layer(tmp_path, name, node, lines):
+    path = tmp_path / name
+    body = ''.join(f'    {line}\n' for line in lines)
+    path.write_text(f'/**/{node}:\n  ros__parameters:\n{body}')
+    return path
+
+
+def test_refused_configure_stays_unconfigured_with_the_reason(tmp_path):
+    bad = _layer(tmp_path, 'bad.yaml', 'controller',
+                 ['autostart: false', 'Q: [1.0, -10.0, 10.0, 100.0]'])
+    ns = fresh_namespace()
+    probe = Probe(ns)
+    status = []
+    probe.node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: status.extend(s for s in m.status if s.hardware_id == f'{ns}/controller'), 50)
+    proc = NodeProcess('controller', ns, [CONFIG / 'single.yaml', bad], tmp_path)
+
+    def latest(predicate):
+        assert probe.spin_until(lambda: status and predicate(status[-1]), 15.0), status[-1:]
+        return {v.key: v.value for v in status[-1].values}
+    try:
+        lc = Lifecycle(probe, 'controller')
+        types = service_types(probe.node, ns, 'controller')
+        assert all(t in types.get(s, []) for s, t in SERVICES.items()), types
+        assert lc.state() == 'unconfigured'
+        assert not lc.set('configure')
+        assert lc.state() == 'unconfigured'
+        values = latest(lambda s: any(v.key == ifc.LIFECYCLE_REFUSED and v.value
+                                      for v in s.values))
+        assert values[ifc.LIFECYCLE_STATE] == 'unconfigured'
+        assert values[ifc.LIFECYCLE_REFUSED].startswith('Q: ')
+        assert 'positive semidefinite' in values[ifc.LIFECYCLE_REFUSED]
+        assert values['K'] == '' and status[-1].level == bytes([ifc.ERROR])
+        assert probe.spin_until(lambda: lc.events, 5.0)
+        assert (lc.events[-1].start_state.label, lc.events[-1].goal_state.label) == \
+            ('configuring', 'unconfigured')
+        # Q is live: corrected on the unconfigured node, the next configure succeeds
+        fixed = probe.set('controller', [Parameter('Q', value=[1.0, 10.0, 10.0, 100.0])])
+        assert fixed[0].successful, fixed[0].reason
+        assert lc.set('configure') and lc.state() == 'inactive'
+        assert lc.set('activate') and lc.state() == 'active'
+        values = latest(lambda s: s.values[-3].value == 'active')
+        assert values[ifc.LIFECYCLE_REFUSED] == '' and values[ifc.LIFECYCLE_TRANSITIONS] == '2'
+        assert values['K'] != ''
+        for label, state in (('deactivate', 'inactive'), ('cleanup', 'unconfigured'),
+                             ('configure', 'inactive'), ('shutdown', 'finalized')):
+            assert lc.set(label) and lc.state() == state, label
+    finally:
+        code, err = proc.stop()
+        probe.close()
+    refused = [line for line in err.splitlines() if 'configure refused' in line]
+    assert len(refused) == 1 and 'Q: ' in refused[0], err
+    assert code == 0 and 'Traceback' not in err, err
+
+
+def _stamps(run):
+    return np.round(run.x()[:, 0] / T).astype(int)
+
+
+def test_lockstep_inactive_estimator_then_pause_and_resume_all(tmp_path):
+    timeout = _layer(tmp_path, 'timeout.yaml', 'plant', ['lockstep_timeout: 0.2'])
+    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path), timeout], tmp_path,
+                  'lockstep')
+    estimates = []
+    run.node.create_subscription(JointState, 'state_estimate',
+                                 lambda m: estimates.append(stamp_ns(m.header.stamp)),
+                                 record_qos('lockstep'))
+    try:
+        run.wait_started()
+        lcs = {n: Lifecycle(run.probe, n) for n in NODES}
+        assert all(lc.state() == 'active' for lc in lcs.values())
+        # an inactive estimator: no estimates, the plant steps on by its lockstep timeout
+        assert lcs['estimator'].set('deactivate')
+        run.spin_for(0.3)
+        before, timeouts = len(estimates), run.value('plant', ifc.TIMEOUTS)
+        assert run.wait_diag('plant', lambda *e: int(e[2][ifc.TIMEOUTS]) >= timeouts + 3,
+                             timeout=20.0)
+        assert len(estimates) == before
+        assert run.wait_diag('estimator', lambda *e: e[2][ifc.LIFECYCLE_STATE] == 'inactive')
+        assert lcs['estimator'].set('activate')
+        assert run.spin_until(lambda: len(estimates) > before + 100, 30.0)
+        # pause all three (plant first), nothing moves; resume (plant last)
+        for n in ('plant', 'controller', 'estimator'):
+            assert lcs[n].set('deactivate') and lcs[n].state() == 'inactive', n
+        run.spin_for(0.3)
+        paused = len(run.states)
+        level, message, values = run.wait_diag('plant', lambda *e: True)
+        assert message.startswith('inactive') and level >= ifc.WARN
+        step = values[ifc.STEP]
+        run.spin_for(1.0)
+        assert len(run.states) == paused
+        assert run.wait_diag('plant', lambda *e: True)[2][ifc.STEP] == step
+        for n in ('estimator', 'controller', 'plant'):
+            assert lcs[n].set('activate'), n
+        assert run.spin_until(lambda: len(run.states) > paused + 500, 30.0)
+    finally:
+        codes = run.stop()
+    k = _stamps(run)
+    assert np.array_equal(k, np.arange(k[0], k[0] + len(k))), 'a sample lost or repeated'
+    theta = np.abs(run.x()[:, 2])   # pole1 angle; single.yaml starts at 0.1 rad
+    assert theta.max() < 0.2 and theta[-1] < theta[paused], 'not balanced after the resume'
+    assert run.diag['plant'][2][ifc.FAILURE] == 'none'
+    assert all(code == 0 for code, _ in codes.values()), codes
+
+
+def test_realtime_inactive_controller_meets_the_watchdog(tmp_path):
+    run = LoopRun([CONFIG / 'single.yaml'], tmp_path, 'realtime')
+    try:
+        run.wait_started()
+        controller = Lifecycle(run.probe, 'controller')
+        assert controller.set('deactivate')
+        off = time.monotonic()
+
+        def zero_force_for(n):
+            effort = run.x(since_wall=off)[:, -2]
+            return len(effort) > n and not np.any(effort[-n:])
+        assert run.spin_until(lambda: zero_force_for(20), 20.0), 'no zero force'
+        assert run.wait_diag('plant', lambda *e: e[2][ifc.WATCHDOG_ACTIVE] == 'True')
+        assert controller.set('activate')
+        on = time.monotonic()
+        assert run.spin_until(lambda: np.any(run.x(since_wall=on + 0.1)[:, -2]), 20.0)
+        assert run.wait_diag('plant', lambda *e: e[2][ifc.WATCHDOG_ACTIVE] == 'False')
+    finally:
+        codes = run.stop()
+    assert all(code == 0 for code, _ in codes.values()), codes
