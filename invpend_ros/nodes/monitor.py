@@ -6,6 +6,7 @@ topics are read BEST_EFFORT / VOLATILE, which matches both the realtime (best-ef
 lockstep (reliable) publishers, so one monitor works in either time mode.  What it shows:
 :mod:`invpend_ros.monitor_view`.  ``--plain`` / ``plain:=true`` prints one line per refresh;
 ``--once`` / ``once:=true`` prints one snapshot once the data is complete, then exits.
+``--foxglove PORT`` also serves a Foxglove live view (:mod:`invpend_ros.nodes.foxglove_monitor`).
 """
 
 from __future__ import annotations
@@ -46,8 +47,12 @@ class Monitor(ThrottledLogging, Node):
 
     NODE_NAME = "monitor"
 
-    def __init__(self, plain: bool = False, once: bool = False, timeout: float = 0.0) -> None:
-        """Declare the parameters (the arguments override them), subscribe, start the timer."""
+    def __init__(self, plain: bool = False, once: bool = False, timeout: float = 0.0,
+                 foxglove: tuple[int, str] | None = None) -> None:
+        """Declare the parameters (the arguments override them), subscribe, start the timer.
+
+        ``foxglove``: (port, host) of a Foxglove live view to serve as well.
+        """
         super().__init__(self.NODE_NAME)
         table = for_node(self.NODE_NAME)
         declare_table(self, table)
@@ -65,6 +70,16 @@ class Monitor(ThrottledLogging, Node):
         self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diag, qos)
         self.create_timer(1.0 / max(float(p["refresh_rate"]), 0.1), self._refresh,
                           clock=steady_clock())
+        self.foxglove = None
+        if foxglove is not None:   # the SDK loads only when asked for
+            from invpend_ros.nodes.foxglove_monitor import serve
+            self.foxglove = serve(self, *foxglove)
+
+    def destroy_node(self) -> None:
+        """Stop the Foxglove server too."""
+        if self.foxglove is not None:
+            self.foxglove.close()
+        super().destroy_node()
 
     def _handler(self, topic: str) -> Callable[[Any], None]:
         def cb(msg: Any) -> None:
@@ -130,10 +145,15 @@ def main(args: list[str] | None = None) -> int:
     p.add_argument('--plain', action='store_true', help='one plain line per refresh')
     p.add_argument('--once', action='store_true', help='print one complete snapshot and exit')
     p.add_argument('--timeout', type=float, default=0.0, help='with --once: give up after s')
+    p.add_argument('--foxglove', type=int, metavar='PORT',
+                   help='also serve a Foxglove live view on this port (0: a free one)')
+    p.add_argument('--foxglove-host', default='127.0.0.1', metavar='HOST',
+                   help='address the Foxglove view binds (default: loopback only)')
     opts = p.parse_args(remove_ros_args(sys.argv if args is None else args)[1:])
 
     def factory() -> Monitor:
-        return Monitor(opts.plain, opts.once, opts.timeout)
+        foxglove = None if opts.foxglove is None else (opts.foxglove, opts.foxglove_host)
+        return Monitor(opts.plain, opts.once, opts.timeout, foxglove)
 
     factory.NODE_NAME = Monitor.NODE_NAME  # type: ignore[attr-defined]
     try:
