@@ -219,6 +219,30 @@ def test_reset_restores_the_initial_state(live, page):
                            30.0), 'no state near θ = 0.1 rad after the reset'
 
 
+def test_pause_and_resume_drive_the_lifecycle(live, page):
+    """Pause deactivates plant, controller, estimator (the loop stops); resume reactivates."""
+    loop = live[0]
+    page.number('t')
+    button = page.page.locator('[data-action="pause"]')
+    assert button.is_enabled() and button.inner_text().strip() == 'pause'
+    button.click()
+    try:
+        page.wait_text('last_result', 'pause: ok plant, controller, estimator inactive')
+        page.page.wait_for_function('() => document.querySelector(\'[data-action="pause"]\')'
+                                    '.textContent.trim() === "resume"', timeout=30_000)
+        loop.spin_for(0.5)
+        n = len(loop.states)
+        loop.spin_for(1.0)
+        assert len(loop.states) == n, 'the plant still publishes while paused'
+        assert page.wait_text('diag.plant', 'inactive')
+    finally:
+        button.click()
+    page.wait_text('last_result', 'resume: ok estimator, controller, plant active')
+    assert loop.spin_until(lambda: len(loop.states) > n + 100, 30.0), 'no states after resume'
+    page.page.wait_for_function('() => document.querySelector(\'[data-action="pause"]\')'
+                                '.textContent.trim() === "pause"', timeout=30_000)
+
+
 def test_no_request_leaves_loopback(live, page):
     """Everything the page loads or opens is on 127.0.0.1 (the route would block the rest)."""
     page.number('cart_position')

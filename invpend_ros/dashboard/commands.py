@@ -7,6 +7,7 @@ The page sends one JSON object per WebSocket message::
     {"op": "push", "direction": -1}                       # or +1
     {"op": "params", "values": {"controller.Q": "1, 10, 10, 100", "estimator.Vn": "1e-4"}}
     {"op": "reset"}
+    {"op": "pause"}                                       # or "resume"
 
 :func:`parse` turns it into a :class:`Command` or raises :class:`CommandError` with a one-line
 reason naming the field.  Only finite numbers within bounds and the four live parameters below
@@ -107,7 +108,7 @@ def parse(raw: str | bytes) -> Command:
         raise CommandError(str(exc), op if op in OPS else "?") from None
 
 
-OPS = ("setpoint", "push", "reset", "params")
+OPS = ("setpoint", "push", "reset", "params", "pause", "resume")
 
 
 def _command(op: Any, msg: dict[str, Any]) -> Command:
@@ -118,8 +119,8 @@ def _command(op: Any, msg: dict[str, Any]) -> Command:
         if direction not in (-1, 1) or isinstance(direction, bool):
             raise CommandError(f"direction: expected -1 or 1, got {direction!r}")
         return Command("push", direction=int(direction))
-    if op == "reset":
-        return Command("reset")
+    if op in ("reset", "pause", "resume"):
+        return Command(op)
     if op == "params":
         values = msg.get("values")
         if not isinstance(values, dict) or not values:

@@ -5,8 +5,9 @@ Subscribes (BEST_EFFORT, which matches the realtime and the lockstep publishers 
 monitor does) to ``true_state``, ``state_estimate``, ``force``, ``setpoint`` and
 ``/diagnostics`` (``<node>: loop`` statuses of its own namespace); publishes ``setpoint``
 (std_msgs/Float64) and ``disturbance`` (geometry_msgs/WrenchStamped, ``wrench.force.x`` = ±F N,
-stamp zero = apply at once); calls ``plant/reset`` and the parameter services of
-``controller`` and ``estimator``.  The node is spun in a thread of its own
+stamp zero = apply at once); calls ``plant/reset``, the parameter services of
+``controller`` and ``estimator``, and the lifecycle ``change_state`` service of the three loop
+nodes (pause / resume).  The node is spun in a thread of its own
 (:class:`DashboardNode.start`); the web server reads :meth:`DashboardNode.snapshot` and sends
 requests from its own thread (rclpy's clients and publishers are thread-safe).
 """
@@ -19,6 +20,8 @@ from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -67,6 +70,8 @@ class DashboardNode(Node):
         self._push_pub = self.create_publisher(WrenchStamped, "disturbance", DEFAULT_QOS)
         self._reset = self.create_client(Trigger, "plant/reset")
         self.params = {n: AsyncParameterClient(self, n) for n in LOOP_NODES}
+        self._lifecycle = {n: self.create_client(ChangeState, f"{n}/change_state")
+                           for n in LOOP_NODES}
         self._geometry_timer = self.create_timer(1.0, self._ask_geometry)
         self._executor: SingleThreadedExecutor | None = None
         self._thread: threading.Thread | None = None
@@ -162,6 +167,15 @@ class DashboardNode(Node):
         if not self._reset.service_is_ready():
             return None
         return self._reset.call_async(Trigger.Request())
+
+    def change_state(self, node: str, activate: bool) -> Any | None:
+        """Ask ``node`` to activate (or deactivate); the rclpy future (None: no service)."""
+        client = self._lifecycle[node]
+        if not client.service_is_ready():
+            return None
+        transition = Transition(id=Transition.TRANSITION_ACTIVATE if activate
+                                else Transition.TRANSITION_DEACTIVATE)
+        return client.call_async(ChangeState.Request(transition=transition))
 
     def set_parameters(self, node: str,
                        values: Sequence[tuple[str, list[float]]]) -> Any | None:

@@ -27,6 +27,9 @@ from invpend_ros.dashboard.commands import Command, CommandError, PARAMS, parse
 from invpend_ros.dashboard.page import page_html
 
 CALL_TIMEOUT = 5.0   # s, for a node's service to answer
+#: Pause: the plant first (the simulation stops, nothing is in flight), then the others;
+#: resume in the reverse order, so the plant's next sample finds its peers active.
+PAUSE_ORDER = ("plant", "controller", "estimator")
 
 
 def _ros_future(future: Any) -> asyncio.Future:
@@ -151,6 +154,23 @@ class Dashboard:
         if not response.success:
             raise CommandError(f"plant/reset: {response.message}")
         return response.message or "reset"
+
+    async def _do_pause(self, c: Command) -> str:
+        return await self._transition(PAUSE_ORDER, activate=False)
+
+    async def _do_resume(self, c: Command) -> str:
+        return await self._transition(PAUSE_ORDER[::-1], activate=True)
+
+    async def _transition(self, nodes: Sequence[str], activate: bool) -> str:
+        """Deactivate (or activate) ``nodes`` in order; stop at the first refusal."""
+        verb = "activate" if activate else "deactivate"
+        for node in nodes:
+            answer = await _answer(self.node.change_state(node, activate),
+                                   f"{node}/change_state")
+            if not answer.success:
+                raise CommandError(f"{node}: {verb} refused (not "
+                                   f"{'inactive' if activate else 'active'}?)")
+        return f"{', '.join(nodes)} {'active' if activate else 'inactive'}"
 
     async def _do_params(self, c: Command) -> str:
         refused, applied = [], []
