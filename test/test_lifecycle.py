@@ -5,7 +5,8 @@ A refused configure (bad parameters: the node stays unconfigured, the reason on
 publishes no estimate while the plant steps on by its timeout, and pausing all three (the
 dashboard's pause: plant first) then resuming continues the same sample sequence, balanced;
 in realtime, an inactive controller is met by the plant's watchdog (zero force) and
-reactivating it brings the force back.  Times are step counters and stamps; the wall clock
+reactivating it brings the force back, and a paused plant publishes nothing and resumes with
+stamps that skip the pause.  Times are step counters and stamps; the wall clock
 only bounds the waits.
 """
 
@@ -87,8 +88,12 @@ def _stamps(run):
 
 
 def test_lockstep_inactive_estimator_then_pause_and_resume_all(tmp_path):
+    # the plant steps with the last force while the estimator is inactive; a long reinit_gap
+    # lets the estimator predict over the gap with that same force (a re-initialisation
+    # from the cart position alone would start it at θ̂ = 0)
     timeout = _layer(tmp_path, 'timeout.yaml', 'plant', ['lockstep_timeout: 0.2'])
-    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path), timeout], tmp_path,
+    gap = _layer(tmp_path, 'gap.yaml', 'estimator', ['reinit_gap: 100.0'])
+    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path), timeout, gap], tmp_path,
                   'lockstep')
     estimates = []
     run.node.create_subscription(JointState, 'state_estimate',
@@ -127,7 +132,7 @@ def test_lockstep_inactive_estimator_then_pause_and_resume_all(tmp_path):
     k = _stamps(run)
     assert np.array_equal(k, np.arange(k[0], k[0] + len(k))), 'a sample lost or repeated'
     theta = np.abs(run.x()[:, 2])   # pole1 angle; single.yaml starts at 0.1 rad
-    assert theta.max() < 0.2 and theta[-1] < theta[paused], 'not balanced after the resume'
+    assert theta.max() < 0.2 and theta[-1] < theta[paused], ('not balanced', theta[::25])
     assert run.diag['plant'][2][ifc.FAILURE] == 'none'
     assert all(code == 0 for code, _ in codes.values()), codes
 
@@ -145,10 +150,27 @@ def test_realtime_inactive_controller_meets_the_watchdog(tmp_path):
             return len(effort) > n and not np.any(effort[-n:])
         assert run.spin_until(lambda: zero_force_for(20), 20.0), 'no zero force'
         assert run.wait_diag('plant', lambda *e: e[2][ifc.WATCHDOG_ACTIVE] == 'True')
-        assert controller.set('activate')
+        # the estimator, still active, predicts with the last force heard while the plant
+        # applies zero: deactivate it too, and start both again as at start-up (the fall
+        # under zero force depends on how long the machine took to get here)
+        estimator = Lifecycle(run.probe, 'estimator')
+        assert estimator.set('deactivate')
+        assert run.reset('plant').success and run.reset('estimator').success
+        assert estimator.set('activate') and controller.set('activate')
         on = time.monotonic()
         assert run.spin_until(lambda: np.any(run.x(since_wall=on + 0.1)[:, -2]), 20.0)
         assert run.wait_diag('plant', lambda *e: e[2][ifc.WATCHDOG_ACTIVE] == 'False')
+        # a paused realtime plant: nothing published; on resume the stamps skip the pause
+        plant = Lifecycle(run.probe, 'plant')
+        assert plant.set('deactivate')
+        run.spin_for(0.3)
+        paused, last = len(run.states), run.states[-1][0]
+        run.spin_for(1.0)
+        assert len(run.states) == paused
+        assert plant.set('activate')
+        assert run.spin_until(lambda: len(run.states) > paused + 50, 20.0)
+        assert run.states[paused][0] - last > 1.0
+        assert np.any(run.x(since_wall=time.monotonic() - 0.2)[:, -2]), 'no force after resume'
     finally:
         codes = run.stop()
     assert all(code == 0 for code, _ in codes.values()), codes

@@ -87,7 +87,7 @@ class ManagedNode(ThrottledLogging, LifecycleNode):
         raise NotImplementedError
 
     def resume(self) -> None:
-        """Just activated: restart what a deactivate paused."""
+        """Just activated (also the first time): restart what a deactivate paused."""
 
     def pause(self) -> None:
         """About to deactivate."""
@@ -207,7 +207,7 @@ class ManagedNode(ThrottledLogging, LifecycleNode):
     # ------------------------------------------------------------ diagnostics
     @property
     def state_label(self) -> str:
-        """The current lifecycle state: unconfigured, inactive, active or finalized."""
+        """Return the current lifecycle state: unconfigured, inactive, active or finalized."""
         return self._state_machine.current_state[1]
 
     def _status(self, dt: float) -> tuple[int, str, dict[str, Any]]:
