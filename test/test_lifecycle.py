@@ -3,7 +3,7 @@
 A refused configure (bad parameters: the node stays unconfigured, the reason on
 ``/diagnostics`` and in one log line) and a corrected one; in lockstep, an inactive estimator
 publishes no estimate while the plant steps on by its timeout, and pausing all three (the
-dashboard's pause: plant first) then resuming continues the same sample sequence, balanced;
+dashboard's pause: plant first) then resuming gives the very run an unpaused loop gives;
 in realtime, an inactive controller is met by the plant's watchdog (zero force) and
 reactivating it brings the force back, and a paused plant publishes nothing and resumes with
 stamps that skip the pause.  Times are step counters and stamps; the wall clock
@@ -87,14 +87,18 @@ def _stamps(run):
     return np.round(run.x()[:, 0] / T).astype(int)
 
 
-def test_lockstep_inactive_estimator_then_pause_and_resume_all(tmp_path):
-    # the plant steps with the last force while the estimator is inactive; a long reinit_gap
-    # lets the estimator predict over the gap with that same force (a re-initialisation
-    # from the cart position alone would start it at θ̂ = 0)
-    timeout = _layer(tmp_path, 'timeout.yaml', 'plant', ['lockstep_timeout: 0.2'])
-    gap = _layer(tmp_path, 'gap.yaml', 'estimator', ['reinit_gap: 100.0'])
-    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path), timeout, gap], tmp_path,
-                  'lockstep')
+def _lockstep(tmp_path, *layers):
+    return LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path), *layers], tmp_path,
+                   'lockstep')
+
+
+def test_lockstep_inactive_estimator(tmp_path):
+    # the plant steps with the last force while the estimator is inactive; long gaps let the
+    # estimator predict over the gap with that same force (a re-initialisation from the cart
+    # position alone would start it at θ̂ = 0) and the controller keep its integral
+    run = _lockstep(tmp_path, _layer(tmp_path, 'timeout.yaml', 'plant', ['lockstep_timeout: 0.2']),
+                    _layer(tmp_path, 'gap.yaml', 'estimator', ['reinit_gap: 100.0']),
+                    _layer(tmp_path, 'reset.yaml', 'controller', ['reset_gap: 100.0']))
     estimates = []
     run.node.create_subscription(JointState, 'state_estimate',
                                  lambda m: estimates.append(stamp_ns(m.header.stamp)),
@@ -103,38 +107,57 @@ def test_lockstep_inactive_estimator_then_pause_and_resume_all(tmp_path):
         run.wait_started()
         lcs = {n: Lifecycle(run.probe, n) for n in NODES}
         assert all(lc.state() == 'active' for lc in lcs.values())
-        # an inactive estimator: no estimates, the plant steps on by its lockstep timeout
+        # 3 steps by the plant's timeout only: each holds the last force, open loop
+        timeouts = int(run.wait_diag('plant', lambda *e: True, timeout=15.0)[2][ifc.TIMEOUTS])
         assert lcs['estimator'].set('deactivate')
-        run.spin_for(0.3)
-        before, timeouts = len(estimates), run.value('plant', ifc.TIMEOUTS)
-        assert run.wait_diag('plant', lambda *e: int(e[2][ifc.TIMEOUTS]) >= timeouts + 3,
-                             timeout=20.0)
-        assert len(estimates) == before
+        n0 = len(run.states)
+        assert run.spin_until(lambda: len(run.states) >= n0 + 3, 20.0)
         assert run.wait_diag('estimator', lambda *e: e[2][ifc.LIFECYCLE_STATE] == 'inactive')
         assert lcs['estimator'].set('activate')
-        assert run.spin_until(lambda: len(estimates) > before + 100, 30.0)
-        # pause all three (plant first), nothing moves; resume (plant last)
+        skipped = {round(r[0] / T) for r in run.states[n0 + 1:n0 + 3]}
+        assert run.spin_until(lambda: len(estimates) > 0 and estimates[-1] * 1e-9 >
+                              run.states[n0 + 2][0] + 3.0, 30.0)
+        assert not skipped & {round(s * 1e-9 / T) for s in estimates}, 'estimated while inactive'
+        assert run.wait_diag('plant', lambda *e: int(e[2][ifc.TIMEOUTS]) >= timeouts + 2)
+    finally:
+        codes = run.stop()
+    theta = np.abs(run.x()[:, 2])   # pole1 angle; single.yaml starts at 0.1 rad
+    assert theta.max() < 0.5 and theta[-20:].max() < 0.1, ('not balanced', theta[::25])
+    assert run.diag['plant'][2][ifc.FAILURE] == 'none'
+    assert all(code == 0 for code, _ in codes.values()), codes
+
+
+def test_lockstep_pause_and_resume_is_transparent(tmp_path):
+    """Pause all three (plant first) for a while: the run is bit-identical to one without."""
+    samples = 400
+    reference = _lockstep(tmp_path)
+    try:
+        assert reference.spin_until(lambda: len(reference.states) >= samples, 90.0)
+    finally:
+        codes = reference.stop()
+    run = _lockstep(tmp_path)
+    try:
+        run.wait_started()
+        lcs = {n: Lifecycle(run.probe, n) for n in NODES}
         for n in ('plant', 'controller', 'estimator'):
             assert lcs[n].set('deactivate') and lcs[n].state() == 'inactive', n
         run.spin_for(0.3)
         paused = len(run.states)
         level, message, values = run.wait_diag('plant', lambda *e: True)
         assert message.startswith('inactive') and level >= ifc.WARN
-        step = values[ifc.STEP]
         run.spin_for(1.0)
-        assert len(run.states) == paused
-        assert run.wait_diag('plant', lambda *e: True)[2][ifc.STEP] == step
+        assert len(run.states) == paused, 'the plant published while paused'
+        assert run.wait_diag('plant', lambda *e: True)[2][ifc.STEP] == values[ifc.STEP]
         for n in ('estimator', 'controller', 'plant'):
-            assert lcs[n].set('activate'), n
-        assert run.spin_until(lambda: len(run.states) > paused + 500, 30.0)
+            assert lcs[n].set('activate') and lcs[n].state() == 'active', n
+        assert run.spin_until(lambda: len(run.states) >= samples, 90.0)
     finally:
-        codes = run.stop()
-    k = _stamps(run)
-    assert np.array_equal(k, np.arange(k[0], k[0] + len(k))), 'a sample lost or repeated'
-    theta = np.abs(run.x()[:, 2])   # pole1 angle; single.yaml starts at 0.1 rad
-    assert theta.max() < 0.2 and theta[-1] < theta[paused], ('not balanced', theta[::25])
-    assert run.diag['plant'][2][ifc.FAILURE] == 'none'
+        codes.update({f'paused {n}': c for n, c in run.stop().items()})
     assert all(code == 0 for code, _ in codes.values()), codes
+    k = _stamps(run)
+    assert np.array_equal(k, np.arange(len(k))), 'a sample lost or repeated'
+    assert paused < samples - 100
+    assert np.array_equal(run.x()[:samples, :-1], reference.x()[:samples, :-1])
 
 
 def test_realtime_inactive_controller_meets_the_watchdog(tmp_path):

@@ -38,6 +38,7 @@ class EstimatorNode(ManagedNode):
     """Runs the core filter on every measurement."""
 
     NODE_NAME = "estimator"
+    ALWAYS_LISTENING = (ifc.FORCE,)   # the force applied while paused is the next ZOH input
 
     def configure(self) -> None:
         """Declare and validate parameters, build the filter and the interfaces."""
@@ -107,7 +108,12 @@ class EstimatorNode(ManagedNode):
         else:  # the plant holds its last good force too; the stamp still counts as heard
             self.n["rejected_force"] += 1
         self.u_ns = ns
-        if self._pending is not None and self.last_ns is not None and ns >= self.last_ns:
+        self.resume()
+
+    def resume(self) -> None:
+        """Run a held measurement once its force is known (while active: lockstep)."""
+        if self.active and self._pending is not None and self.last_ns is not None \
+                and self.u_ns >= self.last_ns:
             pending, self._pending = self._pending, None
             self._process(*pending)
 
