@@ -186,14 +186,16 @@ def test_realtime_inactive_controller_meets_the_watchdog(tmp_path):
         # a paused realtime plant: nothing published; on resume the stamps skip the pause
         plant = Lifecycle(run.probe, 'plant')
         assert plant.set('deactivate')
-        run.spin_for(0.3)
+        run.spin_for(1.0)   # what was in flight arrives
         paused, last = len(run.states), run.states[-1][0]
         run.spin_for(1.0)
         assert len(run.states) == paused
         assert plant.set('activate')
+        on = time.monotonic()
         assert run.spin_until(lambda: len(run.states) > paused + 50, 20.0)
         assert run.states[paused][0] - last > 1.0
-        assert np.any(run.x(since_wall=time.monotonic() - 0.2)[:, -2]), 'no force after resume'
+        assert run.spin_until(lambda: np.any(run.x(since_wall=on)[:, -2]), 20.0), \
+            'no force after resume'
     finally:
         codes = run.stop()
     assert all(code == 0 for code, _ in codes.values()), codes
