@@ -25,10 +25,14 @@ DISTURBANCE = "disturbance"
 APPLIED_DISTURBANCE = "applied_disturbance"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
+#: The plant's URDF (``std_msgs/String``, :data:`DESCRIPTION_QOS`) and markers (BEST_EFFORT).
+ROBOT_DESCRIPTION = "robot_description"
+VISUALIZATION = "visualization"
 #: Topics of the loop, published every control period (relative names: a namespace works).
 LOOP_TOPICS = (TRUE_STATE, STATE_ESTIMATE, STATE_COVARIANCE, MEASUREMENT, FORCE)
 #: Every topic of the contract.
-TOPICS = LOOP_TOPICS + (SETPOINT, DISTURBANCE, APPLIED_DISTURBANCE, DIAGNOSTICS, CLOCK)
+TOPICS = LOOP_TOPICS + (SETPOINT, DISTURBANCE, APPLIED_DISTURBANCE, DIAGNOSTICS, CLOCK,
+                         ROBOT_DESCRIPTION, VISUALIZATION)
 
 # -------------------------------------------------------------- time modes
 REALTIME = "realtime"
@@ -68,6 +72,10 @@ LOOP_QOS = {REALTIME: Qos("best_effort", "volatile", 1),
 DEFAULT_QOS = Qos("reliable", "volatile", 10)
 #: ``/clock``: matches the BEST_EFFORT subscription of rclpy/rclcpp time sources too.
 CLOCK_QOS = Qos("reliable", "volatile", 1)
+#: ``robot_description``: latched, as robot_state_publisher publishes it.
+DESCRIPTION_QOS = Qos("reliable", "transient_local", 1)
+#: ``visualization``: a lost marker array is superseded by the next one.
+VISUALIZATION_QOS = Qos("best_effort", "volatile", 1)
 
 # ------------------------------------------------------------------ stamps
 #: Every loop message is stamped with the sample time t_k of the measurement it derives
@@ -156,6 +164,13 @@ CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_ab
                        CONFIG_CHANGES, "K_u", "design_delay_s", "delay_margin_s",
                        "gain_margin_lower", "gain_margin_upper", "sensitivity_peak",
                        "margins_noise", "control_latency_p99_us")
-#: Keys per producing node.
-DIAGNOSTICS_KEYS = {"plant": PLANT_KEYS, "estimator": ESTIMATOR_KEYS,
-                    "controller": CONTROLLER_KEYS}
+#: Lifecycle keys of every loop node (``nodes/managed.py``): the state label (unconfigured,
+#: inactive, active, finalized), the transitions completed, and why the last one was refused.
+LIFECYCLE_STATE = "lifecycle_state"
+LIFECYCLE_TRANSITIONS = "lifecycle_transitions"
+LIFECYCLE_REFUSED = "lifecycle_refused"
+LIFECYCLE_KEYS = (LIFECYCLE_STATE, LIFECYCLE_TRANSITIONS, LIFECYCLE_REFUSED)
+#: Keys per producing node: its loop keys, then the lifecycle keys.
+DIAGNOSTICS_KEYS = {"plant": PLANT_KEYS + LIFECYCLE_KEYS,
+                    "estimator": ESTIMATOR_KEYS + LIFECYCLE_KEYS,
+                    "controller": CONTROLLER_KEYS + LIFECYCLE_KEYS}
