@@ -32,7 +32,7 @@ VISUALIZATION = "visualization"
 LOOP_TOPICS = (TRUE_STATE, STATE_ESTIMATE, STATE_COVARIANCE, MEASUREMENT, FORCE)
 #: Every topic of the contract.
 TOPICS = LOOP_TOPICS + (SETPOINT, DISTURBANCE, APPLIED_DISTURBANCE, DIAGNOSTICS, CLOCK,
-                         ROBOT_DESCRIPTION, VISUALIZATION)
+                        ROBOT_DESCRIPTION, VISUALIZATION)
 
 # -------------------------------------------------------------- time modes
 REALTIME = "realtime"
