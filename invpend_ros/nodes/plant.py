@@ -24,16 +24,16 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
-from invpend_ros.config import ConfigError
 from invpend_ros.loop_clock import LoopClock
 from invpend_ros.nodes.diagnostics import steady_clock
 from invpend_ros.nodes.managed import ManagedNode
 from invpend_ros.nodes.messages import (MeasurementLayout, MeasurementWriter, read_force,
                                         set_stamp, StateWriter, stamp_ns)
 from invpend_ros.nodes.parameters import LiveConfig
+from invpend_ros.nodes.plant_pushes import PlantPushes
 from invpend_ros.nodes.plant_report import PlantStats
 from invpend_ros.nodes.plant_views import PlantViews, visualization_rate
-from invpend_ros.nodes.qos import CLOCK_QOS, DEFAULT_QOS, loop_qos
+from invpend_ros.nodes.qos import CLOCK_QOS, loop_qos
 from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
 from invpend_ros.simulation import build_plant, PlantConfig, Simulation
@@ -65,10 +65,7 @@ class PlantNode(ManagedNode):
         self._true_pub = self.create_publisher(JointState, ifc.TRUE_STATE, qos)
         self._meas_pub = self.create_publisher(JointState, ifc.MEASUREMENT, qos)
         self._force_sub = self.create_subscription(WrenchStamped, ifc.FORCE, self._on_force, qos)
-        self.create_subscription(WrenchStamped, ifc.DISTURBANCE, self._on_disturbance,
-                                 DEFAULT_QOS)
-        self._push_pub = self.create_publisher(WrenchStamped, ifc.APPLIED_DISTURBANCE, qos)
-        self._push_out = WrenchStamped()
+        self.pushes = PlantPushes(self, qos)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.views = PlantViews(self, c.model, c.settings.track_limit, c.settings.force_limit,
                                 visualization_rate(self.live.values))
@@ -113,7 +110,7 @@ class PlantNode(ManagedNode):
         failure = ""
         for _ in range(periods):   # realtime: the slots a late tick covers
             failure = self.sim.advance() or failure
-            self._publish_push()
+            self.pushes.publish_applied()
         if failure:
             self.stats.n["falls"] += 1
             self.get_logger().warning(f"plant failure: {failure} at step {self.clock.k}")
@@ -143,32 +140,6 @@ class PlantNode(ManagedNode):
             self._clock_pub.publish(self._clock_msg)
             if self._timeout is not None:
                 self._timeout.reset()
-
-    def _publish_push(self) -> None:
-        """``applied_disturbance`` for a period a push acted in, stamped at its end."""
-        F, tau = self.sim.push_mean
-        if F or tau:
-            m = self._push_out
-            m.wrench.force.x, m.wrench.torque.z = F, ifc.TORQUE_Z_SIGN * tau
-            set_stamp(m.header.stamp, self.sim.t_ns)
-            self._push_pub.publish(m)
-
-    def _on_disturbance(self, msg: WrenchStamped) -> None:
-        """Hold a push from its stamp (zero: now) on the plant's time; refuse an invalid one."""
-        now = self.sim.t_ns if self.lockstep else self.clock.arrival_ns(time.monotonic_ns())
-        start = stamp_ns(msg.header.stamp) or now
-        try:
-            if not (self.lockstep or self.clock.started):
-                raise ConfigError("disturbance: before the loop started")
-            d = self.sim.push(msg.wrench.force.x, ifc.TORQUE_Z_SIGN * msg.wrench.torque.z,
-                              start, now)
-        except ConfigError as exc:
-            self.stats.n["rejected_disturbance"] += 1
-            self.get_logger().warning(f"disturbance refused ({exc})", throttle_duration_sec=5.0)
-            return
-        self.stats.n["disturbances"] += 1
-        self.get_logger().info(f"push {d.force:g} N, {d.torque:g} N m from {start * 1e-9:.3f} s "
-                               f"for {d.duration:g} s")
 
     def _on_force(self, msg: WrenchStamped) -> None:
         """Value first (NaN/absurd: ``rejected_force``), then the stamp (``stale_force``)."""
