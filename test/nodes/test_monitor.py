@@ -14,7 +14,7 @@ import pytest
 
 from invpend_ros.monitor_view import at_limit, HOME_CLEAR, render, Snapshot, Status
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _snapshot() -> Snapshot:

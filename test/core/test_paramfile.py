@@ -14,7 +14,7 @@ import yaml
 
 from invpend_ros import paramfile as pf
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 KEYS = """
 /**:

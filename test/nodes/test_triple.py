@@ -36,7 +36,7 @@ from invpend_ros.tools import table as run_table
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: Every parameter distinct, so that a swapped index shows.
 ODD = CartPendulum(cart_mass=2.3, link_masses=(0.7, 0.55, 0.4), link_lengths=(0.9, 0.6, 0.45),
                    link_com=(0.35, 0.28, 0.3), link_inertias=(0.03, 0.02, 0.011),

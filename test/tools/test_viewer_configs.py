@@ -17,7 +17,7 @@ from invpend_ros.nodes.foxglove_layout import layout
 from invpend_ros.nodes.foxglove_view import SCHEMAS, TOPICS
 from invpend_ros.urdf import urdf_xml
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RVIZ = ROOT / 'viewers' / 'invpend.rviz'
 LAYOUT = ROOT / 'viewers' / 'invpend_layout.json'
 #: Issue 12's plant topics, until the plant publishes them and docs/interface.md lists them.

@@ -196,7 +196,7 @@ def test_channels():
 
 ROS_PREFIXES = ("rclpy", "rcl_", "sensor_msgs", "std_msgs", "geometry_msgs", "diagnostic_msgs",
                 "rosgraph_msgs", "builtin_interfaces")
-CORE = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "invpend_ros").glob("*.py")
+CORE = sorted(p.stem for p in (Path(__file__).resolve().parents[2] / "invpend_ros").glob("*.py")
               if p.stem != "__init__")
 
 

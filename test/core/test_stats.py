@@ -39,5 +39,5 @@ def test_shared_core_helpers_import_no_rclpy():
             "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs'))]; "
             "print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            cwd=Path(__file__).resolve().parents[1])
+                            cwd=Path(__file__).resolve().parents[2])
     assert result.returncode == 0, result.stdout + result.stderr

@@ -15,7 +15,7 @@ from invpend_ros.tools import campaign
 from invpend_ros.tools import table as table_io
 from invpend_ros.tools.harness import Scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "config" / "single.yaml"
 KEYS = {"samples", "success_rate", "ci95", "scheduler", "workers", "trajectories_per_s",
         "cases", "nodes_check"}

@@ -12,7 +12,7 @@ from invpend_ros.config import ConfigError
 from invpend_ros.node_configs import build_controller
 from invpend_ros.tools.robustness import configured_loop, node_values
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _controller(name, **extra):

@@ -27,7 +27,8 @@ from invpend_ros.feedback import Controller
 from invpend_ros.loop import sampled_loop
 
 T = 0.01
-CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config")
+CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                      "config")
 
 
 def _values(name):

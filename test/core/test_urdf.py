@@ -13,7 +13,7 @@ from invpend_ros.model import default_model, point_masses
 from invpend_ros.tools.urdf import main as urdf_main
 from invpend_ros.urdf import model_from_urdf, urdf_xml
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {1: 'single.yaml', 2: 'double.yaml', 3: 'triple.yaml'}
 
 

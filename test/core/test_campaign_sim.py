@@ -16,7 +16,7 @@ from invpend_ros.simulation import Simulation, build_plant
 from invpend_ros.tools import summary
 from invpend_ros.tools.harness import Scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STEPS = 600
 
 

@@ -12,7 +12,7 @@ from invpend_ros.tools.robustness import main
 KEYS = {"model", "measured", "time_mode", "design_delay_s", "spectral_radius", "gain_margin",
         "phase_margin_deg", "delay_margin_s", "sensitivity_peak",
         "complementary_sensitivity_peak", "fundamental_sensitivity_bound", "sensor_sets"}
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SINGLE, DOUBLE = (os.path.join(ROOT, "config", f"{n}.yaml") for n in ("single", "double"))
 
 

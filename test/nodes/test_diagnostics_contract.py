@@ -31,7 +31,7 @@ from loop_util import LoopRun
 from nodes_util import CONFIG, lockstep_layer
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
+ROOT = Path(__file__).resolve().parents[2] / 'invpend_ros'
 #: Modules that write the statuses (their counters are plain dicts keyed by the names).
 PRODUCERS = ('interface.py', 'nodes/plant.py', 'nodes/plant_report.py', 'nodes/estimator.py',
              'nodes/controller.py', 'nodes/diagnostics.py')

@@ -14,7 +14,7 @@ from invpend_ros import paramfile
 from invpend_ros.tools import analysis, mcap_io, processes, record, report, scenario, summary
 from invpend_ros.tools import table as run_table
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "config" / "single.yaml"
 
 
