@@ -6,4 +6,6 @@ bash "$ROOT/scripts/setup.sh"
 # shellcheck source=/dev/null
 source "$ROOT/scripts/env.sh"
 cd "$ROOT"
-exec python -m invpend_ros.tools.harness --params-file config/single.yaml --duration 20 "$@"
+# single_full_state: the cart-only single.yaml tolerates < 8 ms of delay (docs/robustness.md),
+# less than the arrival latency of a busy machine in realtime
+exec python -m invpend_ros.tools.harness --params-file config/single_full_state.yaml --duration 20 "$@"
