@@ -7,7 +7,7 @@ The expected gains come from an augmented model built here by hand (past inputs 
 import math
 
 import control
-from invpend_ros import design_margins as dm
+from invpend_ros import campaign_sim as cs, design_margins as dm, paramfile
 from invpend_ros.config import controller_from_params, model_from_params
 from invpend_ros.node_configs import build_controller
 from invpend_ros.params import for_node
@@ -127,23 +127,59 @@ def test_live_estimator_noise_updates_the_controller_margins(tmp_path):
     assert first[0] == 1 and 'Ms ' in first[1]      # single.yaml: WARN, Ms ≈ 150 > 6
 
 
-@pytest.mark.parametrize('config, periods', [('single_full_state.yaml', 2),
-                                             ('double.yaml', 1)])
-def test_known_delay_balances_through_the_nodes(tmp_path, config, periods):
-    """/** actuation_delay = d periods, applied by the plant: the poles stay up and settle."""
+@pytest.fixture(scope='module', params=[('single_full_state.yaml', 2), ('double.yaml', 1)],
+                ids=['single_full_state-2T', 'double-1T'])
+def known_delay_run(request, tmp_path_factory):
+    """10 s through the nodes with /** actuation_delay = d periods (plant, estimator, controller).
+
+    Returns (config, layers, states, forces, exit codes); ``states`` rows are LoopRun's
+    (stamp s, x, θ…, ẋ, θ̇…, effort, wall), ``forces`` rows (stamp s, u, wall).
+    """
+    config, periods = request.param
+    tmp_path = tmp_path_factory.mktemp(config.split('.')[0])
     params = [CONFIG / config, lockstep_layer(tmp_path),
               _layer(tmp_path, {'actuation_delay': 0.01 * periods})]
     run = LoopRun(params, tmp_path, 'lockstep')
     try:
         run.wait_started()
         assert run.spin_until(lambda: run.x()[-1, 0] >= 10.0, 120.0)
-        x = run.x()
+        x, u = run.x(), np.array(run.forces)
     finally:
         codes = run.stop()
+    return config, params, x, u, codes
+
+
+def test_known_delay_balances_through_the_nodes(known_delay_run):
+    """The poles stay up and settle: |θ| < 0.5 rad throughout, < 0.02 rad from 9 s on."""
+    config, _, x, _, codes = known_delay_run
     assert_clean_exit(codes)
     n_links = 1 if config.startswith('single') else 2
-    angles = x[:, 1:1 + n_links]
+    angles = x[:, 2:2 + n_links]          # column 1 is the cart position
     assert np.all(np.abs(angles) < 0.5) and np.abs(angles[x[:, 0] >= 9.0]).max() < 0.02
+
+
+def test_known_delay_through_the_nodes_equals_the_batch(known_delay_run):
+    """Nodes = campaign_sim on the same layers (delay-aware filter and gain): |Δ| < 1e-9.
+
+    True states and forces matched by stamp over the whole 10 s; the batch reads the same
+    parameter files with :mod:`invpend_ros.paramfile`, not through ROS.
+    """
+    _, params, x, u, codes = known_delay_run
+    assert_clean_exit(codes)
+    docs = [paramfile.load(p) for p in params]
+    est, ctl, plant = (paramfile.node_params(docs, n)
+                       for n in ('estimator', 'controller', 'plant'))
+    k = np.round(x[:, 0] / 0.01).astype(int)
+    assert len(k) > 0.5 * (k[-1] + 1), 'too many steps lost by the probe'
+    steps = int(k[-1])
+    batch = cs.simulate(cs.build_belief(est, ctl, steps), [cs.truth_from_params(plant, {})],
+                        steps)
+    n = batch.x.shape[2]
+    assert np.abs(x[:, 1:1 + n] - batch.x[k, 0]).max() < 1e-9
+    ku = np.round(u[:, 0] / 0.01).astype(int)
+    sent = ku < steps
+    assert sent.sum() > 0.5 * steps
+    assert np.abs(u[sent, 1] - batch.u[ku[sent], 0]).max() < 1e-9
 
 
 def test_unknown_delay_fails_single_through_the_nodes(tmp_path):
