@@ -6,9 +6,9 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.messages import stamp_ns
-from nodes_util import fresh_namespace, NodeProcess, NODES, Probe
+from nodes_util import fresh_namespace, NodeProcess, NODES, observer_layer, Probe
 import numpy as np
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -20,9 +20,10 @@ def record_qos(mode):
     starved of CPU on a loaded machine, samples wait there (a KEEP_LAST 100 queue, the
     writers' depth, lost 106 lockstep samples once at load 10).
     """
-    reliability = (ReliabilityPolicy.RELIABLE if mode == 'lockstep'
-                   else ReliabilityPolicy.BEST_EFFORT)
-    return QoSProfile(depth=10_000, reliability=reliability)
+    if mode == 'lockstep':   # as the writers: a late match still gets their last 100
+        return QoSProfile(depth=10_000, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(depth=10_000, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 class LoopRun:
@@ -34,7 +35,9 @@ class LoopRun:
 
     def __init__(self, params, log_dir, mode, names=NODES, ros_args=None, args=None):
         self.ns = fresh_namespace()
-        self.mode, self.params, self.log_dir = mode, list(params), log_dir
+        # the plant waits for the probe's true_state reader (a later layer may say otherwise)
+        self.mode, self.log_dir = mode, log_dir
+        self.params = [observer_layer(log_dir), *params]
         self.ros_args, self.args = dict(ros_args or {}), dict(args or {})
         self.probe = Probe(self.ns)
         self.node = self.probe.node

@@ -34,6 +34,18 @@ def node_env():
     return env
 
 
+def observer_layer(tmp_path, observers=1):
+    """Write a params layer that makes the plant wait for the test's probe before sample 0.
+
+    The probe's ``true_state`` reader is then matched when the loop starts: DDS matching can
+    take seconds on a loaded machine, and a lockstep loop runs several periods per millisecond
+    of it, so a probe that is merely created first may still miss the start.
+    """
+    path = tmp_path / 'observers.yaml'
+    path.write_text(f'/**/plant:\n  ros__parameters:\n    observers: {observers}\n')
+    return path
+
+
 def lockstep_layer(tmp_path):
     """Write the extra params layer that switches a config to lockstep."""
     path = tmp_path / 'lockstep.yaml'

@@ -10,7 +10,8 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from invpend_ros.nodes.messages import stamp_ns
 from invpend_ros.nodes.qos import loop_qos
-from nodes_util import CONFIG, fresh_namespace, lockstep_layer, Probe, start, stop_all
+from nodes_util import (CONFIG, fresh_namespace, lockstep_layer, observer_layer, Probe, start,
+                        stop_all)
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -42,7 +43,7 @@ def record(params, until_sim, log_dir, mode='lockstep', timeout=90.0, during=Non
     qos.depth = 10_000  # the probe's own queue: nothing lost while its Python is starved
     probe.node.create_subscription(JointState, 'true_state', on_state, qos)
     probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
-    procs = start(ns, params, log_dir)
+    procs = start(ns, [observer_layer(log_dir), *params], log_dir)   # the plant waits for us
     try:
         def exited():
             return any(p.proc.poll() is not None for p in procs.values())
