@@ -192,10 +192,11 @@ def test_unknown_delay_fails_single_through_the_nodes(tmp_path):
         run.wait_started()
 
         def done():
-            return run.x()[-1, 0] >= 10.0 or run.value('plant', 'failure', str) not in (None, '')
+            failure = run.value('plant', 'failure', str)
+            return run.x()[-1, 0] >= 10.0 or failure not in (None, '', 'none')
         run.spin_until(done, 120.0)
         x = run.x()
     finally:
         codes = run.stop()
     assert_clean_exit(codes)
-    assert np.abs(x[:, 1]).max() > 0.5, 'single.yaml stayed up with 2T of unknown delay'
+    assert np.abs(x[:, 2]).max() > 0.5, 'single.yaml stayed up with 2T of unknown delay'   # θ1
