@@ -274,8 +274,9 @@ def test_push_deflects_the_true_state(live, page):
     page.number('t')
     page.page.click('[data-action="push-right"]')
     page.wait_text('last_result', f'disturbance {PUSH_FORCE:+g} N published')
-    assert loop.spin_until(lambda: len(loop.states) > n + 200, 60.0)
-    after = loop.states[n:n + 200]
+    # the probe may trail the lockstep plant by a few simulated seconds: look 6 s on
+    assert loop.spin_until(lambda: len(loop.states) > n + 600, 60.0)
+    after = loop.states[n:n + 600]
     peak = max(r[3] for r in after)
     assert peak > calm + 0.05, json.dumps({'calm': calm, 'peak': peak})
     assert math.isfinite(peak)
