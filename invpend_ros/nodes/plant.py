@@ -1,16 +1,8 @@
 """Plant node: simulates the cart-pendulum, publishes true_state and noisy measurements.
 
-``realtime``: a force takes effect when it arrives (``actuation: on_arrival``) or from the
-next tick (``next_tick``), plus ``actuation_delay``; a wall timer at ``control_rate``
-integrates the periods elapsed with the forces in effect (zero after the watchdog), then
-samples and publishes.  ``lockstep``: the force stamped t_k takes effect at t_k +
-``actuation_delay`` (on the physics grid) and steps [t_k, t_k + T) from its callback;
-``lockstep_timeout`` wall seconds without it step with the last good force (sample 0 waits
-however long).  ``disturbance`` pushes are held ``disturbance_duration`` from their stamp
-(zero: at once); the plant publishes what it applied on ``applied_disturbance``.  Both start
-once the estimator and controller (and ``observers`` extra ``true_state`` readers) are matched.
-Rules: docs/interface.md "Time modes", :class:`~invpend_ros.loop_clock.LoopClock`;
-physics: :class:`~invpend_ros.simulation.Simulation`.
+Forces take effect by :class:`~invpend_ros.loop_clock.LoopClock`'s rules (docs/interface.md
+"Time modes": realtime on arrival or at the next tick, lockstep from their stamp, plus
+``actuation_delay``); physics in :class:`~invpend_ros.simulation.Simulation`.
 """
 
 from __future__ import annotations
@@ -19,21 +11,18 @@ import sys
 import time
 
 from geometry_msgs.msg import WrenchStamped
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
 from invpend_ros.loop_clock import LoopClock
 from invpend_ros.nodes.diagnostics import steady_clock
 from invpend_ros.nodes.managed import ManagedNode
-from invpend_ros.nodes.messages import (MeasurementLayout, MeasurementWriter, read_force,
-                                        set_stamp, StateWriter, stamp_ns)
+from invpend_ros.nodes.messages import read_force, stamp_ns
 from invpend_ros.nodes.parameters import LiveConfig
+from invpend_ros.nodes.plant_outputs import PlantOutputs
 from invpend_ros.nodes.plant_pushes import PlantPushes
 from invpend_ros.nodes.plant_report import PlantStats
-from invpend_ros.nodes.plant_views import PlantViews, visualization_rate
-from invpend_ros.nodes.qos import CLOCK_QOS, loop_qos
+from invpend_ros.nodes.qos import loop_qos
 from invpend_ros.nodes.runtime import run
 from invpend_ros.params import for_node
 from invpend_ros.simulation import build_plant, PlantConfig, Simulation
@@ -58,22 +47,13 @@ class PlantNode(ManagedNode):
         self.truth_differs = truth_report(self.live.values, sys.argv, self.get_namespace())
         if self.truth_differs != "none":
             self.get_logger().info(f"truth differs from the belief: {self.truth_differs}")
-        self._state_out = StateWriter(c.model.joint_names(), with_effort=True)
-        self._meas_out = MeasurementWriter(MeasurementLayout(c.settings.channels,
-                                                             c.model.n_links))
         qos = loop_qos(c.timing.time_mode)
-        self._true_pub = self.create_publisher(JointState, ifc.TRUE_STATE, qos)
-        self._meas_pub = self.create_publisher(JointState, ifc.MEASUREMENT, qos)
+        self.out = PlantOutputs(self, c, qos, self.lockstep)
         self._force_sub = self.create_subscription(WrenchStamped, ifc.FORCE, self._on_force, qos)
         self.pushes = PlantPushes(self, qos)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self.views = PlantViews(self, c.model, c.settings.track_limit, c.settings.force_limit,
-                                visualization_rate(self.live.values))
         self._deferred: int | None = None
         self.diagnose(self.stats.report)
-        if self.lockstep:
-            self._clock_pub = self.create_publisher(Clock, ifc.CLOCK, CLOCK_QOS)
-            self._clock_msg = Clock()
         self._timeout = None
         self._wait_timer = self.create_timer(0.05, self._wait_for_peers, clock=steady_clock())
 
@@ -87,7 +67,7 @@ class PlantNode(ManagedNode):
 
     def resume(self) -> None:
         """Activated: publish the URDF; after a pause, continue the loop where it stopped."""
-        self.views.describe()
+        self.out.views.describe()
         self.clock.resume(time.monotonic_ns())
         if self._timeout is not None:
             self._timeout.reset()
@@ -111,11 +91,7 @@ class PlantNode(ManagedNode):
         for _ in range(periods):   # realtime: the slots a late tick covers
             failure = self.sim.advance() or failure
             self.pushes.publish_applied()
-        if failure:
-            self.stats.n["falls"] += 1
-            self.get_logger().warning(f"plant failure: {failure} at step {self.clock.k}")
-        self.stats.n["saturated"] += self.sim.saturated and not self.sim.failure
-        self.stats.n["steps"] += 1
+        self.stats.stepped(failure)
         self.clock.k += 1
         self._publish_sample()
 
@@ -128,18 +104,12 @@ class PlantNode(ManagedNode):
                                               clock=steady_clock())
 
     def _publish_sample(self) -> None:
-        """Publish measurement (first: it starts the critical path), true_state and /clock."""
+        """Publish sample k (:class:`PlantOutputs`); lockstep: restart the force timeout."""
         ns = self.clock.next_sample()
-        y = self.sim.sample()
         self.stats.published(ns)
-        self._meas_pub.publish(self._meas_out.fill(y, ns))
-        self._true_pub.publish(self._state_out.fill(self.sim.x, ns, self.sim.u))
-        self.views.sample(ns, self.sim.x, self.sim.u)
-        if self.lockstep:
-            set_stamp(self._clock_msg.clock, ns)
-            self._clock_pub.publish(self._clock_msg)
-            if self._timeout is not None:
-                self._timeout.reset()
+        self.out.publish(ns, self.sim.sample(), self.sim.x, self.sim.u)
+        if self.lockstep and self._timeout is not None:
+            self._timeout.reset()
 
     def _on_force(self, msg: WrenchStamped) -> None:
         """Value first (NaN/absurd: ``rejected_force``), then the stamp (``stale_force``)."""
@@ -198,12 +168,11 @@ class PlantNode(ManagedNode):
         self._advance()
 
     def _peers_ready(self) -> bool:
-        return (self._meas_pub.get_subscription_count() >= 1
+        return (self.out.readers_matched(self.live.values["observers"])
                 and self._force_sub.get_publisher_count() >= 1
                 and self.count_publishers(ifc.STATE_ESTIMATE) >= 1
                 and self.count_subscribers(ifc.STATE_ESTIMATE) >= 1
-                and self.count_subscribers(ifc.FORCE) >= 2
-                and self._true_pub.get_subscription_count() >= self.live.values["observers"])
+                and self.count_subscribers(ifc.FORCE) >= 2)
 
     def _wait_for_peers(self) -> None:
         """Start (sample 0) once the estimator and controller are matched, plus a settle time."""

@@ -26,6 +26,15 @@ class PlantStats:
         self._pub_log: dict[int, float] = {}
         self._last_steps, self._last_faults = 0, 0
 
+    def stepped(self, failure: str) -> None:
+        """Count one control step (and a new ``failure``, logged), after the simulation ran."""
+        p, n = self._plant, self.n
+        if failure:
+            n["falls"] += 1
+            p.get_logger().warning(f"plant failure: {failure} at step {p.clock.k}")
+        n["saturated"] += p.sim.saturated and not p.sim.failure
+        n["steps"] += 1
+
     def published(self, ns: int) -> None:
         """Sample ``ns`` is being published now."""
         log = self._pub_log
