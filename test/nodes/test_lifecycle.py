@@ -129,10 +129,11 @@ def test_lockstep_inactive_estimator(tmp_path):
 
 def test_lockstep_pause_and_resume_is_transparent(tmp_path):
     """Pause all three (plant first) for a while: the run is bit-identical to one without."""
-    samples = 400
+    # The pause lands wherever the lifecycle calls complete (lockstep runs several hundred
+    # samples a second): the reference is long, and the run goes on 300 samples past the pause.
     reference = _lockstep(tmp_path)
     try:
-        assert reference.spin_until(lambda: len(reference.states) >= samples, 90.0)
+        assert reference.spin_until(lambda: len(reference.states) >= 4000, 120.0)
     finally:
         codes = reference.stop()
     run = _lockstep(tmp_path)
@@ -150,13 +151,14 @@ def test_lockstep_pause_and_resume_is_transparent(tmp_path):
         assert run.wait_diag('plant', lambda *e: True)[2][ifc.STEP] == values[ifc.STEP]
         for n in ('estimator', 'controller', 'plant'):
             assert lcs[n].set('activate') and lcs[n].state() == 'active', n
+        samples = paused + 300
         assert run.spin_until(lambda: len(run.states) >= samples, 90.0)
     finally:
         codes.update({f'paused {n}': c for n, c in run.stop().items()})
     assert all(code == 0 for code, _ in codes.values()), codes
     k = _stamps(run)
     assert np.array_equal(k, np.arange(len(k))), 'a sample lost or repeated'
-    assert paused < samples - 100
+    assert samples <= len(reference.states), (paused, len(reference.states))
     assert np.array_equal(run.x()[:samples, :-1], reference.x()[:samples, :-1])
 
 
