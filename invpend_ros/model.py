@@ -34,9 +34,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Sequence
 
 import numpy as np
+
+from invpend_ros.model_kernel import Coefficients, accelerations_from
 
 STANDARD_GRAVITY = 9.81
 
@@ -282,75 +284,6 @@ class CartPendulum:
     def joint_names(self) -> list[str]:
         """ROS joint names: ``cart``, ``pole1``, …, ``poleN``."""
         return ["cart"] + [f"pole{i + 1}" for i in range(self.n_links)]
-
-
-class Coefficients(NamedTuple):
-    """Constant coefficients of eq 2.6 for the entry-by-entry evaluation.
-
-    Floats for one model; arrays of shape ``(S,)`` for a stack of S models with the same
-    number of links (:func:`stack_coefficients`), which the same arithmetic broadcasts over.
-    """
-
-    n_links: int
-    total_mass: Any
-    gravity: Any
-    h: list
-    diag: list
-    coupling: list
-    friction: list   # (i, j, F_ij) for the non-zero entries of F
-
-
-def accelerations_from(c: Coefficients, q: list, qd: list, u: Any, sin: Any, cos: Any,
-                       Qe: list | None = None) -> list:
-    """q̈ of eq 2.7 from per-coordinate components q, q̇ (floats or arrays) and u, Qe."""
-    N, h, cpl = c.n_links, c.h, c.coupling
-    s = [sin(t) for t in q[1:]]
-    co = [cos(t) for t in q[1:]]
-    w = [t * t for t in qd[1:]]
-    n = N + 1
-    D: list = [[0.0] * n for _ in range(n)]
-    D[0][0] = c.total_mass
-    rhs: list = [u] + [c.gravity * h[i] * s[i] for i in range(N)]
-    for i in range(N):
-        D[0][i + 1] = D[i + 1][0] = h[i] * co[i]
-        D[i + 1][i + 1] = c.diag[i]
-        rhs[0] = rhs[0] + h[i] * s[i] * w[i]
-        for j in range(i + 1, N):
-            D[i + 1][j + 1] = D[j + 1][i + 1] = cpl[i][j] * (co[i] * co[j] + s[i] * s[j])
-            sij = s[i] * co[j] - co[i] * s[j]  # sin(θi − θj)
-            rhs[i + 1] = rhs[i + 1] - cpl[i][j] * sij * w[j]
-            rhs[j + 1] = rhs[j + 1] + cpl[i][j] * sij * w[i]
-    for i, j, f in c.friction:
-        rhs[i] = rhs[i] - f * qd[j]
-    if Qe is not None:
-        rhs = [r + e for r, e in zip(rhs, Qe)]
-    return _spd_solve(D, rhs)
-
-
-def _spd_solve(D: list, b: list) -> list:
-    """Solve D y = b for symmetric positive definite D by LDLᵀ, entry by entry (no pivoting)."""
-    n = len(b)
-    L: list = [[0.0] * n for _ in range(n)]
-    d: list = [0.0] * n
-    for j in range(n):
-        dj = D[j][j]
-        for k in range(j):
-            dj = dj - L[j][k] * L[j][k] * d[k]
-        d[j] = dj
-        for i in range(j + 1, n):
-            lij = D[i][j]
-            for k in range(j):
-                lij = lij - L[i][k] * L[j][k] * d[k]
-            L[i][j] = lij / dj
-    y = list(b)
-    for i in range(n):
-        for k in range(i):
-            y[i] = y[i] - L[i][k] * y[k]
-    y = [y[i] / d[i] for i in range(n)]
-    for i in reversed(range(n)):
-        for k in range(i + 1, n):
-            y[i] = y[i] - L[k][i] * y[k]
-    return y
 
 
 def uniform_rods(cart_mass: float, link_masses: Sequence[float], link_lengths: Sequence[float],
