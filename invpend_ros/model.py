@@ -288,7 +288,22 @@ class CartPendulum:
 
 def uniform_rods(cart_mass: float, link_masses: Sequence[float], link_lengths: Sequence[float],
                  **kwargs: object) -> CartPendulum:
-    """Links as uniform rods: l = L/2, I = m L²/12 (seed 000 §2.1, Bogdanov 2004)."""
+    """Build links as uniform rods: l = L/2, I = m L²/12 (seed 000 §2.1, Bogdanov 2004).
+
+    Parameters
+    ----------
+    cart_mass : float
+        m_0 in kg.
+    link_masses, link_lengths : sequence of float
+        m_i in kg and L_i in m, bottom link first.
+    **kwargs
+        Further :class:`CartPendulum` fields (friction, gravity).
+
+    Returns
+    -------
+    CartPendulum
+        The model of eq 2.6 with these links.
+    """
     m = np.asarray(link_masses, dtype=float)
     L = np.asarray(link_lengths, dtype=float)
     return CartPendulum(cart_mass, tuple(m), tuple(L), tuple(L / 2), tuple(m * L ** 2 / 12),
@@ -297,7 +312,22 @@ def uniform_rods(cart_mass: float, link_masses: Sequence[float], link_lengths: S
 
 def point_masses(cart_mass: float, link_masses: Sequence[float], link_lengths: Sequence[float],
                  **kwargs: object) -> CartPendulum:
-    """Point-mass bobs at the ends of massless rods: l = L, I = 0 (seed 002)."""
+    """Build point-mass bobs at the ends of massless rods: l = L, I = 0 (seed 002 PIC).
+
+    Parameters
+    ----------
+    cart_mass : float
+        m_0 in kg.
+    link_masses, link_lengths : sequence of float
+        m_i in kg and L_i in m, bottom link first.
+    **kwargs
+        Further :class:`CartPendulum` fields (friction, gravity).
+
+    Returns
+    -------
+    CartPendulum
+        The model of eq 2.6 with these links.
+    """
     m = np.asarray(link_masses, dtype=float)
     L = np.asarray(link_lengths, dtype=float)
     return CartPendulum(cart_mass, tuple(m), tuple(L), tuple(L), tuple(np.zeros_like(m)),
@@ -305,22 +335,58 @@ def point_masses(cart_mass: float, link_masses: Sequence[float], link_lengths: S
 
 
 def default_single() -> CartPendulum:
-    """PIC of the seed-002 lineage: cart 5 kg, pole 1 kg, 2 m (uniform rod), b = 1 N·s/m."""
+    """Return the seed-002 PIC: cart 5 kg, pole 1 kg, 2 m (uniform rod), b = 1 N·s/m.
+
+    Returns
+    -------
+    CartPendulum
+        The model.
+    """
     return uniform_rods(5.0, [1.0], [2.0], cart_friction=1.0)
 
 
 def default_double() -> CartPendulum:
-    """DPIC of Bogdanov 2004 (seed 000 ref [9]): m0 1.5, m1 0.5, m2 0.75 kg; L 0.5, 0.75 m."""
+    """Return the DPIC of Bogdanov 2004 (seed 000 ref [9]).
+
+    Uniform rods: m0 1.5, m1 0.5, m2 0.75 kg; L 0.5, 0.75 m.
+
+    Returns
+    -------
+    CartPendulum
+        The model.
+    """
     return uniform_rods(1.5, [0.5, 0.75], [0.5, 0.75])
 
 
 def default_triple() -> CartPendulum:
-    """Triple pendulum: the DPIC with a third 0.5 kg, 0.5 m rod on top."""
+    """Return the triple pendulum: the DPIC with a third 0.5 kg, 0.5 m rod on top.
+
+    Returns
+    -------
+    CartPendulum
+        The model.
+    """
     return uniform_rods(1.5, [0.5, 0.75, 0.5], [0.5, 0.75, 0.5])
 
 
 def default_model(n_links: int) -> CartPendulum:
-    """Return the default model with 1, 2 or 3 links."""
+    """Return the default model with 1, 2 or 3 links.
+
+    Parameters
+    ----------
+    n_links : int
+        Number of links N (1, 2 or 3).
+
+    Returns
+    -------
+    CartPendulum
+        :func:`default_single`, :func:`default_double` or :func:`default_triple`.
+
+    Raises
+    ------
+    ValueError
+        For any other number of links.
+    """
     try:
         return {1: default_single, 2: default_double, 3: default_triple}[n_links]()
     except KeyError:
