@@ -1,9 +1,9 @@
 """Region of attraction of the balancing loop by batched closed-loop simulation.
 
-A whole grid of initial states is run at once through the nonlinear model (RK4, ZOH over the
-control period) closed by the configured law :func:`invpend_ros.feedback.step_batch` (the
-same code as :class:`~invpend_ros.feedback.Controller`), either on the true state or on the
-estimate of a batched steady-state Kalman filter (:class:`BatchKalman`).
+A whole grid of initial states is run at once through the nonlinear model (eq 2.7 of seed
+000) closed by the configured law, by :func:`invpend_ros.batch_sim.simulate_batch` (re-exported
+here with the loop and criteria types), either on the true state or on the estimate of a
+batched steady-state Kalman filter (:class:`~invpend_ros.batch_sim.BatchKalman`).
 
 A run is *stabilised* when, after ``horizon`` seconds, every |θ_i| < ``settle_angle`` and it
 never left the admissible set: |θ_i| ≤ ``fall_angle`` throughout and, with a
@@ -16,183 +16,68 @@ more links θ1–θ2 with all rates zero (θ3 = 0 for the triple).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
-from invpend_ros.config import EstimatorSettings
-from invpend_ros.design import Design, discretize
-from invpend_ros.estimation import discrete_process_noise, steady_state_gain
-from invpend_ros.feedback import step_batch
-from invpend_ros.integrate import zoh_step
+from invpend_ros.batch_sim import (BatchKalman, BatchResult, ClosedLoop, Criteria, Progress,
+                                   run_chunked, simulate_batch)
 from invpend_ros.model import CartPendulum
 
-Progress = Callable[[int, int], None]
+__all__ = ["BatchKalman", "BatchResult", "ClosedLoop", "Criteria", "Progress", "RoaGrid",
+           "default_ranges", "largest_angles", "largest_stabilised", "plane_indices",
+           "region_of_attraction", "run_chunked", "simulate_batch", "sweep_plane"]
 
 
-class BatchKalman:
-    """Linear Kalman filter with the fixed steady-state gain, for a batch of runs.
-
-    Predict ``x̂⁻ = A_d x̂ + B_d u``, update ``x̂ = x̂⁻ + M (y − C x̂⁻)`` with the filter
-    (current-estimate) gain ``M = P Cᵀ (C P Cᵀ + Vn)⁻¹``, P the steady prior covariance of
-    :func:`~invpend_ros.estimation.steady_state_gain` — the gain that
-    :class:`~invpend_ros.estimation.KalmanEstimator` converges to.  Like that filter, the
-    first sample initialises x̂ to the measured channels and zero elsewhere.
-
-    Measurements are noise-free unless ``noise_seed`` is given; then each sample gets
-    Gaussian noise of covariance Vn from ``numpy.random.default_rng(noise_seed)``.
-    """
-
-    def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
-                 noise_seed: int | None = None) -> None:
-        """Discretise the upright linearisation and solve for the steady gain."""
-        A, B = model.linearize()
-        Ad, Bd = discretize(A, B, period)
-        Qd = discrete_process_noise(A, settings.Vd, period)
-        C, Vn = settings.C, settings.Vn
-        _, P = steady_state_gain(Ad, C, Qd, Vn)
-        self.gain = P @ C.T @ np.linalg.inv(C @ P @ C.T + Vn)
-        self.Ad, self.Bd, self.C = Ad, Bd[:, 0], C
-        self._measured = np.argmax(C, axis=1)
-        self._rng = None if noise_seed is None else np.random.default_rng(noise_seed)
-        self._chol = np.linalg.cholesky(Vn)
-
-    def measure(self, x: np.ndarray) -> np.ndarray:
-        """Measure y = C x (+ v, v ~ N(0, Vn) when seeded), shape ``(..., n_y)``."""
-        y = x[..., self._measured]
-        if self._rng is not None:
-            y = y + self._rng.standard_normal(y.shape) @ self._chol.T
-        return y
-
-    def initial(self, y: np.ndarray) -> np.ndarray:
-        """x̂₀: the measured channels, zero elsewhere."""
-        x_hat = np.zeros(y.shape[:-1] + (self.Ad.shape[0],))
-        x_hat[..., self._measured] = y
-        return x_hat
-
-    def step(self, x_hat: np.ndarray, u_prev: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Predict with the force held since the last sample, then correct with y."""
-        prior = x_hat @ self.Ad.T + u_prev[..., None] * self.Bd
-        return prior + (y - prior[..., self._measured]) @ self.gain.T
-
-
-@dataclass(frozen=True)
-class ClosedLoop:
-    """Plant model, control design and limits of the loop under test."""
-
-    model: CartPendulum
-    design: Design
-    force_limit: float = 0.0
-    setpoint: float = 0.0
-    substeps: int = 1
-    estimator: BatchKalman | None = None
-
-
-@dataclass(frozen=True)
-class Criteria:
-    """What counts as stabilised (see the module docstring)."""
-
-    horizon: float = 5.0
-    settle_angle: float = 0.01
-    fall_angle: float = 0.5 * math.pi
-    track_limit: float = 0.0
-
-
-@dataclass
-class BatchResult:
-    """Outcome of :func:`simulate_batch` per initial state."""
-
-    stabilised: np.ndarray
-    failed_at: np.ndarray
-    final: np.ndarray
-    peak_force: np.ndarray
-
-
-def simulate_batch(loop: ClosedLoop, x0: np.ndarray, criteria: Criteria) -> BatchResult:
-    """Run every initial state in ``x0`` (shape ``(B, n_x)``) for ``criteria.horizon``.
-
-    ``failed_at`` is the time a run left the admissible set (inf if it never did); ``final``
-    holds the state at that time or at the horizon.
-    """
-    model, d = loop.model, loop.design
-    x = np.array(x0, dtype=float).reshape(-1, model.n_x)
-    batch = x.shape[0]
-    final = x.copy()
-    failed_at = np.full(batch, np.inf)
-    peak_all = np.zeros(batch)
-    active = np.arange(batch)
-    w, z = np.zeros_like(x), np.zeros(batch)
-    est = loop.estimator
-    x_hat = x if est is None else est.initial(est.measure(x))
-    u = np.zeros(batch)
-    peak = np.zeros(batch)
-    steps = int(round(criteria.horizon / d.period))
-    for k in range(steps):
-        if est is not None and k > 0:
-            x_hat = est.step(x_hat, u, est.measure(x))
-        u, _, w, z = step_batch(d, x if est is None else x_hat, w, z, loop.setpoint,
-                                loop.force_limit)
-        x = zoh_step(model.dynamics, x, u, d.period, loop.substeps)
-        peak = np.maximum(peak, np.abs(u))
-        bad = _left_set(x, model.n_q, criteria)
-        if bad.any():
-            idx = active[bad]
-            failed_at[idx], final[idx], peak_all[idx] = (k + 1) * d.period, x[bad], peak[bad]
-            keep = ~bad
-            active, x, w, z, u, peak = active[keep], x[keep], w[keep], z[keep], u[keep], \
-                peak[keep]
-            x_hat = x_hat[keep] if est is not None else x
-            if active.size == 0:
-                break
-    final[active], peak_all[active] = x, peak
-    settled = np.all(np.abs(final[:, 1:model.n_q]) < criteria.settle_angle, axis=1)
-    return BatchResult(stabilised=settled & np.isinf(failed_at), failed_at=failed_at,
-                       final=final, peak_force=peak_all)
-
-
-def _left_set(x: np.ndarray, n_q: int, criteria: Criteria) -> np.ndarray:
-    """Flag the runs outside the admissible set (fallen, off the track, or not finite)."""
-    bad = ~np.all(np.abs(x[:, 1:n_q]) <= criteria.fall_angle, axis=1)
-    if criteria.track_limit > 0.0:
-        bad |= ~(np.abs(x[:, 0]) <= criteria.track_limit)
-    return bad
-
-
-def run_chunked(loop: ClosedLoop, x0: np.ndarray, criteria: Criteria, chunk: int = 4096,
-                progress: Progress | None = None) -> np.ndarray:
-    """Stabilised flags of :func:`simulate_batch` over ``x0`` in chunks of ``chunk`` states.
-
-    ``progress(done, total)`` is called after each chunk.  A measurement-noise stream is
-    shared by the chunks in order, so a seeded run is reproducible for the same ``chunk``.
-    """
-    x0 = np.asarray(x0, dtype=float).reshape(-1, loop.model.n_x)
-    out = np.zeros(x0.shape[0], dtype=bool)
-    for start in range(0, x0.shape[0], chunk):
-        stop = min(start + chunk, x0.shape[0])
-        out[start:stop] = simulate_batch(loop, x0[start:stop], criteria).stabilised
-        if progress is not None:
-            progress(stop, x0.shape[0])
-    return out
-
-
-# ------------------------------------------------------------------ sweeps
 def plane_indices(model: CartPendulum) -> tuple[int, int, str, str]:
-    """State indices and labels of the swept plane (θ1–θ̇1 for one link, else θ1–θ2)."""
+    """Return the state indices and labels of the swept plane.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model swept.
+
+    Returns
+    -------
+    tuple of (int, int, str, str)
+        Indices and labels of the two axes: θ1–θ̇1 for one link, else θ1–θ2.
+    """
     if model.n_links == 1:
         return 1, model.n_q + 1, "theta1", "theta1_dot"
     return 1, 2, "theta1", "theta2"
 
 
 def default_ranges(model: CartPendulum) -> tuple[float, float]:
-    """Half-widths of the default grid: (θ1 span, second-axis span) in rad or rad/s."""
+    """Return the half-widths of the default grid.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model swept.
+
+    Returns
+    -------
+    tuple of float
+        (θ1 span, second-axis span) in rad or rad/s.
+    """
     return {1: (1.5, 6.0), 2: (0.6, 0.6), 3: (0.3, 0.3)}.get(model.n_links, (0.3, 0.3))
 
 
 @dataclass
 class RoaGrid:
-    """A swept plane: axis values, the stabilised grid ``[i2, i1]`` and derived numbers."""
+    """A swept plane: axis values, the stabilised grid and derived numbers.
+
+    Parameters
+    ----------
+    labels : tuple of str
+        Names of the two axes (:func:`plane_indices`).
+    axis1, axis2 : ndarray
+        Initial values along each axis.
+    stabilised : ndarray of bool
+        Stabilised flags indexed ``[i2, i1]``.
+    largest : dict of str to float
+        Largest stabilised angles (:func:`largest_angles`).
+    """
 
     labels: tuple[str, str]
     axis1: np.ndarray
@@ -216,7 +101,28 @@ class RoaGrid:
 def sweep_plane(loop: ClosedLoop, criteria: Criteria, grid: int = 101,
                 spans: tuple[float, float] | None = None,
                 progress: Progress | None = None, chunk: int = 4096) -> RoaGrid:
-    """Stabilised grid over the model's plane, ``grid`` × ``grid`` points on ±spans."""
+    """Sweep the model's plane on ``grid`` × ``grid`` initial states over ±spans.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop simulated.
+    criteria : Criteria
+        What counts as stabilised.
+    grid : int
+        Points per axis.
+    spans : tuple of float, optional
+        Half-widths of the axes; :func:`default_ranges` if None.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each chunk.
+    chunk : int
+        States per batch.
+
+    Returns
+    -------
+    RoaGrid
+        The swept plane.
+    """
     model = loop.model
     i1, i2, l1, l2 = plane_indices(model)
     s1, s2 = spans or default_ranges(model)
@@ -234,6 +140,24 @@ def largest_stabilised(loop: ClosedLoop, criteria: Criteria, direction: np.ndarr
 
     Evaluated on ``points`` evenly spaced t (resolution span / (points − 1)); returns 0 if
     the first non-zero point already fails.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop simulated.
+    criteria : Criteria
+        What counts as stabilised.
+    direction : ndarray
+        Initial-state direction, shape ``(n_x,)``.
+    span : float
+        Largest t tried.
+    points : int
+        Number of t evaluated.
+
+    Returns
+    -------
+    float
+        The largest stabilised s.
     """
     t = np.linspace(0.0, span, points)
     ok = run_chunked(loop, t[:, None] * np.asarray(direction, dtype=float), criteria)
@@ -247,6 +171,22 @@ def largest_angles(loop: ClosedLoop, criteria: Criteria, span: float,
 
     One link: θ1 with θ̇1 = 0 on both sides (``theta1``, the smaller of ±).  More links:
     ``symmetric`` θ1 = θ2 = s and ``antisymmetric`` θ1 = −θ2 = s (the smaller of ±s).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop simulated.
+    criteria : Criteria
+        What counts as stabilised.
+    span : float
+        Largest angle tried in rad.
+    points : int
+        Angles evaluated per direction.
+
+    Returns
+    -------
+    dict of str to float
+        Largest stabilised angle per direction.
     """
     n = loop.model.n_x
     dirs: dict[str, np.ndarray] = {}
@@ -262,7 +202,28 @@ def largest_angles(loop: ClosedLoop, criteria: Criteria, span: float,
 def region_of_attraction(loop: ClosedLoop, criteria: Criteria, grid: int = 101,
                          spans: tuple[float, float] | None = None,
                          progress: Progress | None = None, chunk: int = 4096) -> RoaGrid:
-    """:func:`sweep_plane` plus :func:`largest_angles` on the same θ1 span."""
+    """Run :func:`sweep_plane` plus :func:`largest_angles` on the same θ1 span.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop simulated.
+    criteria : Criteria
+        What counts as stabilised.
+    grid : int
+        Points per axis.
+    spans : tuple of float, optional
+        Half-widths of the axes; :func:`default_ranges` if None.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each chunk.
+    chunk : int
+        States per batch.
+
+    Returns
+    -------
+    RoaGrid
+        The swept plane with ``largest`` filled in.
+    """
     spans = spans or default_ranges(loop.model)
     result = sweep_plane(loop, criteria, grid, spans, progress, chunk)
     result.largest = largest_angles(loop, criteria, spans[0])
