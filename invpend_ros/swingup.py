@@ -51,7 +51,6 @@ automatic catch set for N > 1: give ``catch_angle`` and ``catch_rate``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
@@ -63,20 +62,50 @@ from invpend_ros.design import Design
 from invpend_ros.feedback import Controller
 from invpend_ros.model import CartPendulum
 from invpend_ros.params import default
-from invpend_ros.roa import ClosedLoop, Criteria, RoaGrid, sweep_plane
+from invpend_ros.swingup_catch import auto_catch_box, catch_box, upright_rate
+
+__all__ = ["MODES", "SwingUpController", "SwingUpSettings", "auto_catch_box", "catch_box",
+           "force_for_acceleration", "pivot_energy", "pumping_direction", "resolve_catch",
+           "swingup_acceleration", "swingup_from_params", "upright_rate", "wrap_angle"]
 
 MODES = ("swingup", "balance")
 
 
 def pivot_energy(model: CartPendulum, x: np.ndarray) -> np.ndarray:
-    """E_p of the module docstring: the links' energy seen from the pivot, in J."""
+    """Return E_p of the module docstring: the links' energy seen from the pivot.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model (eq 2.6).
+    x : ndarray
+        State ``[q, q̇]``, shape ``(..., n_x)``.
+
+    Returns
+    -------
+    ndarray
+        E_p in J, shape ``(...)``.
+    """
     y = np.array(x, dtype=float)
     y[..., model.n_q] = 0.0
     return model.energy(y)
 
 
 def pumping_direction(model: CartPendulum, x: np.ndarray) -> np.ndarray:
-    """θ̇ᵀ D_θ0(θ) = Σ h_i θ̇_i cos θ_i, so that dE_p/dt = −ẍ · this − friction (eq S1)."""
+    """Return θ̇ᵀ D_θ0(θ) = Σ h_i θ̇_i cos θ_i, so that dE_p/dt = −ẍ · this − friction (eq S1).
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model (eq 2.6).
+    x : ndarray
+        State ``[q, q̇]``, shape ``(..., n_x)``.
+
+    Returns
+    -------
+    ndarray
+        Σ h_i θ̇_i cos θ_i in kg·m/s, shape ``(...)``.
+    """
     x = np.asarray(x, dtype=float)
     n = model.n_q
     coupling = model.mass_matrix(x[..., :n])[..., 0, 1:]   # D_0i = h_i cos θ_i
@@ -84,7 +113,22 @@ def pumping_direction(model: CartPendulum, x: np.ndarray) -> np.ndarray:
 
 
 def force_for_acceleration(model: CartPendulum, x: np.ndarray, accel: float) -> float:
-    """Force u with ẍ = accel: ẍ = α(x) + β(x) u is affine in u (eq 2.7), β > 0."""
+    """Return the force u giving ẍ = accel: ẍ = α(x) + β(x) u is affine in u (eq 2.7), β > 0.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model (eq 2.6).
+    x : ndarray
+        State ``[q, q̇]``, shape ``(n_x,)``.
+    accel : float
+        Wanted cart acceleration in m/s².
+
+    Returns
+    -------
+    float
+        u in N.
+    """
     q, qd = x[:model.n_q], x[model.n_q:]
     alpha = float(model.accelerations(q, qd, 0.0)[0])
     beta = float(model.accelerations(q, qd, 1.0)[0]) - alpha
@@ -102,6 +146,17 @@ class SwingUpSettings:
     (:func:`upright_rate`); release_factor (≥ 1) scales the catch set to the set outside
     which balance hands back to swing-up; track_limit (m, 0: none) enters that region of
     attraction as a failure bound.
+
+    Parameters
+    ----------
+    energy_gain, accel_limit, centring_gain, centring_damping : float
+        k, a_max, k_x, k_v of eq S2.
+    catch_angle, catch_rate, catch_slope : float
+        θ_c, ω_c, λ of eq S3.
+    release_factor : float
+        Scale of the catch set outside which balance hands back.
+    track_limit : float
+        Failure bound on |x_cart| in m for the automatic catch set.
     """
 
     energy_gain: float = default("swingup_energy_gain")
@@ -135,7 +190,18 @@ class SwingUpSettings:
 
 
 def swingup_from_params(params: Mapping[str, Any]) -> SwingUpSettings:
-    """Build the settings from ``swingup_energy_gain``, ``swingup_catch_angle``, … ."""
+    """Build the settings from ``swingup_energy_gain``, ``swingup_catch_angle``, … .
+
+    Parameters
+    ----------
+    params : mapping
+        Node parameters; missing ``swingup_*`` keys take the defaults.
+
+    Returns
+    -------
+    SwingUpSettings
+        The validated settings.
+    """
     base = SwingUpSettings()
     values = {name: float(params.get(f"swingup_{name}", getattr(base, name)))
               for name in base.__dataclass_fields__}
@@ -144,7 +210,24 @@ def swingup_from_params(params: Mapping[str, Any]) -> SwingUpSettings:
 
 def swingup_acceleration(model: CartPendulum, x: np.ndarray, settings: SwingUpSettings,
                          setpoint: float = 0.0) -> float:
-    """Cart acceleration of eq S2, clipped to ±accel_limit."""
+    """Return the cart acceleration of eq S2, clipped to ±accel_limit.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        The model (eq 2.6).
+    x : ndarray
+        State ``[q, q̇]``, shape ``(n_x,)``.
+    settings : SwingUpSettings
+        Gains of eq S2.
+    setpoint : float
+        Cart position the centring term pulls to, in m.
+
+    Returns
+    -------
+    float
+        ẍ in m/s².
+    """
     s = settings
     direction = 1.0 if pumping_direction(model, x) >= 0.0 else -1.0  # sign, with sign(0) = 1
     error = float(pivot_energy(model, x)) - model.upright_energy()
@@ -159,6 +242,19 @@ class SwingUpController:
     ``step(x_hat) -> u``, ``reset()``, ``retune(design, setpoint, force_limit)``,
     ``saturated``, ``design``, ``setpoint``, ``force_limit``, ``z``, ``w``, plus ``mode``
     (``"swingup"`` or ``"balance"``) and ``switches`` (number of mode changes).
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Model of eqs S1-S2.
+    design : Design
+        Balance design.
+    setpoint : float
+        Cart setpoint in m.
+    force_limit : float
+        Saturation of |u| in N; 0 for none.
+    settings : SwingUpSettings, optional
+        Swing-up gains and catch set; the defaults if None.
     """
 
     def __init__(self, model: CartPendulum, design: Design, setpoint: float = 0.0,
@@ -242,17 +338,6 @@ class SwingUpController:
         return u_sat
 
 
-def upright_rate(model: CartPendulum) -> float:
-    """ω₀ = √(g h₁ / D₁₁): the free bottom link's divergence rate at the upright (1/s).
-
-    Near the top the homoclinic orbit E_p = E_up of a single link is θ̇ = −ω₀ θ, the
-    direction along which a pumped pendulum arrives, and along which the region of
-    attraction of the balance loop is elongated (eq S3 uses it as the catch-box slope).
-    """
-    D = model.mass_matrix(np.zeros(model.n_q))
-    return math.sqrt(model.gravity * D[0, 1] / D[1, 1])
-
-
 _CATCH_CACHE: dict[tuple, tuple[float, float]] = {}
 
 
@@ -262,6 +347,22 @@ def resolve_catch(model: CartPendulum, design: Design, force_limit: float,
 
     A ConfigError when the balance loop's region of attraction holds no catch set.  The
     sweep (a fraction of a second) is cached per model, gains, force limit and settings.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Single-link model for an automatic catch set.
+    design : Design
+        Balance design.
+    force_limit : float
+        Saturation of |u| in N; 0 for none.
+    settings : SwingUpSettings
+        Settings, possibly with an automatic catch set.
+
+    Returns
+    -------
+    SwingUpSettings
+        ``settings`` with θ_c, ω_c filled in.
     """
     if not settings.auto_catch:
         return settings
@@ -281,47 +382,3 @@ def resolve_catch(model: CartPendulum, design: Design, force_limit: float,
         raise ConfigError("swingup_catch_angle: the balance loop stabilises no catch set "
                           "under this force limit (raise force_limit or change Q/R)")
     return replace(settings, catch_angle=angle, catch_rate=rate)
-
-
-def catch_box(grid: RoaGrid, slope: float, margin: float = 0.8) -> tuple[float, float]:
-    """Largest-area catch set (eq S3) |θ| ≤ θ_c, |θ̇ + slope·θ| ≤ ω_c free of unstabilised points.
-
-    ``grid`` is a single-link θ1–θ̇1 sweep (:func:`invpend_ros.roa.sweep_plane`).  For each
-    θ_c on the grid, ω_c is the distance in ν = θ̇ + slope·θ to the nearest unstabilised grid
-    point with |θ| ≤ θ_c (and the set must stay inside the swept θ̇ range); the pair with
-    the largest θ_c·ω_c is returned, both scaled by ``margin`` (grid resolution, cart not
-    at rest at the catch).  Returns (0, 0) if the origin is not stabilised.
-    """
-    if grid.labels != ("theta1", "theta1_dot"):
-        raise ValueError("catch_box: needs a theta1-theta1_dot grid (single link)")
-    th, om = np.meshgrid(grid.axis1, grid.axis2)
-    nu = np.abs(om + slope * th)
-    bad_th, bad_nu = np.abs(th[~grid.stabilised]), nu[~grid.stabilised]
-    span = float(np.max(np.abs(grid.axis2)))
-    best, box = 0.0, (0.0, 0.0)
-    for theta_c in np.unique(np.abs(grid.axis1)):
-        inside = bad_th <= theta_c
-        omega_c = min(float(bad_nu[inside].min()) if inside.any() else np.inf,
-                      span - abs(slope) * theta_c)
-        if omega_c > 0.0 and theta_c * omega_c > best:
-            best, box = theta_c * omega_c, (float(theta_c), omega_c)
-    return margin * box[0], margin * box[1]
-
-
-def auto_catch_box(model: CartPendulum, design: Design, force_limit: float, slope: float,
-                   track_limit: float = 0.0, grid: int = 61,
-                   margin: float = 0.8) -> tuple[float, float]:
-    """:func:`catch_box` of the balance loop's θ1–θ̇1 region of attraction.
-
-    The sweep: full-state feedback, the force limit, fall bound π/2, the track limit; a
-    run counts if |θ1| < 0.05 rad after 8 s (attraction, not the settling time: with the
-    ROA tool's default 5 s / 0.01 rad a slow cart mode makes the set look half as wide,
-    and 20 s / 0.01 rad gives the same set as 8 s / 0.05 rad); θ1 ∈ ±1 rad and
-    θ̇1 ∈ ±(slope + 1 rad/s), ``grid`` points per axis.
-    """
-    if model.n_links != 1:
-        raise ValueError("auto_catch_box: single link only; give catch_angle and catch_rate")
-    loop = ClosedLoop(model, design, force_limit)
-    criteria = Criteria(horizon=8.0, settle_angle=0.05, track_limit=track_limit)
-    result = sweep_plane(loop, criteria, grid, (1.0, slope + 1.0))
-    return catch_box(result, slope, margin)
