@@ -25,6 +25,20 @@ def check_controllable(A: np.ndarray, B: np.ndarray, name: str = "model") -> Non
     ``name`` is the parameter the message blames (``gravity`` when it is 0: a pendulum
     without gravity is never controllable at the upright, the cart and the poles then obey
     the same double integrator).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        State matrix, n × n.
+    B : numpy.ndarray
+        Input matrix, n × m.
+    name : str, optional
+        Configuration parameter named in the error message.
+
+    Raises
+    ------
+    ConfigError
+        When the controllability rank is below n.
     """
     n = A.shape[0]
     rank = np.linalg.matrix_rank(control.ctrb(A, B))
@@ -34,7 +48,22 @@ def check_controllable(A: np.ndarray, B: np.ndarray, name: str = "model") -> Non
 
 
 def check_observable(A: np.ndarray, C: np.ndarray, channels: Sequence[str]) -> None:
-    """Raise ConfigError unless rank [C; CA; …; CAⁿ⁻¹] = n (seed 002 §3.3, eq 17)."""
+    """Raise ConfigError unless rank [C; CA; …; CAⁿ⁻¹] = n (seed 002 §3.3, eq 17).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        State matrix, n × n.
+    C : numpy.ndarray
+        Output matrix of the measured channels (seed 002: C = [1 0 0 0]).
+    channels : Sequence[str]
+        Names of the measured channels, used in the error message.
+
+    Raises
+    ------
+    ConfigError
+        When the observability rank is below n.
+    """
     n = A.shape[0]
     rank = np.linalg.matrix_rank(control.obsv(A, C))
     if rank < n:
@@ -52,6 +81,31 @@ class Design:
     ``u = −K (x − x̄) − k_z z`` (LQI, z = ∫(x_cart − x_sp)dt), each minus ``K_u · p`` for
     an input delay (``delay`` > 0 s): p = [u[k−1], …, u[k−N]] are the forces already sent
     (:mod:`invpend_ros.delay`).  ``Ad``, ``Bd`` are the undelayed ZOH model.
+
+    Parameters
+    ----------
+    K : numpy.ndarray
+        State-feedback gain, 1 × n (seed 002 LQR with weights Q, R).
+    K_I : numpy.ndarray
+        Seed integral gain on w = ∫(x − x̄)dt, length n (zeros unless ``integral`` is seed).
+    k_z : float
+        LQI gain on the cart-position integral z (0 unless ``integral`` is lqi).
+    integral : str
+        Integral action: ``seed``, ``lqi`` or none.
+    design : str
+        ``discrete`` (dlqr on the ZOH model) or ``continuous`` (lqr).
+    period : float
+        Control period T (s).
+    eigenvalues : numpy.ndarray
+        Closed-loop eigenvalues, sorted (z-plane for discrete, s-plane for continuous).
+    Ad : numpy.ndarray
+        Undelayed ZOH state matrix e^{AT}.
+    Bd : numpy.ndarray
+        Undelayed ZOH input matrix ∫₀ᵀ e^{As} ds B.
+    K_u : numpy.ndarray, optional
+        Gains on the past forces p = [u[k−1], …, u[k−N]] (empty without delay).
+    delay : float, optional
+        Total input delay (s) the design compensates.
     """
 
     K: np.ndarray
@@ -96,6 +150,28 @@ def design_controller(model: CartPendulum, settings: ControllerSettings,
 
     ``delay`` (s, ≥ 0) is the total input delay the loop has; > 0 designs on the
     augmented model of :func:`invpend_ros.delay.delayed_zoh` (discrete design only).
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Plant, linearised at the upright (seed 000 eqs 2.3–2.7).
+    settings : ControllerSettings
+        Weights Q, R (seed 002 LQR), integral mode and its weight Qi (LQI) or K_I.
+    period : float
+        Control period T (s).
+    delay : float, optional
+        Total input delay (s); > 0 uses the delayed ZOH of Åström & Wittenmark eq 2.12.
+
+    Returns
+    -------
+    Design
+        Gains, closed-loop eigenvalues and the ZOH model they were designed on.
+
+    Raises
+    ------
+    ConfigError
+        When the model is uncontrollable or the Riccati equation has no stabilising
+        solution.
     """
     A, B = model.linearize()
     check_controllable(A, B, "gravity" if model.gravity == 0.0 else "model")
@@ -184,13 +260,42 @@ def seed_integral_gain(K: np.ndarray) -> np.ndarray:
     The seed's magnitudes are kept and each sign is taken from the matching LQR gain, so
     the integral acts in the same direction as the proportional term.  Taken literally
     (all +0.1) with θ = 0 upright and u = −K_I w the loop is unstable (a test shows it).
+
+    Parameters
+    ----------
+    K : numpy.ndarray
+        LQR state-feedback gain, n entries (any shape).
+
+    Returns
+    -------
+    numpy.ndarray
+        K_I, length n: ±0.1 with the signs of ``K``.
     """
     return SEED_K_I * np.where(np.asarray(K).ravel() < 0, -1.0, 1.0)
 
 
 def seed_closed_loop_eigenvalues(Ad: np.ndarray, Bd: np.ndarray, K: np.ndarray,
                                  K_I: np.ndarray, period: float) -> np.ndarray:
-    """Eigenvalues of the sampled loop x⁺ = A_d x + B_d u, w⁺ = w + T x, u = −Kx − K_I w."""
+    """Eigenvalues of the sampled loop x⁺ = A_d x + B_d u, w⁺ = w + T x, u = −Kx − K_I w.
+
+    Parameters
+    ----------
+    Ad : numpy.ndarray
+        ZOH state matrix, n × n.
+    Bd : numpy.ndarray
+        ZOH input matrix, n × 1.
+    K : numpy.ndarray
+        State-feedback gain, n entries.
+    K_I : numpy.ndarray
+        Seed 002 integral gain, n entries; all zeros gives eig(A_d − B_d K).
+    period : float
+        Control period T (s) of the integrator w⁺ = w + T x.
+
+    Returns
+    -------
+    numpy.ndarray
+        The n (no integral) or 2n closed-loop eigenvalues, unsorted.
+    """
     n = Ad.shape[0]
     if not np.any(K_I):
         return np.linalg.eigvals(Ad - Bd @ K.reshape(1, n))
@@ -201,7 +306,24 @@ def seed_closed_loop_eigenvalues(Ad: np.ndarray, Bd: np.ndarray, K: np.ndarray,
 
 def seed_closed_loop_eigenvalues_ct(A: np.ndarray, B: np.ndarray, K: np.ndarray,
                                     K_I: np.ndarray) -> np.ndarray:
-    """Eigenvalues of ẋ = (A − BK)x − B K_I w, ẇ = x (continuous seed integral form)."""
+    """Eigenvalues of ẋ = (A − BK)x − B K_I w, ẇ = x (continuous seed integral form).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        State matrix, n × n.
+    B : numpy.ndarray
+        Input matrix, n × 1.
+    K : numpy.ndarray
+        State-feedback gain, n entries.
+    K_I : numpy.ndarray
+        Seed 002 integral gain, n entries; all zeros gives eig(A − BK).
+
+    Returns
+    -------
+    numpy.ndarray
+        The n (no integral) or 2n closed-loop eigenvalues, unsorted.
+    """
     n = A.shape[0]
     if not np.any(K_I):
         return np.linalg.eigvals(A - B @ K.reshape(1, n))
