@@ -34,7 +34,22 @@ from invpend_ros.model import CartPendulum
 
 
 def discrete_process_noise(A: np.ndarray, Vd: np.ndarray, period: float) -> np.ndarray:
-    """Q_d = ∫₀ᵀ e^{Aτ} Vd e^{Aᵀτ} dτ by Van Loan's matrix exponential."""
+    """Q_d = ∫₀ᵀ e^{Aτ} Vd e^{Aᵀτ} dτ by Van Loan's matrix exponential.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        Continuous state matrix, n × n.
+    Vd : numpy.ndarray
+        Continuous process-noise intensity of w_d (seed 002 eq 23), n × n.
+    period : float
+        Sampling period T (s).
+
+    Returns
+    -------
+    numpy.ndarray
+        Symmetric discrete process-noise covariance Q_d, n × n.
+    """
     n = A.shape[0]
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -A
@@ -48,20 +63,71 @@ def discrete_process_noise(A: np.ndarray, Vd: np.ndarray, period: float) -> np.n
 
 def continuous_gain(A: np.ndarray, C: np.ndarray, Vd: np.ndarray,
                     Vn_continuous: np.ndarray) -> np.ndarray:
-    """Seed eq 24, Kf = lqr(A', C', Vd, Vn)' — identical to ``control.lqe(A, I, C, Vd, Vn)``."""
+    """Seed eq 24, Kf = lqr(A', C', Vd, Vn)' — identical to ``control.lqe(A, I, C, Vd, Vn)``.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        Continuous state matrix, n × n.
+    C : numpy.ndarray
+        Output matrix, m × n (seed 002: C = [1 0 0 0]).
+    Vd : numpy.ndarray
+        Continuous process-noise intensity, n × n.
+    Vn_continuous : numpy.ndarray
+        Continuous measurement-noise intensity (Vn·T for samples of covariance Vn), m × m.
+
+    Returns
+    -------
+    numpy.ndarray
+        Kalman-Bucy gain Kf, n × m.
+    """
     K, _, _ = control.lqr(A.T, C.T, Vd, Vn_continuous)
     return np.asarray(K).T
 
 
 def steady_state_gain(Ad: np.ndarray, C: np.ndarray, Qd: np.ndarray,
                       Vn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Steady-state discrete Kalman gain and prior covariance (``control.dlqe``)."""
+    """Steady-state discrete Kalman gain and prior covariance (``control.dlqe``).
+
+    Parameters
+    ----------
+    Ad : numpy.ndarray
+        ZOH state matrix, n × n.
+    C : numpy.ndarray
+        Output matrix, m × n (seed 002: C = [1 0 0 0]).
+    Qd : numpy.ndarray
+        Discrete process-noise covariance (:func:`discrete_process_noise`), n × n.
+    Vn : numpy.ndarray
+        Covariance of one measurement sample, m × m.
+
+    Returns
+    -------
+    L : numpy.ndarray
+        Steady-state Kalman gain, n × m.
+    P : numpy.ndarray
+        Steady-state prior covariance, n × n.
+    """
     L, P, _ = control.dlqe(Ad, np.eye(Ad.shape[0]), C, Qd, Vn)
     return np.asarray(L), np.asarray(P)
 
 
 def initial_covariance(C: np.ndarray, Vn: np.ndarray, unmeasured: float) -> np.ndarray:
-    """P₀: Vn on the measured channels, ``unmeasured`` on the others."""
+    """P₀: Vn on the measured channels, ``unmeasured`` on the others.
+
+    Parameters
+    ----------
+    C : numpy.ndarray
+        Selection output matrix, m × n (one 1 per row, e.g. seed 002's C = [1 0 0 0]).
+    Vn : numpy.ndarray
+        Covariance of one measurement sample, m × m.
+    unmeasured : float
+        Variance given to the states no channel measures.
+
+    Returns
+    -------
+    numpy.ndarray
+        Initial covariance P₀, n × n.
+    """
     P0 = np.eye(C.shape[1]) * unmeasured
     idx = np.argmax(C, axis=1)
     P0[np.ix_(idx, idx)] = Vn
@@ -74,6 +140,19 @@ class KalmanEstimator:
     A thin wrapper of filterpy's ``KalmanFilter``: the matrices are built here with fixed,
     checked shapes (filterpy accepts wrongly shaped ones silently, its issue #179), and the
     estimate is exposed as a 1-D vector.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Plant, linearised at the upright (seed 000 eqs 2.3–2.7).
+    settings : EstimatorSettings
+        C, Vd and Vn (seed 002 §5, eq 23).
+    period : float
+        Control period T (s).
+    unmeasured_variance : float, optional
+        Initial variance of the unmeasured states (:func:`initial_covariance`).
+    delay : float, optional
+        Input delay (s); the prediction uses the delayed ZOH of Åström & Wittenmark eq 2.12.
     """
 
     def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
@@ -217,7 +296,23 @@ class _NonlinearEKF(ExtendedKalmanFilter):
 
 
 class ExtendedKalmanEstimator(KalmanEstimator):
-    """EKF on the nonlinear model: same interface as :class:`KalmanEstimator`."""
+    """EKF on the nonlinear model: same interface as :class:`KalmanEstimator`.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Plant (seed 000 eqs 2.3–2.7), integrated by RK4 in the prediction.
+    settings : EstimatorSettings
+        C, Vd and Vn (seed 002 §5, eq 23).
+    period : float
+        Control period T (s).
+    substeps : int, optional
+        RK4 steps per control period.
+    unmeasured_variance : float, optional
+        Initial variance of the unmeasured states (:func:`initial_covariance`).
+    delay : float, optional
+        Input delay (s), as for :class:`KalmanEstimator`.
+    """
 
     def __init__(self, model: CartPendulum, settings: EstimatorSettings, period: float,
                  substeps: int = 1, unmeasured_variance: float = 0.1,
@@ -252,7 +347,26 @@ class ExtendedKalmanEstimator(KalmanEstimator):
 
 def make_estimator(model: CartPendulum, settings: EstimatorSettings, period: float,
                    substeps: int = 1, delay: float = 0.0) -> KalmanEstimator:
-    """Build the filter named by ``settings.filter`` (``kf`` or ``ekf``), input delay in s."""
+    """Build the filter named by ``settings.filter`` (``kf`` or ``ekf``), input delay in s.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Plant (seed 000 eqs 2.3–2.7).
+    settings : EstimatorSettings
+        Filter kind, C, Vd and Vn (seed 002 §5).
+    period : float
+        Control period T (s).
+    substeps : int, optional
+        RK4 steps per period of the EKF prediction (unused by ``kf``).
+    delay : float, optional
+        Input delay (s).
+
+    Returns
+    -------
+    KalmanEstimator
+        A :class:`KalmanEstimator` or :class:`ExtendedKalmanEstimator`.
+    """
     if settings.filter == "ekf":
         return ExtendedKalmanEstimator(model, settings, period, substeps, delay=delay)
     return KalmanEstimator(model, settings, period, delay=delay)
