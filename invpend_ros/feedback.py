@@ -16,7 +16,17 @@ from invpend_ros.design import Design
 
 
 class Controller:
-    """Discrete LQR/LQI controller; one :meth:`step` per control period."""
+    """Discrete LQR/LQI controller; one :meth:`step` per control period.
+
+    Parameters
+    ----------
+    design : Design
+        Gains K, K_I (seed 002 eq 20) or k_z (LQI), and K_u for an input delay.
+    setpoint : float, optional
+        Cart position set-point x_sp (m).
+    force_limit : float, optional
+        Saturation ±force_limit (N); 0 disables it.
+    """
 
     def __init__(self, design: Design, setpoint: float = 0.0, force_limit: float = 0.0) -> None:
         """Start from a zero integrator state."""
@@ -65,7 +75,20 @@ class Controller:
 
 
 def saturate_batch(u: np.ndarray, force_limit: float) -> np.ndarray:
-    """Clip each force to ±force_limit (0 disables the limit)."""
+    """Clip each force to ±force_limit (0 disables the limit).
+
+    Parameters
+    ----------
+    u : numpy.ndarray
+        Forces (N), any shape.
+    force_limit : float
+        Saturation limit (N); 0 disables it.
+
+    Returns
+    -------
+    numpy.ndarray
+        The clipped forces, shape of ``u``.
+    """
     if force_limit > 0.0:
         return np.minimum(np.maximum(u, -force_limit), force_limit)
     return u
@@ -84,6 +107,34 @@ def step_batch(design: Design, x_hat: np.ndarray, w: np.ndarray, z: np.ndarray |
     also subtracts ``u_past @ K_u``, ``u_past`` of shape ``(..., N)`` the forces already sent,
     newest first (the caller shifts it).  Pure: returns
     ``(u_sat, saturated, w_next, z_next)``.  :meth:`Controller.step` is this on one state.
+
+    Parameters
+    ----------
+    design : Design
+        Gains K, K_I (seed 002 integral action) or k_z (LQI), K_u, and the period T.
+    x_hat : numpy.ndarray
+        State estimates, shape ``(..., n)``.
+    w : numpy.ndarray
+        Seed integrator states, shape ``(..., n)``.
+    z : numpy.ndarray or float
+        LQI integrator states, shape ``(...)``.
+    setpoint : float, optional
+        Cart position set-point x_sp (m).
+    force_limit : float, optional
+        Saturation limit (N); 0 disables it.
+    u_past : numpy.ndarray or None, optional
+        Forces already sent, shape ``(..., N)``, newest first; needed when K_u is not empty.
+
+    Returns
+    -------
+    u_sat : numpy.ndarray
+        Saturated forces, shape ``(...)``.
+    saturated : numpy.ndarray
+        Where the limit clipped the force, boolean, shape ``(...)``.
+    w_next : numpy.ndarray
+        Advanced seed integrator states.
+    z_next : numpy.ndarray
+        Advanced LQI integrator states.
     """
     err = np.array(x_hat, dtype=float)
     err[..., 0] -= setpoint
