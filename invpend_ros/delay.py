@@ -70,7 +70,22 @@ def design_delay(actuation_delay: float, time_mode: str, actuation: str,
 
 
 def split_delay(delay: float, period: float) -> tuple[int, float]:
-    """Return (d, τf) with τ = d·T + τf, 0 ≤ τf < T (near-whole multiples snap to whole)."""
+    """Return (d, τf) with τ = d·T + τf, 0 ≤ τf < T (near-whole multiples snap to whole).
+
+    Parameters
+    ----------
+    delay : float
+        Total input delay τ ≥ 0 (s).
+    period : float
+        Sampling period T (s).
+
+    Returns
+    -------
+    d : int
+        Whole periods of delay.
+    tau_f : float
+        Fractional remainder τf (s), 0 ≤ τf < T.
+    """
     tau = non_negative("delay", delay)
     ratio = tau / period
     d = int(math.floor(ratio))
@@ -83,7 +98,24 @@ def split_delay(delay: float, period: float) -> tuple[int, float]:
 
 
 def discretize(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation A_d = e^{AT}, B_d = ∫₀ᵀ e^{Aτ} dτ B (``control.c2d``)."""
+    """Zero-order-hold discretisation A_d = e^{AT}, B_d = ∫₀ᵀ e^{Aτ} dτ B (``control.c2d``).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        Continuous state matrix, n × n.
+    B : numpy.ndarray
+        Continuous input matrix, n × m.
+    period : float
+        Sampling period T (s).
+
+    Returns
+    -------
+    Ad : numpy.ndarray
+        e^{AT}, n × n.
+    Bd : numpy.ndarray
+        ∫₀ᵀ e^{Aτ} dτ B, n × m (A&W eq 2.12 with τ = 0).
+    """
     n = A.shape[0]
     sys = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, B.shape[1]))), period, "zoh")
     return np.asarray(sys.A), np.asarray(sys.B)
@@ -100,7 +132,25 @@ def _zoh_integral(A: np.ndarray, B: np.ndarray, t: float) -> tuple[np.ndarray, n
 
 @dataclass(frozen=True)
 class DelayedModel:
-    """Sampled plant with input delay: x⁺ = Φ x + Γ0 u[k−d] + Γ1 u[k−d−1]."""
+    """Sampled plant with input delay: x⁺ = Φ x + Γ0 u[k−d] + Γ1 u[k−d−1].
+
+    Åström & Wittenmark eq 2.12 (module docstring).
+
+    Parameters
+    ----------
+    Phi : numpy.ndarray
+        Φ = e^{AT}, n × n.
+    Gamma0 : numpy.ndarray
+        Γ0 = ∫₀^{T−τf} e^{As} ds B, n × 1.
+    Gamma1 : numpy.ndarray
+        Γ1 = e^{A(T−τf)} ∫₀^{τf} e^{As} ds B, n × 1 (zero when τf = 0).
+    d : int
+        Whole periods of delay.
+    tau_f : float
+        Fractional delay τf (s), 0 ≤ τf < T.
+    period : float
+        Sampling period T (s).
+    """
 
     Phi: np.ndarray
     Gamma0: np.ndarray   # n×1

@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
 #: Core modules whose public functions and classes are checked.
-COVERED = ('analysis', 'angles', 'batch_sim', 'blas', 'design', 'estimation', 'feedback',
+COVERED = ('analysis', 'angles', 'batch_sim', 'blas', 'delay', 'design', 'estimation', 'feedback',
            'geometry', 'integrate', 'interface', 'loop', 'loop_clock', 'model', 'model_kernel',
            'monitor_view', 'paramfile', 'roa', 'stats', 'swingup', 'swingup_catch', 'urdf',
            'variation')
