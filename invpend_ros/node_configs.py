@@ -39,6 +39,18 @@ def loop_delay(values: Mapping[str, Any], timing: Timing) -> float:
 
     ``actuation_delay`` (finite, ≥ 0) plus one period for realtime ``actuation: next_tick``;
     a ConfigError names ``actuation_delay`` or ``actuation``.
+
+    Parameters
+    ----------
+    values : Mapping[str, Any]
+        Plain parameter values (``actuation_delay``, ``actuation``; missing: default).
+    timing : Timing
+        Time mode and control period of the node.
+
+    Returns
+    -------
+    float
+        Total input delay (s) for the delayed ZOH of Åström & Wittenmark eq 2.12.
     """
     return design_delay(values.get("actuation_delay", default("actuation_delay")),
                         timing.time_mode, values.get("actuation", default("actuation")),
@@ -47,7 +59,23 @@ def loop_delay(values: Mapping[str, Any], timing: Timing) -> float:
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Model, timing and validated noise settings of the estimator."""
+    """Model, timing and validated noise settings of the estimator.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Plant model (seed 000 eqs 2.3–2.7).
+    timing : Timing
+        Time mode, physics and control rates.
+    settings : EstimatorSettings
+        Filter kind, C, Vd and Vn (seed 002 §5).
+    reinit_gap_ns : int
+        Measurement gap (ns) after which the filter re-initialises (``reinit_gap``).
+    prior : numpy.ndarray or None, optional
+        Initial estimate of the unmeasured states; None: zero.
+    delay : float, optional
+        Input delay (s) the filter predicts with (:func:`loop_delay`).
+    """
 
     model: CartPendulum
     timing: Timing
@@ -89,7 +117,23 @@ def build_estimator(values: Mapping[str, Any]) -> EstimatorConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Validated settings of the controller and the gains designed from them."""
+    """Validated settings of the controller and the gains designed from them.
+
+    Parameters
+    ----------
+    timing : Timing
+        Time mode, physics and control rates.
+    settings : ControllerSettings
+        Weights Q, R (seed 002 LQR), integral mode, set-point and force limit.
+    design : Design
+        Gains designed from ``settings`` (:func:`invpend_ros.design.design_controller`).
+    reset_gap_ns : int
+        Estimate gap (ns) after which the controller resets (``reset_gap``).
+    model : CartPendulum or None, optional
+        Plant model, needed for swing-up.
+    swingup : SwingUpSettings or None, optional
+        Swing-up settings with the catch set resolved; None: balance only.
+    """
 
     timing: Timing
     settings: ControllerSettings
@@ -142,7 +186,18 @@ def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
 
 
 def make_controller(c: ControllerConfig) -> Controller | SwingUpController:
-    """Balance law, or swing-up then balance when ``c.swingup`` is set."""
+    """Balance law, or swing-up then balance when ``c.swingup`` is set.
+
+    Parameters
+    ----------
+    c : ControllerConfig
+        Validated controller configuration (:func:`build_controller`).
+
+    Returns
+    -------
+    Controller or SwingUpController
+        A fresh controller with zero integrator state.
+    """
     s = c.settings
     if c.swingup is None:
         return Controller(c.design, s.setpoint, s.force_limit)
