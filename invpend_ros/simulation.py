@@ -30,7 +30,33 @@ MAX_PUSHES = 64
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Everything the plant runs on, validated as one value."""
+    """Everything the plant runs on, validated as one value.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Plant model (seed 000 eqs 2.3–2.7), integrated by RK4.
+    timing : Timing
+        Time mode, physics and control rates.
+    settings : PlantSettings
+        True noise Vd, Vn, measured channels C, initial state, seed and limits.
+    watchdog_timeout : float
+        Seconds without a command before the plant zeroes the force.
+    lockstep_timeout : float
+        Seconds the lockstep plant waits for a command.
+    fall_policy : str
+        ``stop`` or ``continue`` after a failure.
+    actuator : Actuator
+        Actuator gain and transport delay (eq A1).
+    actuation : str
+        Realtime ``on_arrival`` or ``next_tick``.
+    disturbance_duration : float
+        Seconds a push is held.
+    Sd : numpy.ndarray or None
+        Factor of Vd (Sd Sdᵀ = Vd); None when Vd = 0.
+    Sn : numpy.ndarray or None
+        Factor of Vn (Sn Snᵀ = Vn); None when Vn = 0.
+    """
 
     model: CartPendulum
     timing: Timing
@@ -46,7 +72,18 @@ class PlantConfig:
 
 
 def noise_factor(M: np.ndarray) -> np.ndarray | None:
-    """Return S with S Sᵀ = M (eigendecomposition; M PSD), or None when M = 0."""
+    """Return S with S Sᵀ = M (eigendecomposition; M PSD), or None when M = 0.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        Symmetric positive semi-definite covariance or intensity, n × n.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        Factor S, n × n, or None when M has no positive eigenvalue.
+    """
     w, V = np.linalg.eigh(M)
     return None if not np.any(w > 0) else V * np.sqrt(np.clip(w, 0.0, None))
 
@@ -95,6 +132,11 @@ class Simulation:
     effect (:class:`~invpend_ros.actuation.ForceSchedule`, a physics step split where a force
     takes effect inside it) and the pushes (:meth:`push`, on the physics steps that start
     inside them); :meth:`step` is both in lockstep.
+
+    Parameters
+    ----------
+    cfg : PlantConfig
+        Validated plant configuration (:func:`build_plant`).
     """
 
     def __init__(self, cfg: PlantConfig) -> None:
