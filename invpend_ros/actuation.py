@@ -36,7 +36,15 @@ ACTUATION_MODES = ACTUATIONS
 
 @dataclass(frozen=True)
 class Actuator:
-    """``actuator_gain`` g_a (applied = g_a × saturated command) and ``actuation_delay`` d (s)."""
+    """``actuator_gain`` g_a (applied = g_a × saturated command) and ``actuation_delay`` d (s).
+
+    Parameters
+    ----------
+    gain : float, optional
+        Actuator gain g_a of eq A1, finite and > 0.
+    delay : float, optional
+        Transport delay d (s) of eq A1, finite and ≥ 0.
+    """
 
     gain: float = 1.0
     delay: float = 0.0
@@ -51,7 +59,18 @@ class Actuator:
 
 
 def actuator_from_params(params: Mapping[str, Any]) -> Actuator:
-    """Read ``actuator_gain`` (default 1.0) and ``actuation_delay`` (default 0.0 s)."""
+    """Read ``actuator_gain`` (default 1.0) and ``actuation_delay`` (default 0.0 s).
+
+    Parameters
+    ----------
+    params : Mapping[str, Any]
+        Plain parameter values.
+
+    Returns
+    -------
+    Actuator
+        The validated actuator of eq A1.
+    """
     return Actuator(params.get("actuator_gain", 1.0), params.get("actuation_delay", 0.0))
 
 
@@ -59,17 +78,59 @@ def mode_delay(time_mode: str, actuation: str, period: float) -> float:
     """Return the time mode's own actuation delay in s (on_arrival: 0 + the arrival latency).
 
     The rule is :func:`invpend_ros.delay.design_delay` without ``actuation_delay``.
+
+    Parameters
+    ----------
+    time_mode : str
+        ``realtime`` or ``lockstep``.
+    actuation : str
+        Realtime ``on_arrival`` or ``next_tick``.
+    period : float
+        Control period T (s).
+
+    Returns
+    -------
+    float
+        T for realtime ``next_tick``, else 0.
     """
     return design_delay(0.0, time_mode, actuation, period)
 
 
 def delay_steps(delay: float, h: float) -> int:
-    """Delay D in whole physics steps of h s: round(d/h) (halves round to even)."""
+    """Delay D in whole physics steps of h s: round(d/h) (halves round to even).
+
+    Parameters
+    ----------
+    delay : float
+        Delay d (s).
+    h : float
+        Physics step (s).
+
+    Returns
+    -------
+    int
+        D = round(d/h).
+    """
     return int(round(delay / h))
 
 
 def command_index(step: int, D: int, substeps: int) -> int:
-    """Index of the command in effect over physics step ``step`` (< 0: none yet, zero force)."""
+    """Index of the command in effect over physics step ``step`` (< 0: none yet, zero force).
+
+    Parameters
+    ----------
+    step : int
+        Physics step index s from the start of the run.
+    D : int
+        Delay in physics steps (:func:`delay_steps`).
+    substeps : int
+        Physics steps per control period.
+
+    Returns
+    -------
+    int
+        ⌊(s − D)/substeps⌋.
+    """
     return (step - D) // substeps
 
 
@@ -118,14 +179,43 @@ class ForceSchedule:
 
 
 def lockstep_effect_ns(stamp_ns: int, delay: float, period_ns: int, substeps: int) -> int:
-    """Effect time of a command stamped ``stamp_ns`` with the delay on the physics grid."""
+    """Effect time of a command stamped ``stamp_ns`` with the delay on the physics grid.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        Sample time of the command (ns).
+    delay : float
+        Delay d (s), rounded to whole physics steps.
+    period_ns : int
+        Control period (ns).
+    substeps : int
+        Physics steps per control period.
+
+    Returns
+    -------
+    int
+        Time (ns) the force takes effect.
+    """
     D = delay_steps(delay, period_ns * 1e-9 / substeps)
     return stamp_ns + (D // substeps) * period_ns + ((D % substeps) * period_ns) // substeps
 
 
 @dataclass(frozen=True)
 class Disturbance:
-    """A push: ``force`` N on the cart, ``torque`` N·m about pole 1's pivot, held a while."""
+    """A push: ``force`` N on the cart, ``torque`` N·m about pole 1's pivot, held a while.
+
+    Parameters
+    ----------
+    force : float, optional
+        Force F on the cart (N), |F| ≤ 1e6.
+    torque : float, optional
+        Torque τ about pole 1's pivot (N·m, positive like θ1), |τ| ≤ 1e6.
+    start : float, optional
+        Start time (s), ≥ 0.
+    duration : float, optional
+        Time (s) the push is held, ≥ 0.
+    """
 
     force: float = 0.0
     torque: float = 0.0
@@ -162,5 +252,17 @@ def pivot_torque(n_q: int, tau: Any) -> list:
 
     Virtual work δW = τ δθ1 with absolute angles; the cart does not rotate, so a reaction on it
     does no work.
+
+    Parameters
+    ----------
+    n_q : int
+        Number of generalised coordinates (cart + links).
+    tau : Any
+        Torque τ (N·m); a float or a symbolic expression.
+
+    Returns
+    -------
+    list
+        Generalised force [0, τ, 0, …] of length ``n_q``.
     """
     return [0.0, tau] + [0.0] * (n_q - 2)
