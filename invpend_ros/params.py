@@ -33,6 +33,23 @@ class Param:
 
     ``default`` is ``None`` for "unset: the core default"; ``live`` False means read-only
     (rclpy refuses a change); ``unit`` is empty for dimensionless values.
+
+    Parameters
+    ----------
+    name : str
+        ROS parameter name.
+    type : str
+        One of :data:`TYPES`.
+    default : Any
+        Schema default; None: unset, a core default applies.
+    unit : str
+        Unit, empty for dimensionless values.
+    live : bool
+        Whether the parameter may change at run time.
+    nodes : tuple[str, ...]
+        Nodes that declare it, from :data:`NODES`.
+    description : str
+        One-line description for docs/interface.md.
     """
 
     name: str
@@ -209,7 +226,18 @@ DEFAULTS: dict[str, Any] = _defaults()
 
 
 def default(name: str) -> Any:
-    """Return the schema default of ``name`` (``None``: unset, a core default applies)."""
+    """Return the schema default of ``name`` (``None``: unset, a core default applies).
+
+    Parameters
+    ----------
+    name : str
+        Parameter name of :data:`PARAMETERS`.
+
+    Returns
+    -------
+    Any
+        The default value, or None when unset.
+    """
     return DEFAULTS[name]
 
 
@@ -222,7 +250,13 @@ def _cell(p: Param) -> str:
 
 
 def markdown_table() -> str:
-    """Return the parameter table of docs/interface.md: a line per :data:`PARAMETERS` row."""
+    """Return the parameter table of docs/interface.md: a line per :data:`PARAMETERS` row.
+
+    Returns
+    -------
+    str
+        Markdown table with a header, ending in a newline.
+    """
     lines = ["| node | name | type | default | unit | live | description |",
              "|---|---|---|---|---|---|---|"]
     for p in PARAMETERS:
