@@ -46,7 +46,19 @@ FROM_DEFAULTS = "schema defaults (estimator not heard yet)"
 
 @dataclass(frozen=True)
 class Margins:
-    """The robustness of one design, where its noise came from, and how long it took."""
+    """The robustness of one design, where its noise came from, and how long it took.
+
+    Parameters
+    ----------
+    robustness : Robustness
+        Delay, gain and phase margins and the sensitivity peak Ms of the sampled loop.
+    design_delay : float
+        Input delay (s) the design compensates.
+    noise : str
+        Where Vd/Vn came from (:data:`FROM_ESTIMATOR` or :data:`FROM_DEFAULTS`).
+    seconds : float
+        Wall time of the analysis (s).
+    """
 
     robustness: Robustness
     design_delay: float
@@ -70,6 +82,8 @@ def design_margins(values: Mapping[str, Any], design: Design,
     Returns
     -------
     Margins
+        The robustness of the loop (LQR/LQI gains of seed 002 with the Kalman filter of
+        seed 002 §5), the design delay, the noise source and the analysis time.
     """
     t0 = time.perf_counter()
     model = model_from_params(values)
@@ -84,7 +98,18 @@ def _ms(v: float | None) -> str:
 
 
 def summary_line(m: Margins) -> str:
-    """One log line: delay margin, gain margins, phase margin, Ms."""
+    """One log line: delay margin, gain margins, phase margin, Ms.
+
+    Parameters
+    ----------
+    m : Margins
+        Result of :func:`design_margins`.
+
+    Returns
+    -------
+    str
+        The line, without a newline.
+    """
     r = m.robustness
     lo, hi = ("inf" if g is None else f"{g:.3g}" for g in r.gain_margin)
     return (f"margins (design delay {1e3 * m.design_delay:.3g} ms, Vd/Vn from {m.noise}): "
@@ -97,6 +122,19 @@ def diagnostics_values(m: Margins | None, error: str | None = None) -> dict[str,
     """Return the margins' keys of ``controller: loop`` (NaN before any analysis; inf: none).
 
     ``margins_noise`` says where Vd/Vn came from, or why there are no margins (``error``).
+
+    Parameters
+    ----------
+    m : Margins or None
+        Result of :func:`design_margins`; None before any analysis or after a failed one.
+    error : str or None, optional
+        Why there are no margins, reported as ``margins_noise`` when ``m`` is None.
+
+    Returns
+    -------
+    dict[str, Any]
+        ``delay_margin_s``, ``gain_margin_lower``, ``gain_margin_upper``,
+        ``sensitivity_peak`` and ``margins_noise``.
     """
     if m is None:
         nan = math.nan
@@ -110,7 +148,20 @@ def diagnostics_values(m: Margins | None, error: str | None = None) -> dict[str,
 
 
 def warnings(m: Margins | None, latency_p99: float) -> list[str]:
-    """Reasons to warn: delay margin below the latency p99 (s; NaN: not measured), Ms > 6."""
+    """Reasons to warn: delay margin below the latency p99 (s; NaN: not measured), Ms > 6.
+
+    Parameters
+    ----------
+    m : Margins or None
+        Result of :func:`design_margins`; None: nothing to warn about.
+    latency_p99 : float
+        Measured sensor-to-actuation latency p99 (s); NaN when not measured.
+
+    Returns
+    -------
+    list[str]
+        One message per reason, empty when none applies.
+    """
     if m is None:
         return []
     r, out = m.robustness, []
