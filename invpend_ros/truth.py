@@ -39,6 +39,18 @@ def differing(truth: Mapping[str, Any], belief: Mapping[str, Any]) -> dict[str, 
 
     ``truth``: the plant's parameters; ``belief``: the controller's (missing names take the
     schema default; plant-only names compare with their default).
+
+    Parameters
+    ----------
+    truth : Mapping[str, Any]
+        The plant's parameter values.
+    belief : Mapping[str, Any]
+        The controller's parameter values.
+
+    Returns
+    -------
+    dict[str, list]
+        Differing physical parameters, each ``[truth value, belief value]``.
     """
     out: dict[str, list] = {}
     for name in PHYSICAL + PLANT_ONLY:
@@ -54,7 +66,18 @@ def _plain(v: Any) -> Any:
 
 
 def describe(diff: Mapping[str, Sequence]) -> str:
-    """One line: ``link_masses [0.9] (belief [1.0]); actuator_gain 1.1 (belief 1.0)`` or none."""
+    """One line: ``link_masses [0.9] (belief [1.0]); actuator_gain 1.1 (belief 1.0)`` or none.
+
+    Parameters
+    ----------
+    diff : Mapping[str, Sequence]
+        Result of :func:`differing`.
+
+    Returns
+    -------
+    str
+        The line, ``none`` when ``diff`` is empty.
+    """
     if not diff:
         return "none"
     return "; ".join(f"{n} {_text(t)} (belief {_text(b)})" for n, (t, b) in diff.items())
@@ -65,17 +88,56 @@ def _text(v: Any) -> str:
 
 
 def params_files(argv: Sequence[str]) -> list[str]:
-    """Return the ``--params-file`` arguments of a command line, in order."""
+    """Return the ``--params-file`` arguments of a command line, in order.
+
+    Parameters
+    ----------
+    argv : Sequence[str]
+        Command-line arguments.
+
+    Returns
+    -------
+    list[str]
+        Parameter file paths.
+    """
     return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
 
 
 def belief_from_files(files: Sequence[str], namespace: str) -> dict[str, Any]:
-    """Return what ``files`` give the controller of ``namespace`` (ParamFileError if bad)."""
+    """Return what ``files`` give the controller of ``namespace`` (ParamFileError if bad).
+
+    Parameters
+    ----------
+    files : Sequence[str]
+        Parameter file paths, in command-line order.
+    namespace : str
+        Namespace of the controller node.
+
+    Returns
+    -------
+    dict[str, Any]
+        The controller's parameter values from the files.
+    """
     return paramfile.node_params([paramfile.load(f) for f in files], "controller", namespace)
 
 
 def truth_report(plant: Mapping[str, Any], argv: Sequence[str], namespace: str) -> str:
-    """Return the plant's ``truth_differs``: :func:`describe` against its files' belief."""
+    """Return the plant's ``truth_differs``: :func:`describe` against its files' belief.
+
+    Parameters
+    ----------
+    plant : Mapping[str, Any]
+        The plant's parameter values.
+    argv : Sequence[str]
+        The plant's command line, whose ``--params-file`` arguments give the belief.
+    namespace : str
+        Namespace of the controller node.
+
+    Returns
+    -------
+    str
+        The :func:`describe` line, or ``unknown (...)`` when a file cannot be read.
+    """
     try:
         belief = belief_from_files(params_files(argv), namespace)
     except paramfile.ParamFileError as exc:
