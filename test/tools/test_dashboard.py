@@ -8,7 +8,6 @@ the live page (docs/figures/dashboard.png is made that way).
 """
 
 import json
-import math
 import os
 from pathlib import Path
 import shutil
@@ -17,8 +16,11 @@ import sys
 import threading
 from urllib.parse import urlsplit
 
-from loop_util import LoopRun
+from geometry_msgs.msg import WrenchStamped
+from invpend_ros.nodes.messages import stamp_ns
+from loop_util import LoopRun, record_qos
 from nodes_util import CONFIG, lockstep_layer, node_env, ROOT
+import numpy as np
 import pytest
 
 playwright = pytest.importorskip('playwright.sync_api', reason='playwright is not installed '
@@ -255,28 +257,38 @@ def test_no_request_leaves_loopback(live, page):
 
 
 def test_push_deflects_the_true_state(live, page):
-    """A push moves the true state.
+    """A click on push-right pushes the plant: its echo says +F N, the cart takes F·T/M.
 
-    The dashboard publishes ``disturbance`` (WrenchStamped, force.x = ±F N, stamp zero); the
-    plant holds it from its next period for ``disturbance_duration`` (0.1 s), at least one
-    control period, which gives the 6 kg cart and pole Δẋ ≈ 50 N · 0.01 s / 6 kg ≈ 0.08 m/s
-    before the controller answers.
+    The dashboard publishes ``disturbance`` (WrenchStamped, force.x = +F N, stamp zero); the
+    plant holds it from its next period for ``disturbance_duration`` and echoes each period it
+    acted in on ``applied_disturbance``, stamped at the period's end t_e.  Over that first
+    period [t_e − T, t_e) the push adds F·T/M_eff to the cart velocity on top of what the
+    controller was doing (the force for that period was computed before the push), so the
+    second difference of ẋ at t_e is F·T/M_eff = 50 N · 0.01 s / 5 kg = 0.1 m/s: with the
+    point-mass pole upright and at rest, (M + m)ẍ + m l θ̈ = F and l θ̈ = −ẍ give M_eff = M.  Stamps, not arrival order,
+    pick the samples: the lockstep probe may trail the plant by seconds.
     """
     loop = live[0]
     assert loop.spin_until(lambda: loop.node.count_subscribers(f'{loop.ns}/disturbance') > 0,
                            20.0), 'nobody subscribes to disturbance (the plant should)'
-
-    def settled():
-        return len(loop.states) > 50 and all(abs(r[2]) < 0.01 for r in loop.states[-50:])
-    assert loop.spin_until(settled, 90.0), 'did not settle'
-    calm = max(r[3] for r in loop.states[-50:])   # cart velocity before the push
-    n = len(loop.states)
-    page.number('t')
-    page.page.click('[data-action="push-right"]')
-    page.wait_text('last_result', f'disturbance {PUSH_FORCE:+g} N published')
-    # the probe may trail the lockstep plant by a few simulated seconds: look 6 s on
-    assert loop.spin_until(lambda: len(loop.states) > n + 600, 60.0)
-    after = loop.states[n:n + 600]
-    peak = max(r[3] for r in after)
-    assert peak > calm + 0.05, json.dumps({'calm': calm, 'peak': peak})
-    assert math.isfinite(peak)
+    echoes = []
+    sub = loop.node.create_subscription(
+        WrenchStamped, 'applied_disturbance',
+        lambda m: echoes.append((stamp_ns(m.header.stamp), m.wrench.force.x)),
+        record_qos('lockstep'))
+    try:
+        page.number('t')
+        page.page.click('[data-action="push-right"]')
+        page.wait_text('last_result', f'disturbance {PUSH_FORCE:+g} N published')
+        assert loop.spin_until(lambda: echoes, 60.0), 'no applied_disturbance echo'
+    finally:
+        loop.node.destroy_subscription(sub)
+    t_e, force = min(echoes)
+    assert force == pytest.approx(PUSH_FORCE, abs=1e-9)
+    stamps = np.array([round(r[0] * 1e9) for r in loop.states])
+    T = int(np.median(np.diff(stamps[-100:])))
+    assert loop.spin_until(lambda: round(loop.states[-1][0] * 1e9) >= t_e, 60.0)
+    by_stamp = {round(r[0] * 1e9): r[3] for r in loop.states}   # cart velocity ẋ
+    v = [by_stamp[t_e - j * T] for j in (2, 1, 0)]
+    kick = (v[2] - v[1]) - (v[1] - v[0])
+    assert 0.085 < kick < 0.115, json.dumps({'T_ns': T, 'xdot': v, 'kick': kick})
