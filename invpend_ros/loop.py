@@ -186,7 +186,7 @@ class SampledLoop:
     model : CartPendulum
         The plant's model (the truth); the compensator has its own belief.
     A, B : numpy.ndarray
-        The plant's continuous upright linearisation.
+        The plant's continuous upright linearisation (B includes its actuator gain).
     C : numpy.ndarray
         Measurement matrix.
     plant : control.StateSpace
@@ -232,7 +232,8 @@ class SampledLoop:
 
 def sampled_loop(model: CartPendulum, estimator: EstimatorSettings, design: Design,
                  plant_delay: float | None = None,
-                 plant_model: CartPendulum | None = None) -> SampledLoop:
+                 plant_model: CartPendulum | None = None,
+                 plant_gain: float = 1.0) -> SampledLoop:
     """Build the loop of a design and the estimator's settings.
 
     Parameters
@@ -248,6 +249,9 @@ def sampled_loop(model: CartPendulum, estimator: EstimatorSettings, design: Desi
         Input delay the plant really has, s (default: ``design.delay``, the delay known).
     plant_model : CartPendulum, optional
         The physical system the plant really is (default: ``model``, the belief).
+    plant_gain : float, optional
+        The plant's ``actuator_gain`` g: the force u the compensator sends acts as g·u, so the
+        loop's B is g·B (default 1, the belief).
 
     Returns
     -------
@@ -263,5 +267,6 @@ def sampled_loop(model: CartPendulum, estimator: EstimatorSettings, design: Desi
     tau = design.delay if plant_delay is None else float(plant_delay)
     truth = model if plant_model is None else plant_model
     Ap, Bp = truth.linearize()
+    Bp = float(plant_gain) * Bp
     return SampledLoop(truth, Ap, Bp, estimator.C, plant_system(Ap, Bp, estimator.C, T, tau),
                        K, T, design.delay, tau)

@@ -41,6 +41,8 @@ from invpend_ros.design import check_observable, design_controller  # noqa: E402
 from invpend_ros.interface import TIME_MODES  # noqa: E402
 from invpend_ros.loop import SampledLoop, sampled_loop  # noqa: E402
 from invpend_ros.model import CartPendulum  # noqa: E402
+from invpend_ros.params import default  # noqa: E402
+from invpend_ros.truth import differing  # noqa: E402
 
 
 class UsageError(Exception):
@@ -69,18 +71,14 @@ class Configured:
     truth_differs: tuple[str, ...] = ()
 
 
-#: Parameters of the physical system; one set in the plant's section alone is the truth.
-TRUTH_PARAMS = ("model", "cart_mass", "link_masses", "link_lengths", "link_com",
-                "link_inertias", "cart_friction", "joint_friction", "gravity",
-                "actuation_delay")
-
-
 def configured_loop(path: str, time_mode: str | None = None) -> Configured:
     """Build the loop of a params file (ConfigError for an invalid configuration).
 
     The estimator and the controller believe ``/**`` + their sections; the plant is
     ``/**`` + its section, so a physical parameter or ``actuation_delay`` set only there
-    is a truth the design does not know, and the loop analysed is the true one.
+    is a truth the design does not know (:mod:`invpend_ros.truth`), and the loop analysed is
+    the true one: its model, input delay (``actuation_delay``, ``actuation``) and
+    ``actuator_gain``.
     """
     ctl, est, plant = (node_values(path, n) for n in ("controller", "estimator", "plant"))
     if time_mode is not None:
@@ -97,8 +95,9 @@ def configured_loop(path: str, time_mode: str | None = None) -> Configured:
     if not design.stable:
         raise ConfigError(f"Q: the designed closed loop is unstable "
                           f"(eigenvalues {design.eigenvalues.round(4).tolist()})")
-    differs = tuple(k for k in TRUTH_PARAMS if plant.get(k) != ctl.get(k))
-    loop = sampled_loop(model, estimator, design, plant_delay, model_from_params(plant))
+    differs = tuple(differing(plant, ctl))
+    loop = sampled_loop(model, estimator, design, plant_delay, model_from_params(plant),
+                        plant.get("actuator_gain", default("actuator_gain")))
     return Configured(str(ctl.get("model", "single")), model, estimator.channels,
                       timing.time_mode, loop, differs)
 

@@ -265,8 +265,9 @@ def test_push_deflects_the_true_state(live, page):
     period [t_e − T, t_e) the push adds F·T/M_eff to the cart velocity on top of what the
     controller was doing (the force for that period was computed before the push), so the
     second difference of ẋ at t_e is F·T/M_eff = 50 N · 0.01 s / 5 kg = 0.1 m/s: with the
-    point-mass pole upright and at rest, (M + m)ẍ + m l θ̈ = F and l θ̈ = −ẍ give M_eff = M.  Stamps, not arrival order,
-    pick the samples: the lockstep probe may trail the plant by seconds.
+    point-mass pole upright and at rest, (M + m)ẍ + m l θ̈ = F and l θ̈ = −ẍ give M_eff = M.
+    Stamps, not arrival order, pick the samples: the lockstep probe may trail the plant by
+    seconds.
     """
     loop = live[0]
     assert loop.spin_until(lambda: loop.node.count_subscribers(f'{loop.ns}/disturbance') > 0,

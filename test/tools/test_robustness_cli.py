@@ -107,3 +107,23 @@ def test_plant_section_is_the_truth(tmp_path, capsys, line, stable):
     rc, out, _ = _run(capsys, "--params-file", _with_plant_line(tmp_path, line))
     assert "the plant differs from what the estimator and controller believe: " + \
         line.split(":")[0].strip() in out
+
+
+@pytest.mark.parametrize("g", [0.995, 1.25])
+def test_plant_actuator_gain_scales_the_true_gain_margin(tmp_path, capsys, g):
+    """A plant-only actuator_gain g is analysed: the true loop's margins are the design's / g.
+
+    single.yaml's design tolerates gains 0.986…1.007 (README): 0.995 stays stable, 1.25 does not
+    (an unstable loop has no margins: factors 1, 1).
+    """
+    rc, out, _ = _run(capsys, "--params-file", SINGLE, "--json")
+    lo, hi = json.loads(out)["gain_margin"]
+    cfg = _with_plant_line(tmp_path, f"    actuator_gain: {g}")
+    rc, out, _ = _run(capsys, "--params-file", cfg, "--json")
+    rep = json.loads(out)
+    stable = lo < g < hi
+    assert rc == 0 and (rep["spectral_radius"] < 1.0) == stable
+    assert rep["gain_margin"] == (pytest.approx([lo / g, hi / g], rel=1e-6) if stable
+                                  else [1.0, 1.0])
+    rc, out, _ = _run(capsys, "--params-file", cfg)
+    assert "believe: actuator_gain" in out
