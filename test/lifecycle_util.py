@@ -8,6 +8,7 @@ get`` calls ``<node>/get_state``; ``ros2 lifecycle nodes`` lists the nodes that 
 
 from lifecycle_msgs.msg import TransitionEvent
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+from nodes_util import DISCOVERY
 
 SERVICES = {'get_state': 'lifecycle_msgs/srv/GetState',
             'change_state': 'lifecycle_msgs/srv/ChangeState',
@@ -29,7 +30,8 @@ class Lifecycle:
         node.create_subscription(TransitionEvent, f'{name}/transition_event',
                                  self.events.append, 10)
         for client in (self._get, self._change, self._transitions):
-            assert probe.spin_until(client.service_is_ready, 30.0), f'{name}: no {client.srv_name}'
+            assert probe.spin_until(client.service_is_ready, DISCOVERY), \
+                f'{name}: no {client.srv_name}'
 
     def state(self):
         """Return the current state's label."""

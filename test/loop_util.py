@@ -6,7 +6,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.messages import stamp_ns
-from nodes_util import fresh_namespace, NodeProcess, NODES, observer_layer, Probe
+from nodes_util import DISCOVERY, fresh_namespace, NodeProcess, NODES, observer_layer, Probe
 import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -60,7 +60,7 @@ class LoopRun:
             else:
                 self.start(n)
         if gate:
-            self.spin_until(lambda: force.get_publisher_count() > 0, 60.0)
+            self.spin_until(lambda: force.get_publisher_count() > 0, DISCOVERY)
             self.procs['plant'].release()
 
     # ---------------------------------------------------------------- recording
@@ -165,7 +165,7 @@ class LoopRun:
     def reset(self, node):
         """Call ``<node>/reset`` (std_srvs/Trigger); return the response."""
         client = self.node.create_client(Trigger, f'{node}/reset')
-        assert self.spin_until(client.service_is_ready, 10.0), f'{node}/reset not ready'
+        assert self.spin_until(client.service_is_ready, DISCOVERY), f'{node}/reset not ready'
         response = self.probe.call(client.call_async(Trigger.Request()))
         self.node.destroy_client(client)
         return response

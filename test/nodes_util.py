@@ -18,6 +18,10 @@ from rclpy.parameter_client import AsyncParameterClient
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
 NODES = ('plant', 'estimator', 'controller')
+#: How long a test waits for DDS discovery (a service, a matched reader): only a bound on a
+#: wait for something that must happen, generous because a node's start-up (imports, DDS
+#: participant) takes 10-30 s on the loaded 2-core machine; a passing test never waits it out.
+DISCOVERY = 60.0
 _counter = itertools.count(1)
 
 
@@ -186,7 +190,7 @@ class Probe:
         """Spin for a while."""
         self.spin_until(lambda: False, seconds)
 
-    def call(self, future, timeout=10.0):
+    def call(self, future, timeout=DISCOVERY):
         """Spin until a future completes; return its result."""
         assert self.spin_until(future.done, timeout), 'no answer in time'
         return future.result()

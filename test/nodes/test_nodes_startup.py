@@ -12,8 +12,8 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.qos import loop_qos
-from nodes_util import (CONFIG, fresh_namespace, node_lines, NODES, NodeProcess, Probe,
-                        run_config_error, start, stop_all)
+from nodes_util import (CONFIG, DISCOVERY, fresh_namespace, node_lines, NODES, NodeProcess,
+                        Probe, run_config_error, start, stop_all)
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -47,7 +47,7 @@ def running(tmp_path_factory):
 def test_each_node_answers_on_its_topics(running):
     probe, got, diag, ns = running['probe'], running['got'], running['diag'], running['ns']
     ids = {f'{ns}/{n}' for n in NODES}
-    assert probe.spin_until(lambda: len(got) == len(TOPICS) and ids <= set(diag), 40.0), \
+    assert probe.spin_until(lambda: len(got) == len(TOPICS) and ids <= set(diag), DISCOVERY), \
         (sorted(got), sorted(diag))
     assert list(got['measurement'].name) == ['cart']
     assert len(got['measurement'].position) == 1 and len(got['measurement'].velocity) == 0
@@ -91,16 +91,16 @@ def test_reset_services_and_setpoint_topic(running):
     probe, ns = running['probe'], running['ns']
     for node in NODES:
         client = probe.node.create_client(Trigger, f'{ns}/{node}/reset')
-        assert client.wait_for_service(timeout_sec=10.0), node
+        assert client.wait_for_service(timeout_sec=DISCOVERY), node
         response = probe.call(client.call_async(Trigger.Request()))
         assert response.success, (node, response.message)
     pub = probe.node.create_publisher(Float64, 'setpoint', 10)
-    assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    assert probe.spin_until(lambda: pub.get_subscription_count() > 0, DISCOVERY)
     pub.publish(Float64(data=0.25))
 
     def moved():
         return probe.get(f'{ns}/controller', ['setpoint'])['setpoint'] == 0.25
-    assert probe.spin_until(moved, 5.0)
+    assert probe.spin_until(moved, DISCOVERY)
     pub.publish(Float64(data=0.0))
 
 
@@ -144,7 +144,7 @@ def test_sigint_and_sigterm_exit_0_without_traceback(tmp_path):
         def all_up():
             services = {n for n, _ in probe.node.get_service_names_and_types()}
             return all(v in services for v in names.values())
-        assert probe.spin_until(all_up, 40.0)
+        assert probe.spin_until(all_up, 2 * DISCOVERY)   # six processes start at once
         for c, p in procs.items():
             code, err = p.stop(c[1])
             assert code == 0, (c, code, err)

@@ -20,7 +20,7 @@ from invpend_ros.tools.scenario import Scenario
 from invpend_ros.tools.session import run
 from invpend_ros.tools.table import read_csv, state_block
 from loop_util import LoopRun, record_qos
-from nodes_util import CONFIG, fresh_namespace, lockstep_layer
+from nodes_util import CONFIG, DISCOVERY, fresh_namespace, lockstep_layer
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
@@ -119,7 +119,7 @@ def _pushed_run(tmp_path):
     loop = LoopRun([FULL, lockstep_layer(tmp_path), layer], tmp_path, 'lockstep')
     try:
         pub = loop.node.create_publisher(WrenchStamped, 'disturbance', DEFAULT_QOS)
-        assert loop.spin_until(lambda: pub.get_subscription_count() > 0, 30.0)
+        assert loop.spin_until(lambda: pub.get_subscription_count() > 0, DISCOVERY)
         _push(pub, float('nan'))
         _push(pub, 1.0, torque=2e6)
         _push(pub, PUSH_F)

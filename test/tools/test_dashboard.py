@@ -19,7 +19,7 @@ from urllib.parse import urlsplit
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.messages import stamp_ns
 from loop_util import LoopRun, record_qos
-from nodes_util import CONFIG, lockstep_layer, node_env, ROOT
+from nodes_util import CONFIG, DISCOVERY, lockstep_layer, node_env, ROOT
 import numpy as np
 import pytest
 
@@ -271,7 +271,7 @@ def test_push_deflects_the_true_state(live, page):
     """
     loop = live[0]
     assert loop.spin_until(lambda: loop.node.count_subscribers(f'{loop.ns}/disturbance') > 0,
-                           20.0), 'nobody subscribes to disturbance (the plant should)'
+                           DISCOVERY), 'nobody subscribes to disturbance (the plant should)'
     echoes = []
     sub = loop.node.create_subscription(
         WrenchStamped, 'applied_disturbance',
