@@ -28,7 +28,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from invpend_ros.config import ConfigError, non_negative
+from invpend_ros.config_checks import ConfigError, non_negative
 from invpend_ros.delay import ACTUATIONS, design_delay
 
 ACTUATION_MODES = ACTUATIONS

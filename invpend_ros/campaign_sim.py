@@ -32,10 +32,11 @@ import numpy as np
 
 from invpend_ros.actuation import (Actuator, Disturbance, actuator_from_params, command_index,
                                    delay_steps, mode_delay)
-from invpend_ros.config import (ConfigError, ControllerSettings, PlantSettings, Timing,
-                                controller_from_params, estimator_from_params,
-                                initial_estimate_from_params, model_from_params,
+from invpend_ros.config import (ControllerSettings, PlantSettings, Timing, controller_from_params,
+                                estimator_from_params, initial_estimate_from_params,
                                 plant_from_params, timing_from_params)
+from invpend_ros.config_checks import ConfigError
+from invpend_ros.config_model import model_from_params
 from invpend_ros.delay import DelayedModel
 from invpend_ros.design import Design, design_controller
 from invpend_ros.estimation import KalmanEstimator, make_estimator

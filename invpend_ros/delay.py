@@ -28,7 +28,8 @@ import control
 import numpy as np
 import scipy.linalg
 
-from invpend_ros.config import TIME_MODES, ConfigError, non_negative, positive
+from invpend_ros.config_checks import ConfigError, non_negative, positive
+from invpend_ros.interface import TIME_MODES
 
 #: Realtime actuation modes: the force takes effect when the plant receives it, or at the
 #: plant's next tick (one period after the sample it answers).

@@ -14,7 +14,8 @@ import control
 import numpy as np
 import scipy.linalg
 
-from invpend_ros.config import ConfigError, ControllerSettings
+from invpend_ros.config import ControllerSettings
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.delay import delayed_zoh, discretize
 from invpend_ros.model import CartPendulum
 

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from invpend_ros.analysis import analyse, Robustness
-from invpend_ros.config import estimator_from_params, model_from_params
+from invpend_ros.config import estimator_from_params
+from invpend_ros.config_model import model_from_params
 from invpend_ros.design import Design
 from invpend_ros.loop import sampled_loop
 

@@ -2,10 +2,10 @@
 
 Each ``build_*`` takes the plain parameter mapping of one node (names of
 :mod:`invpend_ros.params`; ``None`` for unset) and returns one frozen value, or raises
-:class:`~invpend_ros.config.ConfigError` naming the parameter.  Beyond the per-parameter
-checks of :mod:`invpend_ros.config` they check the whole: the measured channels make the
-model observable (estimator), the designed closed loop is stable and, in swing-up mode, the
-catch set is swept (controller).  The plant's counterpart is
+:class:`~invpend_ros.config_checks.ConfigError` naming the parameter.  Beyond the
+per-parameter checks of :mod:`invpend_ros.config` they check the whole: the measured
+channels make the model observable (estimator), the designed closed loop is stable and, in
+swing-up mode, the catch set is swept (controller).  The plant's counterpart is
 :func:`invpend_ros.simulation.build_plant`.
 
 Both design for the delay the loop has (:func:`loop_delay`): ``actuation_delay`` of ``/**``
@@ -21,10 +21,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from invpend_ros.config import (ConfigError, ControllerSettings, EstimatorSettings, Timing,
-                                choice, controller_from_params, estimator_from_params,
-                                gap_threshold, initial_estimate_from_params, model_from_params,
-                                timing_from_params)
+from invpend_ros.config import (ControllerSettings, EstimatorSettings, Timing,
+                                controller_from_params, estimator_from_params,
+                                initial_estimate_from_params, timing_from_params)
+from invpend_ros.config_checks import ConfigError, choice, gap_threshold
+from invpend_ros.config_model import model_from_params
 from invpend_ros.delay import design_delay
 from invpend_ros.design import check_observable, Design, design_controller
 from invpend_ros.feedback import Controller

@@ -17,8 +17,9 @@ import numpy as np
 
 from invpend_ros.actuation import (ACTUATION_MODES, Actuator, Disturbance, ForceSchedule,
                                    actuator_from_params, lockstep_effect_ns)
-from invpend_ros.config import (ConfigError, PlantSettings, Timing, choice, model_from_params,
-                                non_negative, plant_from_params, positive, timing_from_params)
+from invpend_ros.config import PlantSettings, Timing, plant_from_params, timing_from_params
+from invpend_ros.config_checks import ConfigError, choice, non_negative, positive
+from invpend_ros.config_model import model_from_params
 from invpend_ros.integrate import rk4_step_floats
 from invpend_ros.model import CartPendulum
 from invpend_ros.params import default

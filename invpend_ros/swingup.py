@@ -57,7 +57,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from invpend_ros.angles import wrap_angle
-from invpend_ros.config import ConfigError, non_negative, positive
+from invpend_ros.config_checks import ConfigError, non_negative, positive
 from invpend_ros.design import Design
 from invpend_ros.feedback import Controller
 from invpend_ros.model import CartPendulum

@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from invpend_ros.config import model_from_params
+from invpend_ros.config_model import model_from_params
 
 PHYSICAL = ("cart_mass", "link_masses", "link_lengths", "link_com", "link_inertias",
             "cart_friction", "joint_friction", "gravity")

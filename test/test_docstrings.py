@@ -15,11 +15,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
 #: Core modules whose public functions and classes are checked.
-COVERED = ('actuation', 'analysis', 'angles', 'batch_sim', 'blas', 'delay', 'design',
-           'design_margins', 'estimation', 'feedback', 'geometry', 'integrate', 'interface',
-           'loop', 'loop_clock', 'model', 'model_kernel', 'monitor_view', 'node_configs',
-           'paramfile', 'params', 'roa', 'simulation', 'stats', 'swingup', 'swingup_catch',
-           'truth', 'urdf', 'variation')
+COVERED = ('actuation', 'analysis', 'angles', 'batch_sim', 'blas', 'config', 'config_checks',
+           'config_model', 'delay', 'design', 'design_margins', 'estimation', 'feedback',
+           'geometry', 'integrate', 'interface', 'loop', 'loop_clock', 'model', 'model_kernel',
+           'monitor_view', 'node_configs', 'paramfile', 'params', 'roa', 'simulation', 'stats',
+           'swingup', 'swingup_catch', 'truth', 'urdf', 'variation')
 #: numpydoc checks required: a docstring, every parameter documented (and none unknown) with a
 #: description, a Returns section with a description when the function returns a value.
 CHECKS = {'GL08', 'PR01', 'PR02', 'PR07', 'RT01', 'RT03'}

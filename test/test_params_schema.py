@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from invpend_ros import config, params, swingup
+from invpend_ros import config, config_model, params, swingup
 from invpend_ros.params import LOOP_NODES, PARAMETERS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ def test_core_defaults_come_from_the_schema():
     s = swingup.SwingUpSettings()
     for name in s.__dataclass_fields__:
         assert getattr(s, name) == params.default(f'swingup_{name}'), name
-    assert config.controller_from_params(config.model_from_params({}), {}).integral == \
+    assert config.controller_from_params(config_model.model_from_params({}), {}).integral == \
         params.default('integral')
 
 

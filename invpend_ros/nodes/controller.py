@@ -24,7 +24,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
-from invpend_ros.config import model_from_params
+from invpend_ros.config_model import model_from_params
 from invpend_ros.node_configs import build_controller, make_controller
 from invpend_ros.nodes.managed import ManagedNode
 from invpend_ros.nodes.margins_report import DesignMargins

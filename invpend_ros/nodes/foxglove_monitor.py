@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from invpend_ros import interface as ifc
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.nodes.foxglove_feed import FoxgloveFeed
 from invpend_ros.nodes.foxglove_view import FoxgloveView
 from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos, profile

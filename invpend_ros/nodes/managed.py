@@ -7,7 +7,7 @@ report to :meth:`ManagedNode.diagnose`.  The transitions (``lifecycle_msgs`` ser
 ``<node>/change_state``, ``get_state``, ``get_available_transitions``…, events on
 ``<node>/transition_event``; ``ros2 lifecycle`` drives them):
 
-* **configure** runs ``configure()``.  A :class:`~invpend_ros.config.ConfigError` (a bad
+* **configure** runs ``configure()``.  A :class:`~invpend_ros.config_checks.ConfigError` (a bad
   parameter, an unstable design) releases what was created, logs the reason in one line and
   refuses the transition: the node stays *unconfigured*, the reason on ``/diagnostics``
   (``lifecycle_refused``).  Parameters stay declared, so a live one can be corrected with
@@ -37,7 +37,7 @@ from typing import Any, Callable
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from invpend_ros import interface as ifc
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.nodes.diagnostics import Diagnostics, Report
 from invpend_ros.nodes.log import ThrottledLogging
 from invpend_ros.nodes.parameters import declare_table

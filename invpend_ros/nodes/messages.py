@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from invpend_ros.config import channel_index
+from invpend_ros.config_model import channel_index
 from invpend_ros.interface import ABSURD_FORCE, FORCE_FRAME, FUTURE_TOLERANCE_NS
 
 

@@ -24,11 +24,12 @@ Live changes
 ------------
 :class:`LiveConfig` registers an ``on_set_parameters`` callback that builds a *candidate*
 configuration from the current values plus the new ones through the core builders.  An
-invalid candidate is refused with the :class:`~invpend_ros.config.ConfigError` message as the
-reason (the node keeps its old values); a valid one is committed by a ``post_set_parameters``
-callback (only once rclpy has stored the values) and the node swaps it in whole at its next
-control-step boundary (:meth:`LiveConfig.take`).  Rows that are not live are declared
-``read_only=True``, so rclpy refuses them with its own reason before the callback runs.
+invalid candidate is refused with the :class:`~invpend_ros.config_checks.ConfigError` message
+as the reason (the node keeps its old values); a valid one is committed by a
+``post_set_parameters`` callback (only once rclpy has stored the values) and the node swaps
+it in whole at its next control-step boundary (:meth:`LiveConfig.take`).  Rows that are not
+live are declared ``read_only=True``, so rclpy refuses them with its own reason before the
+callback runs.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.params import Param
 
 T = TypeVar("T")

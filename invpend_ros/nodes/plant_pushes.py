@@ -16,7 +16,7 @@ from typing import Any
 from geometry_msgs.msg import WrenchStamped
 
 from invpend_ros import interface as ifc
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.nodes.messages import set_stamp, stamp_ns
 from invpend_ros.nodes.qos import DEFAULT_QOS
 

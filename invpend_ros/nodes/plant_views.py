@@ -19,7 +19,7 @@ from std_msgs.msg import Float64, String
 from visualization_msgs.msg import MarkerArray
 
 from invpend_ros import interface as ifc
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.model import CartPendulum
 from invpend_ros.nodes.markers import marker_array, Throttle
 from invpend_ros.nodes.qos import DEFAULT_QOS, profile

@@ -27,7 +27,7 @@ from typing import Any, Callable, NoReturn, Sequence
 
 from invpend_ros import campaign_sim, variation
 from invpend_ros import interface as ifc
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.tools import harness
 from invpend_ros.tools.campaign_report import format_report, write_outputs
 

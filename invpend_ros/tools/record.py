@@ -43,7 +43,7 @@ def loop_qos(time_mode: str, depth: int = 10_000) -> Any:
     depth does not take part in QoS matching, so the recorder keeps a deeper queue (``depth``)
     and loses nothing in a burst without changing what the nodes see.
     """
-    from invpend_ros.config import choice
+    from invpend_ros.config_checks import choice
     from invpend_ros.nodes.qos import profile
     mode = choice("time_mode", time_mode, ifc.TIME_MODES)
     return profile(replace(ifc.LOOP_QOS[mode], depth=depth))

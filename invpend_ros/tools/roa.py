@@ -32,7 +32,8 @@ from matplotlib.patches import Patch  # noqa: E402
 
 from invpend_ros import paramfile  # noqa: E402
 from invpend_ros.config import (controller_from_params, estimator_from_params,  # noqa: E402
-                                model_from_params, timing_from_params)
+                                timing_from_params)
+from invpend_ros.config_model import model_from_params  # noqa: E402
 from invpend_ros.design import design_controller  # noqa: E402
 from invpend_ros.roa import (BatchKalman, ClosedLoop, Criteria, RoaGrid,  # noqa: E402
                              default_ranges, region_of_attraction)

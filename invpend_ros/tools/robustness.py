@@ -33,9 +33,10 @@ from typing import Any, Mapping, NoReturn, Sequence  # noqa: E402
 from invpend_ros import paramfile  # noqa: E402
 from invpend_ros.analysis import (Robustness, analyse, fundamental_bound,  # noqa: E402
                                   loop_response)
-from invpend_ros.config import (ConfigError, controller_from_params,  # noqa: E402
-                                estimator_from_params, measurement_matrix, model_from_params,
+from invpend_ros.config import (controller_from_params, estimator_from_params,  # noqa: E402
                                 timing_from_params)
+from invpend_ros.config_checks import ConfigError  # noqa: E402
+from invpend_ros.config_model import measurement_matrix, model_from_params  # noqa: E402
 from invpend_ros.delay import design_delay  # noqa: E402
 from invpend_ros.design import check_observable, design_controller  # noqa: E402
 from invpend_ros.interface import TIME_MODES  # noqa: E402

@@ -18,7 +18,8 @@ import sys
 from typing import Any
 
 from invpend_ros import paramfile
-from invpend_ros.config import model_from_params, plant_from_params
+from invpend_ros.config import plant_from_params
+from invpend_ros.config_model import model_from_params
 from invpend_ros.urdf import urdf_xml
 
 

@@ -8,7 +8,7 @@ import pytest
 from invpend_ros.actuation import (Actuator, Disturbance, ForceSchedule, actuator_from_params,
                                    command_index, delay_steps, lockstep_effect_ns, mode_delay,
                                    pivot_torque)
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.integrate import rk4_step_floats
 from invpend_ros.model import default_single, uniform_rods
 from invpend_ros.simulation import Simulation, build_plant

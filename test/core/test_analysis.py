@@ -19,8 +19,8 @@ import scipy.optimize
 import yaml
 
 from invpend_ros.analysis import analyse, fundamental_bound, lqg_cost, loop_response
-from invpend_ros.config import (controller_from_params, estimator_from_params,
-                                measurement_matrix, model_from_params)
+from invpend_ros.config import controller_from_params, estimator_from_params
+from invpend_ros.config_model import measurement_matrix, model_from_params
 from invpend_ros.design import design_controller
 from invpend_ros.estimation import discrete_process_noise, make_estimator
 from invpend_ros.feedback import Controller

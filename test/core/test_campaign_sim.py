@@ -7,8 +7,9 @@ import pytest
 
 from invpend_ros import campaign_sim as cs
 from invpend_ros.actuation import Disturbance
-from invpend_ros.config import (ConfigError, estimator_from_params,
-                                initial_estimate_from_params, model_from_params)
+from invpend_ros.config import estimator_from_params, initial_estimate_from_params
+from invpend_ros.config_checks import ConfigError
+from invpend_ros.config_model import model_from_params
 from invpend_ros.estimation import make_estimator
 from invpend_ros.feedback import Controller
 from invpend_ros.model import default_double, default_single

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from invpend_ros.config import ConfigError, controller_from_params, estimator_from_params
+from invpend_ros.config import controller_from_params, estimator_from_params
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.delay import delayed_zoh, design_delay, split_delay
 from invpend_ros.design import design_controller, discretize
 from invpend_ros.estimation import KalmanEstimator, make_estimator

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from invpend_ros.config import ConfigError, controller_from_params
+from invpend_ros.config import controller_from_params
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.design import (check_controllable, check_observable, design_controller,
                                 discretize)
 from invpend_ros.feedback import Controller
@@ -183,7 +184,7 @@ def test_retune_and_reset():
 
 
 def test_gravity_zero_is_named_as_the_uncontrollable_cause():
-    from invpend_ros.config import model_from_params
+    from invpend_ros.config_model import model_from_params
     model = model_from_params({"model": "single", "gravity": 0.0})
     settings = controller_from_params(model, {"Q": None, "R": None})
     with pytest.raises(ConfigError, match=r"^gravity: \(A, B\) is not controllable.*rank 2 of 4"):

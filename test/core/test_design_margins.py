@@ -8,7 +8,7 @@ import pytest
 
 from invpend_ros import design_margins as dm
 from invpend_ros.analysis import analyse
-from invpend_ros.config import ConfigError
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.node_configs import build_controller
 from invpend_ros.tools.robustness import configured_loop, node_values
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from invpend_ros.config import ConfigError, Timing
+from invpend_ros.config import Timing
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.integrate import rk4_step, zoh_step
 from invpend_ros.model import default_double
 

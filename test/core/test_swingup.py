@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from invpend_ros.config import ConfigError, controller_from_params, estimator_from_params
+from invpend_ros.config import controller_from_params, estimator_from_params
+from invpend_ros.config_checks import ConfigError
 from invpend_ros.design import design_controller
 from invpend_ros.estimation import make_estimator
 from invpend_ros.integrate import zoh_step

@@ -2,7 +2,7 @@
 
 import math
 
-from invpend_ros.config import ConfigError, positive
+from invpend_ros.config_checks import ConfigError, positive
 from invpend_ros.nodes.parameters import LiveConfig
 from invpend_ros.params import Param
 import pytest

@@ -8,7 +8,8 @@ import math
 
 import control
 from invpend_ros import campaign_sim as cs, design_margins as dm, paramfile
-from invpend_ros.config import controller_from_params, model_from_params
+from invpend_ros.config import controller_from_params
+from invpend_ros.config_model import model_from_params
 from invpend_ros.node_configs import build_controller
 from invpend_ros.params import for_node
 from invpend_ros.tools.robustness import node_values
