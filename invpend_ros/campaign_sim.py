@@ -17,9 +17,12 @@ run in lockstep, vectorised over the samples with numpy:
 Each sample draws from ``default_rng(seed)`` in the plant's order (y₀, then per period the
 physics steps' n-vectors and the next sample's m-vector), so a sample equals the single plant
 run with that seed to rounding.  The filter is the nominal linear KF: its gain sequence does
-not depend on the data and is computed once with :class:`~invpend_ros.estimation.KalmanEstimator`.
-The verdict is the harness's: :func:`invpend_ros.tools.summary.fall_step` and
-:func:`~invpend_ros.tools.summary.stabilised` on the states at t = kT, k = 0..duration/T.
+not depend on the data and is computed once, with the belief
+(:func:`invpend_ros.campaign_setup.build_belief`; the truths:
+:func:`~invpend_ros.campaign_setup.truth_from_params`).  The verdict is the harness's:
+:func:`invpend_ros.tools.summary.fall_step` and :func:`~invpend_ros.tools.summary.stabilised`
+on the states at t = kT, k = 0..duration/T (docs/robustness-campaign.md, "What the batch
+simulation reproduces").
 """
 
 from __future__ import annotations
@@ -30,114 +33,29 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from invpend_ros.actuation import (Actuator, Disturbance, actuator_from_params, command_index,
-                                   delay_steps, mode_delay)
-from invpend_ros.config import (ControllerSettings, PlantSettings, Timing, controller_from_params,
-                                estimator_from_params, initial_estimate_from_params,
-                                plant_from_params, timing_from_params)
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.config_model import model_from_params
+from invpend_ros.actuation import command_index, delay_steps, Disturbance
+from invpend_ros.campaign_setup import Belief, Truth, truth_from_params
 from invpend_ros.delay import DelayedModel
-from invpend_ros.design import Design, design_controller
-from invpend_ros.estimation import KalmanEstimator, make_estimator
 from invpend_ros.feedback import step_batch
 from invpend_ros.integrate import rk4_step_floats
 from invpend_ros.model import CartPendulum, Coefficients, accelerations_from
-from invpend_ros.simulation import noise_factor
 from invpend_ros.tools import summary
 
 
-def belief_design(model: CartPendulum, settings: ControllerSettings, period: float,
-                  design_delay: float) -> Design:
-    """Design the controller's gain as the controller node does.
-
-    ``design_delay`` (s) is the delay the loop knows, ``actuation_delay`` of ``/**`` plus the
-    time mode's own (:func:`invpend_ros.node_configs.loop_delay`); > 0 designs on the
-    past-input augmented model (:func:`invpend_ros.design.design_controller`).
-    """
-    return design_controller(model, settings, period, design_delay)
-
-
-@dataclass(frozen=True)
-class Belief:
-    """The nominal estimator and controller every sample runs, built as the nodes build them."""
-
-    timing: Timing
-    design: Design
-    settings: ControllerSettings
-    Ad: np.ndarray
-    Bd: np.ndarray
-    C: np.ndarray
-    gains: np.ndarray          # (steps, n, m): the Kalman gain of the update at sample k + 1
-    prior: np.ndarray
-    design_delay: float
-    mode_delay: float          # the time mode's own delay, applied to every truth
-    delayed: DelayedModel      # the filter's sampled model with the known delay
-
-    @property
-    def measured(self) -> np.ndarray:
-        """State index of each measured channel."""
-        return np.argmax(self.C, axis=1)
-
-
-def _kalman_gains(kf: KalmanEstimator, steps: int) -> np.ndarray:
-    """Gain K_k = P⁻Cᵀ(CP⁻Cᵀ + Vn)⁻¹ of each update (P does not depend on the data)."""
-    m = kf.C.shape[0]
-    kf.reset(np.zeros(m))
-    out = np.empty((steps, kf.model.n_x, m))
-    for k in range(steps):
-        kf.predict(0.0)
-        PHT = kf.P @ kf.C.T
-        out[k] = PHT @ np.linalg.inv(kf.C @ PHT + kf.Vn)
-        kf.update(np.zeros(m))
-    return out
-
-
-def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
-                 steps: int, actuation: str = "on_arrival") -> Belief:
-    """Estimator and controller from their effective parameters (ConfigError if refused)."""
-    timing = timing_from_params(controller)
-    cmodel, emodel = model_from_params(controller), model_from_params(estimator)
-    settings = controller_from_params(cmodel, controller)
-    own = mode_delay(timing.time_mode, actuation, timing.period)
-    known = own + actuator_from_params(controller).delay
-    design = belief_design(cmodel, settings, timing.period, known)
-    if not design.stable:
-        raise ConfigError("Q: the designed closed loop is unstable")
-    if controller.get("mode", "balance") != "balance":
-        raise ConfigError("mode: the campaign simulates the balance law only")
-    est = estimator_from_params(emodel, estimator)
-    if est.filter != "kf":
-        raise ConfigError("filter: the campaign simulates the linear Kalman filter (kf) only")
-    kf = make_estimator(emodel, est, timing.period, delay=known)
-    prior = initial_estimate_from_params(emodel, estimator)
-    return Belief(timing, design, settings, kf.Ad, kf.Bd, kf.C, _kalman_gains(kf, steps),
-                  np.zeros(emodel.n_x) if prior is None else prior, known, own, kf.delayed)
-
-
-@dataclass(frozen=True)
-class Truth:
-    """One sample's plant: physical model, settings, actuator and noise factors."""
-
-    model: CartPendulum
-    settings: PlantSettings
-    actuator: Actuator
-    Sd: np.ndarray | None
-    Sn: np.ndarray | None
-    timing: Timing
-
-
-def truth_from_params(plant: Mapping[str, Any], overrides: Mapping[str, Any]) -> Truth:
-    """Build the plant that ``plant`` updated by ``overrides`` describes."""
-    values = {**plant, **overrides}
-    model = model_from_params(values)
-    s = plant_from_params(model, values)
-    return Truth(model, s, actuator_from_params(values), noise_factor(s.Vd), noise_factor(s.Vn),
-                 timing_from_params(values))
-
-
 def stack_coefficients(models: Sequence[CartPendulum]) -> Coefficients:
-    """Coefficients of S models with the same N as arrays of shape ``(S,)``."""
+    """Coefficients of S models with the same N as arrays of shape ``(S,)``.
+
+    Parameters
+    ----------
+    models : Sequence[CartPendulum]
+        S models with the same number of links N.
+
+    Returns
+    -------
+    Coefficients
+        Each coefficient of eq 2.7 (seed 000) as an array over the models, for
+        :func:`invpend_ros.model_kernel.accelerations_from` on all S at once.
+    """
     cs = [m.coefficients for m in models]
     N = cs[0].n_links
     if any(c.n_links != N for c in cs):
@@ -197,7 +115,19 @@ class _Draws:
 
 @dataclass
 class Batch:
-    """Trajectories of a batch: states (steps+1, S, n), commands (steps, S), failures."""
+    """Trajectories of a batch: states (steps+1, S, n), commands (steps, S), failures.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times kT in s, k = 0..steps.
+    x : numpy.ndarray
+        True states at t, (steps + 1, S, n).
+    u : numpy.ndarray
+        Commanded forces u_k in N, (steps, S).
+    failure : list[str]
+        Each sample's failure (``fell``, ``track limit``, ``non-finite state``) or "".
+    """
 
     t: np.ndarray
     x: np.ndarray
@@ -211,7 +141,24 @@ def _stack(mats: Sequence[np.ndarray | None], shape: tuple[int, int]) -> np.ndar
 
 def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
              disturbance: Disturbance | None = None) -> Batch:
-    """Run every truth against the nominal belief for ``steps`` periods (see module doc)."""
+    """Run every truth against the nominal belief for ``steps`` periods (see module doc).
+
+    Parameters
+    ----------
+    belief : Belief
+        The nominal estimator and controller (:func:`~invpend_ros.campaign_setup.build_belief`).
+    truths : Sequence[Truth]
+        The S plants, all with the belief's control rate and one physics rate.
+    steps : int
+        Number of control periods.
+    disturbance : Disturbance or None, optional
+        A push applied to every sample (:class:`invpend_ros.actuation.Disturbance`).
+
+    Returns
+    -------
+    Batch
+        The S trajectories and failures.
+    """
     S, n, tm = len(truths), belief.Ad.shape[0], truths[0].timing
     if any(t.timing != tm for t in truths) or tm.period != belief.timing.period:
         raise ValueError("simulate: every truth needs the belief's control rate and one "
@@ -297,7 +244,22 @@ def _check(x_new: np.ndarray, x_old: np.ndarray, failed: np.ndarray, failure: li
 
 
 def verdicts(batch: Batch, belief: Belief, truths: Sequence[Truth]) -> list[dict[str, Any]]:
-    """Return the harness's ``stabilised`` and ``fell`` for every sample."""
+    """Return the harness's ``stabilised`` and ``fell`` for every sample.
+
+    Parameters
+    ----------
+    batch : Batch
+        The trajectories of :func:`simulate`.
+    belief : Belief
+        The belief they ran (its setpoint).
+    truths : Sequence[Truth]
+        The plants they ran (each one's ``fall_angle``: π/2 when 0).
+
+    Returns
+    -------
+    list[dict[str, Any]]
+        ``{"stabilised": bool, "fell": bool}`` per sample, as ``harness analyse`` judges.
+    """
     out = []
     n_q = batch.x.shape[2] // 2
     for i, t in enumerate(truths):
@@ -313,6 +275,24 @@ def verdicts(batch: Batch, belief: Belief, truths: Sequence[Truth]) -> list[dict
 
 def simulate_cases(belief: Belief, plant: Mapping[str, Any], cases: Sequence[Mapping[str, Any]],
                    steps: int) -> list[dict[str, Any]]:
-    """Verdicts of the samples ``plant`` updated by each case (one task of a campaign)."""
+    """Verdicts of the samples ``plant`` updated by each case (one task of a campaign).
+
+    Parameters
+    ----------
+    belief : Belief
+        The nominal estimator and controller.
+    plant : Mapping[str, Any]
+        The plant's effective parameter values.
+    cases : Sequence[Mapping[str, Any]]
+        Each sample's values over ``plant``
+        (:func:`~invpend_ros.campaign_setup.truth_from_params`).
+    steps : int
+        Number of control periods.
+
+    Returns
+    -------
+    list[dict[str, Any]]
+        The :func:`verdicts` of the samples, in the order of ``cases``.
+    """
     truths = [truth_from_params(plant, c) for c in cases]
     return verdicts(simulate(belief, truths, steps), belief, truths)

@@ -1,9 +1,9 @@
 """Public core API has numpydoc docstrings: Parameters when it takes any, Returns when it returns.
 
 Every public module-level function and class of the modules in :data:`COVERED` is validated
-with ``numpydoc.validate`` (a class's Parameters are its constructor's).  Modules are listed
-explicitly: the lead extends the list as the other core modules get their sections.  Public
-methods are not checked yet.
+with ``numpydoc.validate`` (a class's Parameters are its constructor's, a dataclass's its
+fields).  Modules are listed explicitly; every core module ``invpend_ros/*.py`` is, so a new
+core module is added here with its sections.  Public methods are not checked yet.
 """
 
 import ast
@@ -15,11 +15,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
 #: Core modules whose public functions and classes are checked.
-COVERED = ('actuation', 'analysis', 'angles', 'batch_sim', 'blas', 'config', 'config_checks',
-           'config_model', 'delay', 'design', 'design_margins', 'estimation', 'feedback',
-           'geometry', 'integrate', 'interface', 'loop', 'loop_clock', 'model', 'model_kernel',
-           'monitor_view', 'node_configs', 'paramfile', 'params', 'roa', 'simulation', 'stats',
-           'swingup', 'swingup_catch', 'truth', 'urdf', 'variation')
+COVERED = ('actuation', 'analysis', 'angles', 'batch_sim', 'blas', 'campaign_setup',
+           'campaign_sim', 'config', 'config_checks', 'config_model', 'delay', 'design',
+           'design_margins', 'estimation', 'feedback', 'geometry', 'integrate', 'interface',
+           'loop', 'loop_clock', 'model', 'model_kernel', 'monitor_view', 'node_configs',
+           'paramfile', 'params', 'roa', 'simulation', 'stats', 'swingup', 'swingup_catch',
+           'truth', 'urdf', 'variation')
 #: numpydoc checks required: a docstring, every parameter documented (and none unknown) with a
 #: description, a Returns section with a description when the function returns a value.
 CHECKS = {'GL08', 'PR01', 'PR02', 'PR07', 'RT01', 'RT03'}

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, NoReturn, Sequence
 
-from invpend_ros import campaign_sim, variation
+from invpend_ros import campaign_setup, campaign_sim, variation
 from invpend_ros import interface as ifc
 from invpend_ros.config_checks import ConfigError
 from invpend_ros.tools import harness
@@ -43,7 +43,7 @@ class Plan:
     """Everything a campaign runs: per-node parameters, the belief and the cases."""
 
     params: dict[str, dict]
-    belief: campaign_sim.Belief
+    belief: campaign_setup.Belief
     cases: list[dict[str, Any]]
     steps: int
     time_mode: str
@@ -76,11 +76,11 @@ def make_plan(args: argparse.Namespace) -> Plan:
         params = sc.params()
         period = 1.0 / float(params["controller"].get("control_rate", 100.0))
         steps = int(round(args.duration / period))
-        belief = campaign_sim.build_belief(params["estimator"], params["controller"], steps,
-                                           params["plant"].get("actuation", "on_arrival"))
+        belief = campaign_setup.build_belief(params["estimator"], params["controller"], steps,
+                                             params["plant"].get("actuation", "on_arrival"))
         cases = variation.draw_cases(varies, params["plant"], args.samples, args.seed)
         for case in cases:   # a drawn value the plant would refuse (a..b below zero…)
-            campaign_sim.truth_from_params(params["plant"], case)
+            campaign_setup.truth_from_params(params["plant"], case)
     except (variation.VaryError, harness.HarnessError) as exc:
         raise CampaignError(str(exc)) from None
     except ConfigError as exc:

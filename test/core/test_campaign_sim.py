@@ -7,7 +7,9 @@ import pytest
 
 from invpend_ros import campaign_sim as cs
 from invpend_ros.actuation import Disturbance
-from invpend_ros.config import estimator_from_params, initial_estimate_from_params
+from invpend_ros.campaign_setup import belief_design, build_belief, truth_from_params
+from invpend_ros.config import (controller_from_params, estimator_from_params,
+                                initial_estimate_from_params)
 from invpend_ros.config_checks import ConfigError
 from invpend_ros.config_model import model_from_params
 from invpend_ros.estimation import make_estimator
@@ -30,7 +32,7 @@ def params():
 @pytest.fixture(scope="module")
 def belief(params):
     """Build the nominal belief of config/single.yaml."""
-    return cs.build_belief(params["estimator"], params["controller"], STEPS)
+    return build_belief(params["estimator"], params["controller"], STEPS)
 
 
 def reference(params, case, steps, lag=0, gain=1.0, push=lambda k: 0.0, known=0.0):
@@ -47,10 +49,10 @@ def reference(params, case, steps, lag=0, gain=1.0, push=lambda k: 0.0, known=0.
     emodel = model_from_params(est)
     kf = make_estimator(emodel, estimator_from_params(emodel, est), sim.cfg.timing.period,
                         delay=known)
-    design = cs.belief_design(model_from_params(params["controller"]),
-                              cs.controller_from_params(model_from_params(params["controller"]),
-                                                        params["controller"]),
-                              sim.cfg.timing.period, known)
+    design = belief_design(model_from_params(params["controller"]),
+                           controller_from_params(model_from_params(params["controller"]),
+                                                  params["controller"]),
+                           sim.cfg.timing.period, known)
     ctl = Controller(design, 0.0, 0.0)
     kf.reset(sim.sample(), x0=initial_estimate_from_params(emodel, est))
     xs, sent = [sim.x.copy()], [0.0] * int(lag)
@@ -72,7 +74,7 @@ CASES = [{"seed": 2}, {"link_masses": [0.9], "seed": 5}, {"link_masses": [1.15],
 
 def test_each_sample_agrees_with_the_single_sample_loop(params, belief):
     """Same seeds, same draws: trajectories agree to 1e-9, failures too (one falls)."""
-    truths = [cs.truth_from_params(params["plant"], c) for c in CASES]
+    truths = [truth_from_params(params["plant"], c) for c in CASES]
     batch = cs.simulate(belief, truths, STEPS)
     assert batch.x.shape == (STEPS + 1, len(CASES), 4)
     failures = []
@@ -90,10 +92,10 @@ def test_a_known_two_period_delay_agrees_with_the_delay_aware_filter_and_gain(pa
     Controller(u_past) with the gain of the augmented design.
     """
     known = {"actuation_delay": 0.02}
-    belief = cs.build_belief({**params["estimator"], **known},
-                             {**params["controller"], **known}, STEPS)
+    belief = build_belief({**params["estimator"], **known},
+                          {**params["controller"], **known}, STEPS)
     assert belief.design.K_u.size == 2 and belief.delayed.d == 2
-    truths = [cs.truth_from_params(params["plant"], {**known, **c}) for c in CASES[:3]]
+    truths = [truth_from_params(params["plant"], {**known, **c}) for c in CASES[:3]]
     batch = cs.simulate(belief, truths, STEPS)
     for i, case in enumerate(CASES[:3]):
         ref, failure = reference(params, case, STEPS, lag=2, known=0.02)
@@ -104,17 +106,17 @@ def test_a_known_two_period_delay_agrees_with_the_delay_aware_filter_and_gain(pa
 def test_a_one_period_delay_and_a_gain_agree_with_the_lagged_loop(params, belief):
     """actuation_delay = T (plant only) is the plant applying the previous command; gain 1.1."""
     case = {"actuation_delay": 0.01, "actuator_gain": 1.1, "seed": 4}
-    batch = cs.simulate(belief, [cs.truth_from_params(params["plant"], case)], STEPS)
+    batch = cs.simulate(belief, [truth_from_params(params["plant"], case)], STEPS)
     ref, _ = reference(params, {"seed": 4}, STEPS, lag=1, gain=1.1)
     assert np.abs(ref - batch.x[:, 0]).max() < 1e-9
-    undelayed = cs.simulate(belief, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
+    undelayed = cs.simulate(belief, [truth_from_params(params["plant"], {"seed": 4})], STEPS)
     assert np.abs(undelayed.x - batch.x).max() > 1e-4   # the delay is not a no-op
 
 
 def test_a_cart_push_is_a_force_the_filter_does_not_know(params, belief):
     """A 3 N push over periods 100–109 equals adding 3 N to the plant's force there."""
     push = Disturbance(force=3.0, start=1.0, duration=0.1)
-    truth = cs.truth_from_params(params["plant"], {"seed": 6})
+    truth = truth_from_params(params["plant"], {"seed": 6})
     batch = cs.simulate(belief, [truth], STEPS, disturbance=push)
     ref, _ = reference(params, {"seed": 6}, STEPS, push=lambda k: 3.0 if 100 <= k < 110 else 0.0)
     assert np.abs(ref - batch.x[:, 0]).max() < 1e-9
@@ -129,22 +131,22 @@ def test_realtime_next_tick_is_one_period_of_delay(params):
     """
     realtime = Scenario(params_file=ROOT / "config" / "single.yaml",
                         time_mode="realtime").params()
-    rt = cs.build_belief(realtime["estimator"], realtime["controller"], STEPS, "next_tick")
+    rt = build_belief(realtime["estimator"], realtime["controller"], STEPS, "next_tick")
     assert rt.mode_delay == 0.01 and rt.design_delay == 0.01
     known = {"actuation_delay": 0.01}
-    lock = cs.build_belief({**params["estimator"], **known}, {**params["controller"], **known},
-                           STEPS)
+    lock = build_belief({**params["estimator"], **known}, {**params["controller"], **known},
+                        STEPS)
     assert lock.mode_delay == 0.0 and lock.design_delay == 0.01
     assert np.array_equal(rt.design.K, lock.design.K) and rt.design.K_u.size == 1
-    a = cs.simulate(rt, [cs.truth_from_params(params["plant"], {"seed": 4})], STEPS)
-    delayed = cs.truth_from_params(params["plant"], {"seed": 4, **known})
+    a = cs.simulate(rt, [truth_from_params(params["plant"], {"seed": 4})], STEPS)
+    delayed = truth_from_params(params["plant"], {"seed": 4, **known})
     b = cs.simulate(lock, [delayed], STEPS)
     assert np.array_equal(a.x, b.x)
 
 
 def test_verdicts_are_the_harness_summary(params, belief):
     """The verdicts equal summary.summarize on the same states."""
-    truths = [cs.truth_from_params(params["plant"], c) for c in CASES]
+    truths = [truth_from_params(params["plant"], c) for c in CASES]
     batch = cs.simulate(belief, truths, STEPS)
     got = cs.verdicts(batch, belief, truths)
     for i, t in enumerate(truths):
@@ -158,9 +160,9 @@ def test_verdicts_are_the_harness_summary(params, belief):
 def test_the_belief_refuses_what_it_cannot_batch(params):
     """An EKF or the swing-up mode: a ConfigError naming the parameter."""
     with pytest.raises(ConfigError, match="filter"):
-        cs.build_belief({**params["estimator"], "filter": "ekf"}, params["controller"], 10)
+        build_belief({**params["estimator"], "filter": "ekf"}, params["controller"], 10)
     with pytest.raises(ConfigError, match="mode"):
-        cs.build_belief(params["estimator"], {**params["controller"], "mode": "swingup"}, 10)
+        build_belief(params["estimator"], {**params["controller"], "mode": "swingup"}, 10)
 
 
 def test_stacked_models_need_one_size():

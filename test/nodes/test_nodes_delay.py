@@ -8,6 +8,7 @@ import math
 
 import control
 from invpend_ros import campaign_sim as cs, design_margins as dm, paramfile
+from invpend_ros.campaign_setup import build_belief, truth_from_params
 from invpend_ros.config import controller_from_params
 from invpend_ros.config_model import model_from_params
 from invpend_ros.node_configs import build_controller
@@ -173,8 +174,7 @@ def test_known_delay_through_the_nodes_equals_the_batch(known_delay_run):
     k = np.round(x[:, 0] / 0.01).astype(int)
     assert len(k) > 0.5 * (k[-1] + 1), 'too many steps lost by the probe'
     steps = int(k[-1])
-    batch = cs.simulate(cs.build_belief(est, ctl, steps), [cs.truth_from_params(plant, {})],
-                        steps)
+    batch = cs.simulate(build_belief(est, ctl, steps), [truth_from_params(plant, {})], steps)
     n = batch.x.shape[2]
     assert np.abs(x[:, 1:1 + n] - batch.x[k, 0]).max() < 1e-9
     ku = np.round(u[:, 0] / 0.01).astype(int)

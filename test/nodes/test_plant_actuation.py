@@ -13,6 +13,7 @@ from geometry_msgs.msg import WrenchStamped
 from invpend_ros import campaign_sim as cs
 from invpend_ros.actuation import Disturbance
 from invpend_ros.analysis import analyse
+from invpend_ros.campaign_setup import build_belief, truth_from_params
 from invpend_ros.nodes.messages import set_stamp
 from invpend_ros.nodes.qos import DEFAULT_QOS
 from invpend_ros.tools.robustness import configured_loop
@@ -55,8 +56,8 @@ def _agree(table, case):
 def _batch(case, steps, disturbance=None):
     """Return the same truth's states from the batch simulation of the lockstep loop."""
     p = Scenario(params_file=FULL, time_mode='lockstep').params()
-    belief = cs.build_belief(p['estimator'], p['controller'], steps)
-    return cs.simulate(belief, [cs.truth_from_params(p['plant'], case)], steps,
+    belief = build_belief(p['estimator'], p['controller'], steps)
+    return cs.simulate(belief, [truth_from_params(p['plant'], case)], steps,
                        disturbance).x[:, 0]
 
 

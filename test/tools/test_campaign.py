@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from invpend_ros import campaign_sim as cs
+from invpend_ros.campaign_setup import build_belief, truth_from_params
 from invpend_ros.tools import campaign
 from invpend_ros.tools import table as table_io
 from invpend_ros.tools.harness import Scenario
@@ -45,7 +46,7 @@ def _direct(doc):
     """Verdicts of the report's cases computed without Dask."""
     sc = Scenario(params_file=SINGLE, time_mode="lockstep")
     p = sc.params()
-    belief = cs.build_belief(p["estimator"], p["controller"], 300)
+    belief = build_belief(p["estimator"], p["controller"], 300)
     return cs.simulate_cases(belief, p["plant"], [c["plant"] for c in doc["cases"]], 300)
 
 
@@ -165,7 +166,7 @@ def test_replay_through_the_nodes_agrees(tmp_path, params, vary):
          *[a for v in vary for a in ("--vary", v)], "--samples", "3", "--seed", "5",
          "--nodes", "3", "--out", str(tmp_path)])
     plan = campaign.make_plan(args)
-    truths = [cs.truth_from_params(plan.params["plant"], c) for c in plan.cases]
+    truths = [truth_from_params(plan.params["plant"], c) for c in plan.cases]
     batch = cs.simulate(plan.belief, truths, plan.steps)
     verdicts = cs.verdicts(batch, plan.belief, truths)
     check = campaign.replay(plan, args, verdicts, lambda _m: None, fresh_namespace())
