@@ -148,7 +148,20 @@ class ForceSchedule:
         self._pending: list[tuple[int, float]] = []
 
     def push(self, t_ns: int, u: float) -> None:
-        """Schedule ``u`` (already scaled by the gain) to take effect at ``t_ns``."""
+        """Schedule ``u`` (already scaled by the gain) to take effect at ``t_ns``.
+
+        Parameters
+        ----------
+        t_ns : int
+            Effect time (ns), not before the last one pushed.
+        u : float
+            Applied force g_a · sat(u_k) of eq A1 (N).
+
+        Raises
+        ------
+        ValueError
+            If ``t_ns`` is earlier than the last effect time pushed.
+        """
         if self._pending and t_ns < self._pending[-1][0]:
             raise ValueError("ForceSchedule.push: effect times must not go backwards")
         self._pending.append((int(t_ns), float(u)))
@@ -160,7 +173,24 @@ class ForceSchedule:
         ``h`` is the plant's physics step (period / substeps, s): an unsplit step lasts
         exactly h, so with nothing taking effect inside a step the plant integrates the
         same steps as without a schedule; a step split at an effect time t becomes
-        (t − a)/(b − a)·h and the rest.
+        (t − a)/(b − a)·h and the rest.  Forces due by a step's end are consumed.
+
+        Parameters
+        ----------
+        t0_ns : int
+            Start of the period (ns).
+        period_ns : int
+            Control period T (ns); step i covers [a, b) with a = t0 + ⌊i·T/substeps⌋.
+        substeps : int
+            RK4 steps per period.
+        h : float
+            Physics step T/substeps (s).
+
+        Returns
+        -------
+        list of tuple of float
+            (duration (s), applied force u (N)) in time order, durations summing to
+            substeps · h.
         """
         out: list[tuple[float, float]] = []
         for i in range(substeps):
@@ -235,11 +265,39 @@ class Disturbance:
                            non_negative("disturbance_duration", self.duration))
 
     def active(self, t: float, eps: float = 1e-12) -> bool:
-        """Whether a physics step starting at ``t`` s lies in [start, start + duration)."""
+        """Whether a physics step starting at ``t`` s lies in [start, start + duration).
+
+        Parameters
+        ----------
+        t : float
+            Start time of the physics step (s).
+        eps : float, optional
+            Tolerance (s) taken off both ends, so a step starting on an edge (up to
+            rounding) counts as the later side.
+
+        Returns
+        -------
+        bool
+            ``start − eps ≤ t < start + duration − eps``.
+        """
         return self.start - eps <= t < self.start + self.duration - eps
 
     def generalized_force(self, n_q: int, t: float) -> list[float] | None:
-        """Qe = H F + [0, τ, 0…] over a step starting at t, None outside the push."""
+        """Qe = H F + [0, τ, 0…] over a step starting at t, None outside the push.
+
+        Parameters
+        ----------
+        n_q : int
+            Number of generalised coordinates N + 1.
+        t : float
+            Start time of the physics step (s), tested with :meth:`active`.
+
+        Returns
+        -------
+        list of float or None
+            Generalised force [F (N), τ (N·m), 0, …] of length ``n_q`` added to H u in
+            eq 2.6, or None when the push is not active.
+        """
         if not self.active(t):
             return None
         Qe = pivot_torque(n_q, self.torque)

@@ -170,7 +170,18 @@ class DelayedModel:
         return self.d + (1 if self.tau_f > 0.0 else 0)
 
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
-        """(A_a, B_a) of ξ⁺ = A_a ξ + B_a u[k], ξ = [x; u[k−1]; …; u[k−N]]."""
+        """(A_a, B_a) of ξ⁺ = A_a ξ + B_a u[k], ξ = [x; u[k−1]; …; u[k−N]].
+
+        The x rows are A&W eq 2.12 (Γ0 on u[k−d], Γ1 on u[k−d−1]); the past-input rows shift
+        u[k] into u[k−1], u[k−1] into u[k−2], and so on.  With N = 0 this is (Φ, Γ0).
+
+        Returns
+        -------
+        A_a : numpy.ndarray
+            (n + N) × (n + N).
+        B_a : numpy.ndarray
+            (n + N) × 1.
+        """
         n, N = self.Phi.shape[0], self.n_past
         Aa = np.zeros((n + N, n + N))
         Ba = np.zeros((n + N, 1))
@@ -190,6 +201,20 @@ class DelayedModel:
         """(u[k−d], u[k−d−1]) for the period after sample k.
 
         ``u_new`` is u[k] and ``past`` = [u[k−1], …, u[k−N]]; a missing entry counts as 0.
+
+        Parameters
+        ----------
+        u_new : float
+            u[k] (N).
+        past : numpy.ndarray
+            [u[k−1], …, u[k−N]] (N), shape (N,).
+
+        Returns
+        -------
+        u_d : float
+            u[k−d], the force on Γ0 of eq 2.12 (N).
+        u_d1 : float
+            u[k−d−1], the force on Γ1 (N); 0 when τf = 0.
         """
         seq = np.concatenate([[u_new], past, [0.0]])
         return float(seq[self.d]), float(seq[self.d + 1]) if self.tau_f > 0.0 else 0.0

@@ -192,7 +192,26 @@ class MarginsWorker:
 
     def submit(self, values: Mapping[str, Any], design: Design,
                noise: Mapping[str, Any] | None) -> Future:
-        """Queue the analysis of ``design``; returns at once (the future of its run)."""
+        """Queue the analysis of ``design``; returns at once (the future of its run).
+
+        The mappings are copied now, so the caller may change them afterwards.
+
+        Parameters
+        ----------
+        values : Mapping[str, Any]
+            The controller's parameter values, as for :func:`design_margins`.
+        design : Design
+            The gains in use.
+        noise : Mapping[str, Any] or None
+            The estimator's ``Vd`` and ``Vn``; ``None``: the schema defaults.
+
+        Returns
+        -------
+        concurrent.futures.Future
+            Done (with result None) when the run has stored its :class:`Margins` in
+            :attr:`latest`, or its error text in :attr:`error` (unless a newer request
+            came in meanwhile).
+        """
         with self._lock:
             self._submitted += 1
             ticket = self._submitted

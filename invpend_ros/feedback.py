@@ -39,7 +39,20 @@ class Controller:
         self.u_past = np.zeros(design.K_u.size)
 
     def retune(self, design: Design, setpoint: float, force_limit: float) -> None:
-        """Swap in a new design and limits, keeping the integrator state."""
+        """Swap in a new design and limits, keeping the integrator state.
+
+        An integrator the new design does not use is cleared (w unless seed form, z unless
+        LQI), and the past forces p start from zero if the number of delay states changes.
+
+        Parameters
+        ----------
+        design : Design
+            New gains K, K_I or k_z, K_u and period T.
+        setpoint : float
+            Cart position set-point x_sp (m).
+        force_limit : float
+            Saturation ±force_limit (N); 0 disables it.
+        """
         self.design = design
         self.setpoint = float(setpoint)
         self.force_limit = float(force_limit)
@@ -58,7 +71,21 @@ class Controller:
         self.u_past[:] = 0.0
 
     def step(self, x_hat: np.ndarray) -> float:
-        """Force for this period from the state estimate; advances the integrator."""
+        """Force for this period from the state estimate; advances the integrator.
+
+        u = −K (x̂ − x̄) minus the integral term (and −K_u p), clipped to ±force_limit, by
+        :func:`step_batch`; sets :attr:`saturated` and records u in the past forces p.
+
+        Parameters
+        ----------
+        x_hat : numpy.ndarray
+            State estimate x̂, shape ``(n,)`` (m, rad, m/s, rad/s).
+
+        Returns
+        -------
+        float
+            Saturated force u in N.
+        """
         u, sat, self.w, z = step_batch(self.design, x_hat, self.w, self.z, self.setpoint,
                                        self.force_limit, self.u_past)
         self.z = float(z)
@@ -68,7 +95,18 @@ class Controller:
         return float(u)
 
     def saturate(self, u: float) -> float:
-        """Clip to ±force_limit (0 disables the limit)."""
+        """Clip to ±force_limit (0 disables the limit).
+
+        Parameters
+        ----------
+        u : float
+            Force in N.
+
+        Returns
+        -------
+        float
+            min(max(u, −force_limit), force_limit), or u without a limit.
+        """
         if self.force_limit > 0.0:
             return min(max(u, -self.force_limit), self.force_limit)
         return u

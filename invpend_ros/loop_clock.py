@@ -82,7 +82,19 @@ class LoopClock:
     def settled(self, matched: bool, now: float) -> bool:
         """Whether the peers have been ``matched`` without a break for :data:`SETTLE_S`.
 
-        Called periodically before the start; ``now``: wall seconds.
+        Called periodically before the start; a call with ``matched`` False restarts the wait.
+
+        Parameters
+        ----------
+        matched : bool
+            Whether the peers are matched now.
+        now : float
+            Wall time in s.
+
+        Returns
+        -------
+        bool
+            ``now`` − (start of the unbroken match) ≥ :data:`SETTLE_S`.
         """
         if not matched:
             self._matched_since = None
@@ -92,12 +104,26 @@ class LoopClock:
         return now - self._matched_since >= SETTLE_S
 
     def start(self, monotonic_ns: int = 0, clock_ns: int = 0) -> None:
-        """Sample 0 goes out now; realtime: slot 0 starts at these times (monotonic, clock)."""
+        """Sample 0 goes out now; realtime: slot 0 starts at these times (monotonic, clock).
+
+        Parameters
+        ----------
+        monotonic_ns : int, optional
+            Monotonic time (ns) of slot 0; the slots are counted from it.
+        clock_ns : int, optional
+            Plant-clock time (ns) of slot 0: t0, the stamp of sample 0.
+        """
         self.started = True
         self._slot0 = (monotonic_ns, clock_ns)
 
     def pause(self, monotonic_ns: int) -> None:
-        """Stop the loop now (the plant deactivates); :meth:`resume` continues it."""
+        """Stop the loop now (the plant deactivates); :meth:`resume` continues it.
+
+        Parameters
+        ----------
+        monotonic_ns : int
+            Monotonic time (ns) of the pause.
+        """
         self._paused_at = monotonic_ns
 
     def resume(self, monotonic_ns: int) -> None:
@@ -105,6 +131,11 @@ class LoopClock:
 
         The next sample is the slot after the last one published, stamped later by the
         pause (the peers see a gap, as after any stall); the simulation did not advance.
+
+        Parameters
+        ----------
+        monotonic_ns : int
+            Monotonic time (ns) of the resumption; slot 0 moves by the time since the pause.
         """
         paused_at, self._paused_at = self._paused_at, None
         if paused_at is not None:
@@ -117,7 +148,13 @@ class LoopClock:
         return self.u_stamp >= 0
 
     def next_sample(self) -> int:
-        """Stamp of the sample about to be published (index ``k``); it becomes ``t_ns``."""
+        """Stamp of the sample about to be published (index ``k``); it becomes ``t_ns``.
+
+        Returns
+        -------
+        int
+            Lockstep k·T; realtime t0 + j·T, j the current slot (ns).
+        """
         if self.lockstep:
             self.t_ns = self.k * self.period_ns
         else:
@@ -129,6 +166,16 @@ class LoopClock:
 
         A tick late by more than a period covers several slots; the periods beyond the first
         are counted as ``skipped_periods`` (the plant integrates every one of them).
+
+        Parameters
+        ----------
+        monotonic_ns : int
+            Monotonic time (ns) of this timer tick.
+
+        Returns
+        -------
+        int
+            Periods n to integrate now, ⌊(now − slot 0)/T⌋ − the last slot taken; 0 if none.
         """
         slot = (monotonic_ns - self._slot0[0]) // self.period_ns
         n = slot - self._slot
@@ -139,7 +186,18 @@ class LoopClock:
         return n
 
     def arrival_ns(self, monotonic_ns: int) -> int:
-        """Realtime: the instant ``monotonic_ns`` on the stamps' timeline (slot 0 mapped)."""
+        """Realtime: the instant ``monotonic_ns`` on the stamps' timeline (slot 0 mapped).
+
+        Parameters
+        ----------
+        monotonic_ns : int
+            Monotonic time (ns).
+
+        Returns
+        -------
+        int
+            t0 + (``monotonic_ns`` − monotonic time of slot 0), in ns.
+        """
         return self._slot0[1] + (monotonic_ns - self._slot0[0])
 
     def effect_ns(self, monotonic_ns: int, actuation: str, delay: float) -> int:
@@ -148,6 +206,20 @@ class LoopClock:
         ``on_arrival``: at its arrival; ``next_tick``: at the start of the slot after the one
         it arrived in (the force received during period k acts from t_{k+1}); plus ``delay``
         s (``actuation_delay``).
+
+        Parameters
+        ----------
+        monotonic_ns : int
+            Monotonic time (ns) the force was received.
+        actuation : str
+            ``on_arrival`` or ``next_tick``.
+        delay : float
+            ``actuation_delay`` d in s, rounded to whole ns.
+
+        Returns
+        -------
+        int
+            Effect time (ns) on the stamps' timeline.
         """
         t = self.arrival_ns(monotonic_ns)
         if actuation == "next_tick":
@@ -156,7 +228,18 @@ class LoopClock:
         return t + int(round(delay * 1e9))
 
     def awaited(self, ns: int) -> bool:
-        """Lockstep: whether a force stamped ``ns`` is the one the current step waits for."""
+        """Lockstep: whether a force stamped ``ns`` is the one the current step waits for.
+
+        Parameters
+        ----------
+        ns : int
+            Stamp of the force (ns).
+
+        Returns
+        -------
+        bool
+            Lockstep, started, and ``ns`` is the last sample's stamp; always False in realtime.
+        """
         return self.lockstep and self.started and ns == self.t_ns
 
     def stale(self, ns: int) -> bool:
@@ -165,6 +248,16 @@ class LoopClock:
         Realtime: stamped before the last accepted force, after the last sample, or more than
         ``watchdog_timeout`` before the last sample (a backlog delivered after a stall).
         Lockstep: anything but the awaited stamp.
+
+        Parameters
+        ----------
+        ns : int
+            Stamp of the force (ns).
+
+        Returns
+        -------
+        bool
+            True if the force must be refused as stale.
         """
         if self.lockstep:
             return not self.awaited(ns)
@@ -172,11 +265,25 @@ class LoopClock:
                 or self.t_ns - ns > self.watchdog_timeout * 1e9)
 
     def accept(self, u: float, ns: int) -> None:
-        """Hold ``u`` (stamped ``ns``) from now on."""
+        """Hold ``u`` (stamped ``ns``) from now on.
+
+        Parameters
+        ----------
+        u : float
+            The force in N, as received (before gain and delay).
+        ns : int
+            Its stamp (ns).
+        """
         self.u_good, self.u_stamp = u, ns
 
     def fresh(self) -> bool:
-        """Whether the held force answers the last sample."""
+        """Whether the held force answers the last sample.
+
+        Returns
+        -------
+        bool
+            The held force's stamp equals the last sample's stamp ``t_ns``.
+        """
         return self.u_stamp == self.t_ns
 
     def hold(self, periods: int, now: float) -> tuple[float, WatchdogEvent | None]:

@@ -91,7 +91,15 @@ class RoaGrid:
         return float(np.mean(self.stabilised))
 
     def summary(self) -> dict:
-        """JSON-ready numbers of the sweep."""
+        """JSON-ready numbers of the sweep.
+
+        Returns
+        -------
+        dict
+            ``plane`` (the axis labels), ``grid`` (points per axis), ``range`` (first and last
+            value of each axis, rad or rad/s), ``stabilised_fraction`` (:attr:`fraction`) and
+            ``largest_angle`` (a copy of :attr:`largest`).
+        """
         return {"plane": list(self.labels), "grid": [int(self.axis1.size), int(self.axis2.size)],
                 "range": [[float(self.axis1[0]), float(self.axis1[-1])],
                           [float(self.axis2[0]), float(self.axis2[-1])]],

@@ -147,7 +147,13 @@ class Simulation:
         self.reset()
 
     def start(self, origin_ns: int) -> None:
-        """Put the start of the next period (and the pushes' time origin) at ``origin_ns``."""
+        """Put the start of the next period (and the pushes' time origin) at ``origin_ns``.
+
+        Parameters
+        ----------
+        origin_ns : int
+            Plant time (ns) of sample 0: 0 in lockstep, the plant's clock in realtime.
+        """
         self.t_ns = self.origin_ns = int(origin_ns)
 
     def reset(self) -> None:
@@ -169,7 +175,18 @@ class Simulation:
         return int(round(1e9 * self.cfg.timing.period))
 
     def effect_ns(self, stamp_ns: int) -> int:
-        """Lockstep: when a command stamped ``stamp_ns`` takes effect (``actuation_delay``)."""
+        """Lockstep: when a command stamped ``stamp_ns`` takes effect (``actuation_delay``).
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Sample time t_k of the command (ns).
+
+        Returns
+        -------
+        int
+            t_k + d on the physics grid (:func:`~invpend_ros.actuation.lockstep_effect_ns`).
+        """
         return lockstep_effect_ns(stamp_ns, self.cfg.actuator.delay, self.period_ns,
                                   self.cfg.timing.substeps)
 
@@ -177,6 +194,18 @@ class Simulation:
         """Schedule command ``u`` at ``effect_ns`` as g_a·sat(u) (eq A1); return that force.
 
         An effect time before the previous one (a clock step back) is taken as the previous.
+
+        Parameters
+        ----------
+        u : float
+            Commanded force u_k in N, limited to ±force_limit, then scaled by g_a.
+        effect_ns : int
+            Plant time (ns) the force takes effect.
+
+        Returns
+        -------
+        float
+            The applied force g_a·sat(u_k) in N.
         """
         lim = self.cfg.settings.force_limit
         sat = math.copysign(lim, u) if lim > 0.0 and abs(u) > lim else u
@@ -189,9 +218,29 @@ class Simulation:
     def push(self, force: float, torque: float, start_ns: int, now_ns: int) -> Disturbance:
         """Hold F on the cart and τ about pole 1's pivot from ``start_ns``; return the push.
 
-        The push lasts ``disturbance_duration``; ``now_ns`` is the plant's time.  ConfigError:
-        refused like a force (non-finite, beyond 1e6), and when it starts before the time
-        origin, ends before ``now_ns`` or :data:`MAX_PUSHES` are pending.
+        The push lasts ``disturbance_duration``; it acts on the physics steps starting in it.
+
+        Parameters
+        ----------
+        force : float
+            Force F on the cart in N.
+        torque : float
+            Torque τ about pole 1's pivot in N·m (positive like θ1).
+        start_ns : int
+            Plant time (ns) the push starts.
+        now_ns : int
+            The plant's time now (ns).
+
+        Returns
+        -------
+        Disturbance
+            The push held, its start in s from the time origin.
+
+        Raises
+        ------
+        ConfigError
+            Refused like a force (non-finite, beyond 1e6), and when it starts before the time
+            origin, ends before ``now_ns`` or :data:`MAX_PUSHES` are pending.
         """
         d = Disturbance(force, torque, (start_ns - self.origin_ns) * 1e-9,
                         self.cfg.disturbance_duration)
@@ -204,7 +253,18 @@ class Simulation:
         return d
 
     def step(self, u: float) -> str:
-        """Lockstep: command ``u`` for the period starting now, then :meth:`advance`."""
+        """Lockstep: command ``u`` for the period starting now, then :meth:`advance`.
+
+        Parameters
+        ----------
+        u : float
+            Commanded force in N, stamped with the current time t_k.
+
+        Returns
+        -------
+        str
+            A new failure (``fell``, ``track limit``, ``non-finite state``) or ''.
+        """
         self.command(u, self.effect_ns(self.t_ns))
         return self.advance()
 
@@ -213,6 +273,12 @@ class Simulation:
 
         After a failure with ``fall_policy: stop`` the state is frozen and no force applies.
         A non-finite result is refused (the state freezes) and reported as a failure.
+        RK4 over the schedule's pieces, each adding N(0, Vd·duration) process noise.
+
+        Returns
+        -------
+        str
+            ``fell``, ``track limit`` or ``non-finite state`` the first time it happens, else ''.
         """
         c = self.cfg
         sub, T_ns = c.timing.substeps, self.period_ns
@@ -268,7 +334,14 @@ class Simulation:
         return ""
 
     def sample(self) -> np.ndarray:
-        """Measure y = C x + v with v ~ N(0, Vn)."""
+        """Measure y = C x + v with v ~ N(0, Vn).
+
+        Returns
+        -------
+        numpy.ndarray
+            y, shape ``(m,)``: the measured channels of x plus noise drawn from the run's
+            random stream (none when Vn = 0).
+        """
         y = self.x[self.index]
         Sn = self.cfg.Sn
         return y if Sn is None else y + Sn @ self.rng.standard_normal(y.size)

@@ -55,7 +55,23 @@ class Vary:
     b: float = 0.0
 
     def draw(self, rng: np.random.Generator, nominal: Sequence[float]) -> list[float]:
-        """One value per element of ``nominal``."""
+        """One value per element of ``nominal``.
+
+        Relative: nominal·(1 + e), e ~ U(−a, a) per element; absolute: U(a, b), the nominal
+        giving only the count.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Random stream the values are drawn from (one uniform draw per element).
+        nominal : sequence of float
+            The parameter's nominal values, in its unit (e.g. kg for ``link_masses``).
+
+        Returns
+        -------
+        list of float
+            The drawn values, same length and unit as ``nominal``.
+        """
         nom = np.asarray(nominal, dtype=float)
         if self.kind == "relative":
             return [float(v) for v in nom * (1.0 + rng.uniform(-self.a, self.a, nom.size))]
