@@ -19,7 +19,7 @@ import numpy as np
 
 from invpend_ros.config import EstimatorSettings
 from invpend_ros.design import Design, discretize
-from invpend_ros.estimation import discrete_process_noise, steady_state_gain
+from invpend_ros.estimation_design import discrete_process_noise, steady_state_gain
 from invpend_ros.feedback import step_batch
 from invpend_ros.integrate import zoh_step
 from invpend_ros.model import CartPendulum
@@ -33,7 +33,7 @@ class BatchKalman:
 
     Predict ``x̂⁻ = A_d x̂ + B_d u``, update ``x̂ = x̂⁻ + M (y − C x̂⁻)`` with the filter
     (current-estimate) gain ``M = P Cᵀ (C P Cᵀ + Vn)⁻¹``, P the steady prior covariance of
-    :func:`~invpend_ros.estimation.steady_state_gain` — the gain that
+    :func:`~invpend_ros.estimation_design.steady_state_gain` — the gain that
     :class:`~invpend_ros.estimation.KalmanEstimator` converges to.  Like that filter, the
     first sample initialises x̂ to the measured channels and zero elsewhere.
 
@@ -67,20 +67,61 @@ class BatchKalman:
         self._chol = np.linalg.cholesky(Vn)
 
     def measure(self, x: np.ndarray) -> np.ndarray:
-        """Measure y = C x (+ v, v ~ N(0, Vn) when seeded), shape ``(..., n_y)``."""
+        """Measure y = C x (+ v, v ~ N(0, Vn) when seeded), shape ``(..., n_y)``.
+
+        C selects state channels (one 1 per row), so y picks them out of ``x``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (..., n_x)
+            True states [q, q̇] (m, rad, m/s, rad/s).
+
+        Returns
+        -------
+        ndarray, shape (..., n_y)
+            Measurements y in the units of the channels measured.
+        """
         y = x[..., self._measured]
         if self._rng is not None:
             y = y + self._rng.standard_normal(y.shape) @ self._chol.T
         return y
 
     def initial(self, y: np.ndarray) -> np.ndarray:
-        """x̂₀: the measured channels, zero elsewhere."""
+        """x̂₀: the measured channels, zero elsewhere.
+
+        Parameters
+        ----------
+        y : ndarray, shape (..., n_y)
+            First measurements.
+
+        Returns
+        -------
+        ndarray, shape (..., n_x)
+            Initial estimates x̂₀.
+        """
         x_hat = np.zeros(y.shape[:-1] + (self.Ad.shape[0],))
         x_hat[..., self._measured] = y
         return x_hat
 
     def step(self, x_hat: np.ndarray, u_prev: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Predict with the force held since the last sample, then correct with y."""
+        """Predict with the force held since the last sample, then correct with y.
+
+        x̂⁻ = A_d x̂ + B_d u_prev, x̂⁺ = x̂⁻ + M (y − C x̂⁻) with the fixed gain M.
+
+        Parameters
+        ----------
+        x_hat : ndarray, shape (..., n_x)
+            Estimates x̂ at the previous sample.
+        u_prev : ndarray, shape (...)
+            Force (N) held over the period since then.
+        y : ndarray, shape (..., n_y)
+            Measurements at this sample.
+
+        Returns
+        -------
+        ndarray, shape (..., n_x)
+            Updated estimates x̂⁺.
+        """
         prior = x_hat @ self.Ad.T + u_prev[..., None] * self.Bd
         return prior + (y - prior[..., self._measured]) @ self.gain.T
 

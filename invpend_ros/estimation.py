@@ -3,10 +3,12 @@
 Noise conventions (seed 002 eq 23, ẋ = Ax + Bu + w_d, y = Cx + w_n):
 
 * ``Vd`` is the continuous-time intensity of w_d (state units²/s).  Over a control period T
-  it becomes ``Q_d = ∫₀ᵀ e^{Aτ} Vd e^{Aᵀτ} dτ`` (Van Loan), see :func:`discrete_process_noise`.
+  it becomes ``Q_d = ∫₀ᵀ e^{Aτ} Vd e^{Aᵀτ} dτ`` (Van Loan), see
+  :func:`~invpend_ros.estimation_design.discrete_process_noise`.
 * ``Vn`` is the covariance of one measurement sample.  The continuous-time measurement
   intensity equivalent to sampling at period T is ``Vn·T``, which is what the seed's
-  ``Kf = lqr(A', C', Vd, Vn)'`` (:func:`continuous_gain`) must be given to compare.
+  ``Kf = lqr(A', C', Vd, Vn)'`` (:func:`~invpend_ros.estimation_design.continuous_gain`)
+  must be given to compare.
 
 :class:`KalmanEstimator` runs the discrete filter on the ZOH model with the known force as
 input, through filterpy's ``KalmanFilter``, used as is: at these sizes numpy's per-call
@@ -21,117 +23,14 @@ RK4 prediction.
 
 from __future__ import annotations
 
-
-import control
 import numpy as np
-import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
 from invpend_ros.config import EstimatorSettings
 from invpend_ros.delay import delayed_zoh
+from invpend_ros.estimation_design import discrete_process_noise, initial_covariance
 from invpend_ros.integrate import zoh_step
 from invpend_ros.model import CartPendulum
-
-
-def discrete_process_noise(A: np.ndarray, Vd: np.ndarray, period: float) -> np.ndarray:
-    """Q_d = ∫₀ᵀ e^{Aτ} Vd e^{Aᵀτ} dτ by Van Loan's matrix exponential.
-
-    Parameters
-    ----------
-    A : numpy.ndarray
-        Continuous state matrix, n × n.
-    Vd : numpy.ndarray
-        Continuous process-noise intensity of w_d (seed 002 eq 23), n × n.
-    period : float
-        Sampling period T (s).
-
-    Returns
-    -------
-    numpy.ndarray
-        Symmetric discrete process-noise covariance Q_d, n × n.
-    """
-    n = A.shape[0]
-    M = np.zeros((2 * n, 2 * n))
-    M[:n, :n] = -A
-    M[:n, n:] = Vd
-    M[n:, n:] = A.T
-    E = scipy.linalg.expm(M * period)
-    Ad_T = E[n:, n:]
-    Qd = Ad_T.T @ E[:n, n:]
-    return 0.5 * (Qd + Qd.T)
-
-
-def continuous_gain(A: np.ndarray, C: np.ndarray, Vd: np.ndarray,
-                    Vn_continuous: np.ndarray) -> np.ndarray:
-    """Seed eq 24, Kf = lqr(A', C', Vd, Vn)' — identical to ``control.lqe(A, I, C, Vd, Vn)``.
-
-    Parameters
-    ----------
-    A : numpy.ndarray
-        Continuous state matrix, n × n.
-    C : numpy.ndarray
-        Output matrix, m × n (seed 002: C = [1 0 0 0]).
-    Vd : numpy.ndarray
-        Continuous process-noise intensity, n × n.
-    Vn_continuous : numpy.ndarray
-        Continuous measurement-noise intensity (Vn·T for samples of covariance Vn), m × m.
-
-    Returns
-    -------
-    numpy.ndarray
-        Kalman-Bucy gain Kf, n × m.
-    """
-    K, _, _ = control.lqr(A.T, C.T, Vd, Vn_continuous)
-    return np.asarray(K).T
-
-
-def steady_state_gain(Ad: np.ndarray, C: np.ndarray, Qd: np.ndarray,
-                      Vn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Steady-state discrete Kalman gain and prior covariance (``control.dlqe``).
-
-    Parameters
-    ----------
-    Ad : numpy.ndarray
-        ZOH state matrix, n × n.
-    C : numpy.ndarray
-        Output matrix, m × n (seed 002: C = [1 0 0 0]).
-    Qd : numpy.ndarray
-        Discrete process-noise covariance (:func:`discrete_process_noise`), n × n.
-    Vn : numpy.ndarray
-        Covariance of one measurement sample, m × m.
-
-    Returns
-    -------
-    L : numpy.ndarray
-        Steady-state Kalman gain, n × m.
-    P : numpy.ndarray
-        Steady-state prior covariance, n × n.
-    """
-    L, P, _ = control.dlqe(Ad, np.eye(Ad.shape[0]), C, Qd, Vn)
-    return np.asarray(L), np.asarray(P)
-
-
-def initial_covariance(C: np.ndarray, Vn: np.ndarray, unmeasured: float) -> np.ndarray:
-    """P₀: Vn on the measured channels, ``unmeasured`` on the others.
-
-    Parameters
-    ----------
-    C : numpy.ndarray
-        Selection output matrix, m × n (one 1 per row, e.g. seed 002's C = [1 0 0 0]).
-    Vn : numpy.ndarray
-        Covariance of one measurement sample, m × m.
-    unmeasured : float
-        Variance given to the states no channel measures.
-
-    Returns
-    -------
-    numpy.ndarray
-        Initial covariance P₀, n × n.
-    """
-    P0 = np.eye(C.shape[1]) * unmeasured
-    idx = np.argmax(C, axis=1)
-    P0[np.ix_(idx, idx)] = Vn
-    return P0
 
 
 class KalmanEstimator:
@@ -180,7 +79,21 @@ class KalmanEstimator:
         return kf
 
     def retune(self, settings: EstimatorSettings) -> None:
-        """Swap in new Vd, Vn (the current estimate and covariance are kept)."""
+        """Swap in new Vd, Vn (the current estimate and covariance are kept).
+
+        Q_d is discretised again over T; the filterpy filter is rebuilt with the new C and
+        R = Vn.
+
+        Parameters
+        ----------
+        settings : EstimatorSettings
+            C (m × n_x), Vd (n_x × n_x) and Vn (m × m) of seed 002 eq 23.
+
+        Raises
+        ------
+        ValueError
+            If a matrix's shape does not fit the model.
+        """
         n, m = self.model.n_x, settings.C.shape[0]
         if settings.C.shape != (m, n) or settings.Vd.shape != (n, n) or \
                 settings.Vn.shape != (m, m):
@@ -201,7 +114,15 @@ class KalmanEstimator:
     def reset(self, y: np.ndarray | None = None, x0: np.ndarray | None = None) -> None:
         """Start afresh: x̂ = prior ``x0`` (default 0) with the measured channels from y, P = P₀.
 
-        The filter counts as initialised only once a finite measurement was used.
+        The filter counts as initialised only once a finite measurement was used.  The past
+        forces, the innovation and the NIS are cleared.
+
+        Parameters
+        ----------
+        y : numpy.ndarray, optional
+            Measurement, shape ``(m,)``; ignored unless every entry is finite.
+        x0 : numpy.ndarray, optional
+            Prior state, shape ``(n_x,)``.
         """
         x = np.zeros(self.model.n_x) if x0 is None else np.array(x0, dtype=float)
         finite = y is not None and bool(np.all(np.isfinite(y)))
@@ -229,7 +150,13 @@ class KalmanEstimator:
         """Time update over one control period after the force u was sent (ZOH).
 
         Without delay u is the force of the period; with one, the forces in effect come
-        from those sent before (``forces_in_effect``) and u joins them.
+        from those sent before (``forces_in_effect``) and u joins them.  x̂⁻ = A_d x̂ + B_d u
+        (with delay Φ x̂ + Γ0 u[k−d] + Γ1 u[k−d−1], A&W eq 2.12), P⁻ = A_d P A_dᵀ + Q_d.
+
+        Parameters
+        ----------
+        u : float
+            Force (N) sent at the start of the period.
         """
         if not self.u_past.size:
             self._kf.predict(u=np.array([[u]]))
@@ -244,7 +171,21 @@ class KalmanEstimator:
         return in_effect
 
     def update(self, y: np.ndarray) -> bool:
-        """Measurement update; a non-finite y is skipped (predict only) and returns False."""
+        """Measurement update; a non-finite y is skipped (predict only) and returns False.
+
+        x̂ = x̂⁻ + L (y − C x̂⁻), L = P⁻Cᵀ(C P⁻ Cᵀ + Vn)⁻¹, Joseph-form P; the innovation
+        y − C x̂⁻ and its NIS νᵀ S⁻¹ ν are kept.
+
+        Parameters
+        ----------
+        y : numpy.ndarray
+            Measurement, shape ``(m,)``.
+
+        Returns
+        -------
+        bool
+            Whether y was used.
+        """
         y = np.asarray(y, dtype=float)
         if not np.all(np.isfinite(y)):
             return False
@@ -254,7 +195,22 @@ class KalmanEstimator:
         return True
 
     def step(self, y: np.ndarray, u_prev: float) -> np.ndarray:
-        """Predict with the force applied since the last sample, then update with y."""
+        """Predict with the force applied since the last sample, then update with y.
+
+        Before the first finite measurement this initialises (:meth:`reset` with y) instead.
+
+        Parameters
+        ----------
+        y : numpy.ndarray
+            Measurement, shape ``(m,)``.
+        u_prev : float
+            Force (N) sent after the previous sample.
+
+        Returns
+        -------
+        numpy.ndarray
+            The estimate x̂, shape ``(n_x,)`` (a view: :attr:`x`).
+        """
         if not self.initialised:
             self.reset(y)
         else:
@@ -326,7 +282,15 @@ class ExtendedKalmanEstimator(KalmanEstimator):
                              self.delayed.tau_f)
 
     def predict(self, u: float) -> None:
-        """Nonlinear time update with the force(s) in effect (see the base class)."""
+        """Nonlinear time update with the force(s) in effect (see the base class).
+
+        x̂⁻ = φ(x̂, u): RK4 of eq 2.7 over T; P⁻ = F P Fᵀ + Q_d, F = ∂φ/∂x.
+
+        Parameters
+        ----------
+        u : float
+            Force (N) sent at the start of the period.
+        """
         if not self.u_past.size:
             self._kf.predict(u=u)
             return
@@ -334,7 +298,18 @@ class ExtendedKalmanEstimator(KalmanEstimator):
         self._kf.predict(u=(u0, u1) if self.delayed.tau_f > 0.0 else u0)
 
     def update(self, y: np.ndarray) -> bool:
-        """Linear measurement update y = C x + v (skipped for non-finite y)."""
+        """Linear measurement update y = C x + v (skipped for non-finite y).
+
+        Parameters
+        ----------
+        y : numpy.ndarray
+            Measurement, shape ``(m,)``.
+
+        Returns
+        -------
+        bool
+            Whether y was used.
+        """
         y = np.asarray(y, dtype=float)
         if not np.all(np.isfinite(y)):
             return False

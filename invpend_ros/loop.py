@@ -27,7 +27,7 @@ import numpy as np
 from invpend_ros.config import EstimatorSettings
 from invpend_ros.delay import DelayedModel, delayed_zoh
 from invpend_ros.design import Design
-from invpend_ros.estimation import discrete_process_noise, steady_state_gain
+from invpend_ros.estimation_design import discrete_process_noise, steady_state_gain
 from invpend_ros.model import CartPendulum
 
 
@@ -215,7 +215,24 @@ class SampledLoop:
         return -(self.compensator * self.plant)
 
     def closed_loop_matrix(self, gain: float = 1.0, extra_delay: float = 0.0) -> np.ndarray:
-        """State matrix of the loop with v = gain·u and ``extra_delay`` s more plant delay."""
+        """State matrix of the loop with v = gain·u and ``extra_delay`` s more plant delay.
+
+        On the state [plant; compensator]: [[A_p + g B_p D_K C_p, g B_p C_K], [B_K C_p, A_K]],
+        (A_p, B_p, C_p) the sampled plant (:func:`plant_matrices`), (A_K, B_K, C_K, D_K) the
+        compensator K(z).
+
+        Parameters
+        ----------
+        gain : float, optional
+            Actuator gain g (applied v = g·u).
+        extra_delay : float, optional
+            Plant input delay (s) beyond ``plant_delay``; it resamples the plant.
+
+        Returns
+        -------
+        numpy.ndarray
+            Closed-loop state matrix, square, of order plant states + compensator states.
+        """
         P = self.plant
         Ap, Bp, Cp = P.A, P.B, P.C
         if extra_delay:
@@ -226,7 +243,20 @@ class SampledLoop:
         return np.block([[Ap + Bp @ K.D @ Cp, Bp @ K.C], [K.B @ Cp, K.A]])
 
     def spectral_radius(self, gain: float = 1.0, extra_delay: float = 0.0) -> float:
-        """Largest |eigenvalue| of :meth:`closed_loop_matrix` (< 1: stable)."""
+        """Largest |eigenvalue| of :meth:`closed_loop_matrix` (< 1: stable).
+
+        Parameters
+        ----------
+        gain : float, optional
+            Actuator gain g, as for :meth:`closed_loop_matrix`.
+        extra_delay : float, optional
+            Extra plant input delay (s), as for :meth:`closed_loop_matrix`.
+
+        Returns
+        -------
+        float
+            Spectral radius ρ of the sampled closed loop; < 1 is asymptotically stable.
+        """
         return float(np.abs(np.linalg.eigvals(self.closed_loop_matrix(gain, extra_delay))).max())
 
 

@@ -22,7 +22,8 @@ from invpend_ros.analysis import analyse, fundamental_bound, lqg_cost, loop_resp
 from invpend_ros.config import (controller_from_params, estimator_from_params,
                                 measurement_matrix, model_from_params)
 from invpend_ros.design import design_controller
-from invpend_ros.estimation import discrete_process_noise, make_estimator
+from invpend_ros.estimation import make_estimator
+from invpend_ros.estimation_design import discrete_process_noise
 from invpend_ros.feedback import Controller
 from invpend_ros.loop import sampled_loop
 
