@@ -51,7 +51,7 @@ automatic catch set for N > 1: give ``catch_angle`` and ``catch_rate``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -62,7 +62,7 @@ from invpend_ros.design import Design
 from invpend_ros.feedback import Controller
 from invpend_ros.model import CartPendulum
 from invpend_ros.params import default
-from invpend_ros.swingup_catch import auto_catch_box, catch_box, upright_rate
+from invpend_ros.swingup_catch import auto_catch_box, catch_box, resolve_catch, upright_rate
 
 __all__ = ["MODES", "SwingUpController", "SwingUpSettings", "auto_catch_box", "catch_box",
            "force_for_acceleration", "pivot_energy", "pumping_direction", "resolve_catch",
@@ -290,7 +290,18 @@ class SwingUpController:
 
         With an automatic catch set and a new design, force limit or settings, the region
         of attraction is swept again (about a second); :func:`resolve_catch` beforehand
-        avoids that.
+        avoids that.  The balance law is retuned by :meth:`Controller.retune`.
+
+        Parameters
+        ----------
+        design : Design
+            New balance design.
+        setpoint : float
+            Cart setpoint in m.
+        force_limit : float
+            Saturation of |u| in N; 0 for none.
+        settings : SwingUpSettings, optional
+            New gains of eq S2 and catch set of eq S3; None keeps the current ones.
         """
         changed = design is not self.design or force_limit != self.force_limit
         if settings is not None and settings != self.settings:
@@ -310,7 +321,20 @@ class SwingUpController:
 
     # ------------------------------------------------------------------ step
     def in_box(self, x_hat: np.ndarray, scale: float = 1.0) -> bool:
-        """Whether x̂ is in the catch set of eq S3 scaled by ``scale``, for every link."""
+        """Whether x̂ is in the catch set of eq S3 scaled by ``scale``, for every link.
+
+        Parameters
+        ----------
+        x_hat : numpy.ndarray
+            State estimate ``[q, q̇]``, shape ``(n_x,)``; θ is wrapped to (−π, π] first.
+        scale : float, optional
+            Factor on θ_c and ω_c (``release_factor`` for the hand-back test).
+
+        Returns
+        -------
+        bool
+            |θ_i| < scale·θ_c and |θ̇_i + λ θ_i| < scale·ω_c for every link i.
+        """
         n = self.model.n_q
         theta = wrap_angle(x_hat[1:n])
         nu = x_hat[n + 1:] + self.slope * theta
@@ -318,7 +342,21 @@ class SwingUpController:
                     and np.all(np.abs(nu) < scale * self.catch[1]))
 
     def step(self, x_hat: np.ndarray) -> float:
-        """Force for this period: switch mode with hysteresis, then apply that mode's law."""
+        """Force for this period: switch mode with hysteresis, then apply that mode's law.
+
+        Balance: :meth:`Controller.step` on x̂ with θ wrapped; swing-up: the force of
+        :func:`force_for_acceleration` for eq S2's acceleration, clipped to ±force_limit.
+
+        Parameters
+        ----------
+        x_hat : numpy.ndarray
+            State estimate ``[q, q̇]``, shape ``(n_x,)``.
+
+        Returns
+        -------
+        float
+            Force u in N, within ±force_limit.
+        """
         x_hat = np.asarray(x_hat, dtype=float)
         if self.mode == "swingup" and self.in_box(x_hat):
             self.mode = "balance"
@@ -336,49 +374,3 @@ class SwingUpController:
         u_sat = self.balance.saturate(u)
         self._swing_saturated = u_sat != u
         return u_sat
-
-
-_CATCH_CACHE: dict[tuple, tuple[float, float]] = {}
-
-
-def resolve_catch(model: CartPendulum, design: Design, force_limit: float,
-                  settings: SwingUpSettings) -> SwingUpSettings:
-    """Return settings with an explicit catch set (the automatic one swept now, once).
-
-    A ConfigError when the balance loop's region of attraction holds no catch set.  The
-    sweep (a fraction of a second) is cached per model, gains, force limit and settings.
-
-    Parameters
-    ----------
-    model : CartPendulum
-        Single-link model for an automatic catch set.
-    design : Design
-        Balance design.
-    force_limit : float
-        Saturation of |u| in N; 0 for none.
-    settings : SwingUpSettings
-        Settings, possibly with an automatic catch set.
-
-    Returns
-    -------
-    SwingUpSettings
-        ``settings`` with θ_c, ω_c filled in.
-    """
-    if not settings.auto_catch:
-        return settings
-    if model.n_links != 1:
-        raise ConfigError("swingup_catch_angle: no automatic catch set for more than one "
-                          "link; give swingup_catch_angle and swingup_catch_rate")
-    key = (model, design.K.tobytes(), design.K_I.tobytes(), design.k_z, design.integral,
-           design.period, force_limit, settings)
-    if key not in _CATCH_CACHE:   # a live setpoint change must not sweep again
-        slope = upright_rate(model) if settings.catch_slope < 0 else settings.catch_slope
-        if len(_CATCH_CACHE) >= 8:
-            _CATCH_CACHE.clear()
-        _CATCH_CACHE[key] = auto_catch_box(model, design, force_limit, slope,
-                                           settings.track_limit)
-    angle, rate = _CATCH_CACHE[key]
-    if not (angle > 0.0 and rate > 0.0):
-        raise ConfigError("swingup_catch_angle: the balance loop stabilises no catch set "
-                          "under this force limit (raise force_limit or change Q/R)")
-    return replace(settings, catch_angle=angle, catch_rate=rate)

@@ -1,18 +1,25 @@
 """Catch set of the swing-up (eq S3 of :mod:`invpend_ros.swingup`) from the region of attraction.
 
 The balance loop's θ1–θ̇1 region of attraction is swept (:mod:`invpend_ros.roa`) and the
-largest box |θ| ≤ θ_c, |θ̇ + λ θ| ≤ ω_c inside it is the set where swing-up hands over.
+largest box |θ| ≤ θ_c, |θ̇ + λ θ| ≤ ω_c inside it is the set where swing-up hands over;
+:func:`resolve_catch` does that once per configuration (cached).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from invpend_ros.config import ConfigError
 from invpend_ros.design import Design
 from invpend_ros.model import CartPendulum
 from invpend_ros.roa import ClosedLoop, Criteria, RoaGrid, sweep_plane
+
+if TYPE_CHECKING:  # swingup imports this module
+    from invpend_ros.swingup import SwingUpSettings
 
 
 def upright_rate(model: CartPendulum) -> float:
@@ -120,3 +127,54 @@ def auto_catch_box(model: CartPendulum, design: Design, force_limit: float, slop
     criteria = Criteria(horizon=8.0, settle_angle=0.05, track_limit=track_limit)
     result = sweep_plane(loop, criteria, grid, (1.0, slope + 1.0))
     return catch_box(result, slope, margin)
+
+
+_CATCH_CACHE: dict[tuple, tuple[float, float]] = {}
+
+
+def resolve_catch(model: CartPendulum, design: Design, force_limit: float,
+                  settings: SwingUpSettings) -> SwingUpSettings:
+    """Return settings with an explicit catch set (the automatic one swept now, once).
+
+    A ConfigError when the balance loop's region of attraction holds no catch set.  The
+    sweep (a fraction of a second) is cached per model, gains, force limit and settings.
+
+    Parameters
+    ----------
+    model : CartPendulum
+        Single-link model for an automatic catch set.
+    design : Design
+        Balance design.
+    force_limit : float
+        Saturation of |u| in N; 0 for none.
+    settings : SwingUpSettings
+        Settings, possibly with an automatic catch set.
+
+    Returns
+    -------
+    SwingUpSettings
+        ``settings`` with θ_c, ω_c filled in.
+
+    Raises
+    ------
+    ConfigError
+        For an automatic catch set with more than one link, or none stabilised.
+    """
+    if not settings.auto_catch:
+        return settings
+    if model.n_links != 1:
+        raise ConfigError("swingup_catch_angle: no automatic catch set for more than one "
+                          "link; give swingup_catch_angle and swingup_catch_rate")
+    key = (model, design.K.tobytes(), design.K_I.tobytes(), design.k_z, design.integral,
+           design.period, force_limit, settings)
+    if key not in _CATCH_CACHE:   # a live setpoint change must not sweep again
+        slope = upright_rate(model) if settings.catch_slope < 0 else settings.catch_slope
+        if len(_CATCH_CACHE) >= 8:
+            _CATCH_CACHE.clear()
+        _CATCH_CACHE[key] = auto_catch_box(model, design, force_limit, slope,
+                                           settings.track_limit)
+    angle, rate = _CATCH_CACHE[key]
+    if not (angle > 0.0 and rate > 0.0):
+        raise ConfigError("swingup_catch_angle: the balance loop stabilises no catch set "
+                          "under this force limit (raise force_limit or change Q/R)")
+    return replace(settings, catch_angle=angle, catch_rate=rate)

@@ -219,7 +219,7 @@ def test_double_pendulum_partial_result_energy_pumped_not_caught():
 
 def test_resolve_catch_and_retune_with_settings(pic, monkeypatch):
     """The node resolves the automatic catch set once (cached) and can swap settings live."""
-    from invpend_ros import swingup
+    from invpend_ros import swingup, swingup_catch
     model, design = pic
     auto = SwingUpSettings(track_limit=TRACK)
     resolved = resolve_catch(model, design, FORCE, auto)
@@ -230,6 +230,7 @@ def test_resolve_catch_and_retune_with_settings(pic, monkeypatch):
     def sweep_again(*args):
         raise AssertionError("the catch set was swept again instead of taken from the cache")
     monkeypatch.setattr(swingup, "auto_catch_box", sweep_again)
+    monkeypatch.setattr(swingup_catch, "auto_catch_box", sweep_again)   # resolve_catch's
     assert resolve_catch(model, design, FORCE, auto) == resolved           # from the cache
     explicit = SwingUpSettings(catch_angle=0.2, catch_rate=0.3)
     assert resolve_catch(model, design, FORCE, explicit) is explicit
