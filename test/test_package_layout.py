@@ -67,3 +67,11 @@ def test_console_entry_makes_blas_single_threaded_unless_chosen():
     env = {'OMP_NUM_THREADS': '4'}
     single_thread_blas(env)
     assert env == {**dict.fromkeys(BLAS_THREAD_VARIABLES, '1'), 'OMP_NUM_THREADS': '4'}
+
+
+def test_no_module_over_400_lines():
+    """docs/architecture.md: one idea per module, none over 400 lines (issue 11)."""
+    sizes = {str(p.relative_to(ROOT)): len(p.read_text().splitlines())
+             for p in (ROOT / 'invpend_ros').rglob('*.py')}
+    assert sizes and not {p: n for p, n in sizes.items() if n > 400}, \
+        {p: n for p, n in sizes.items() if n > 400}
