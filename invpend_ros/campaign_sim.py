@@ -38,7 +38,8 @@ from invpend_ros.campaign_setup import Belief, Truth, truth_from_params
 from invpend_ros.delay import DelayedModel
 from invpend_ros.feedback import step_batch
 from invpend_ros.integrate import rk4_step_floats
-from invpend_ros.model import CartPendulum, Coefficients, accelerations_from
+from invpend_ros.model import CartPendulum
+from invpend_ros.model_kernel import Coefficients, accelerations_from
 from invpend_ros.tools import summary
 
 

@@ -26,12 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from invpend_ros.model_kernel import Coefficients, accelerations_from
-from invpend_ros.model_terms import STANDARD_GRAVITY, CartPendulumTerms
-
-__all__ = ["STANDARD_GRAVITY", "CartPendulum", "CartPendulumTerms", "Coefficients",
-           "accelerations_from", "default_double", "default_model", "default_single",
-           "default_triple", "point_masses", "uniform_rods"]
+from invpend_ros.model_kernel import accelerations_from
+from invpend_ros.model_terms import CartPendulumTerms
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from invpend_ros.model import STANDARD_GRAVITY
+from invpend_ros.model_terms import STANDARD_GRAVITY
 
 #: Parameter types, as declared to ROS.
 TYPES = ("bool", "int", "float", "str", "float[]", "str[]")
