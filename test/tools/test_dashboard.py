@@ -18,10 +18,11 @@ from urllib.parse import urlsplit
 
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.messages import stamp_ns
-from loop_util import LoopRun, record_qos
+from loop_util import LoopRun
 from nodes_util import CONFIG, DISCOVERY, lockstep_layer, node_env, ROOT
 import numpy as np
 import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 playwright = pytest.importorskip('playwright.sync_api', reason='playwright is not installed '
                                  '(requirements-py.txt: run scripts/setup.sh)')
@@ -273,18 +274,22 @@ def test_push_deflects_the_true_state(live, page):
     assert loop.spin_until(lambda: loop.node.count_subscribers(f'{loop.ns}/disturbance') > 0,
                            DISCOVERY), 'nobody subscribes to disturbance (the plant should)'
     echoes = []
+    # VOLATILE: no replay of the writer's history (the pushes of the module's other tests);
+    # matched before the click, so this push's echoes all arrive
     sub = loop.node.create_subscription(
         WrenchStamped, 'applied_disturbance',
         lambda m: echoes.append((stamp_ns(m.header.stamp), m.wrench.force.x)),
-        record_qos('lockstep'))
+        QoSProfile(depth=10_000, reliability=ReliabilityPolicy.RELIABLE))
     try:
+        assert loop.spin_until(lambda: sub.get_publisher_count() > 0, DISCOVERY)
         page.number('t')
         page.page.click('[data-action="push-right"]')
         page.wait_text('last_result', f'disturbance {PUSH_FORCE:+g} N published')
-        assert loop.spin_until(lambda: echoes, 60.0), 'no applied_disturbance echo'
+        assert loop.spin_until(lambda: any(f > 0 for _, f in echoes), 60.0), \
+            'no applied_disturbance echo of the push'
     finally:
         loop.node.destroy_subscription(sub)
-    t_e, force = min(echoes)
+    t_e, force = min(e for e in echoes if e[1] > 0)
     assert force == pytest.approx(PUSH_FORCE, abs=1e-9)
     stamps = np.array([round(r[0] * 1e9) for r in loop.states])
     T = int(np.median(np.diff(stamps[-100:])))
