@@ -163,7 +163,9 @@ def test_lockstep_pause_and_resume_is_transparent(tmp_path):
 
 
 def test_realtime_inactive_controller_meets_the_watchdog(tmp_path):
-    run = LoopRun([CONFIG / 'single.yaml'], tmp_path, 'realtime')
+    # full state (delay margin 152 ms), not the cart-only single.yaml: its 7.8 ms delay margin is
+    # below the realtime latency p99 of a busy box (13-16 ms measured in a CI run, where it fell)
+    run = LoopRun([CONFIG / 'single_full_state.yaml'], tmp_path, 'realtime')
     try:
         run.wait_started()
         controller = Lifecycle(run.probe, 'controller')
