@@ -42,26 +42,21 @@ class LoopRun:
         self.probe = Probe(self.ns)
         self.node = self.probe.node
         self.states, self.forces, self.diag, self.diag_log = [], [], {}, []
-        self.node.create_subscription(JointState, 'true_state', self._on_state, record_qos(mode))
         force = self.node.create_subscription(WrenchStamped, 'force', self._on_force,
                                               record_qos(mode))
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         self.procs = {}
         self.old = []
+        for n in names:
+            self.start(n)
         # The plant waits for the probe's true_state reader (observers), not for its force
         # reader: that one must match the controller's writer before the first force, or a
         # lockstep loop runs hundreds of periods past it (TRANSIENT_LOCAL replays only the
-        # writer's last 100).  So the plant imports on standby until the force is matched.
-        gate = 'plant' in names and 'controller' in names
-        for n in names:
-            if gate and n == 'plant':
-                self.procs[n] = NodeProcess(n, self.ns, self.params, log_dir, self.args.get(n, ()),
-                                            self.ros_args.get(n, ()), standby=True)
-            else:
-                self.start(n)
-        if gate:
+        # writer's last 100; 480 of 1024 forces seen once).  So the true_state reader, which
+        # the plant waits for, comes once the force reader is matched; the nodes start at once.
+        if 'plant' in names and 'controller' in names:
             self.spin_until(lambda: force.get_publisher_count() > 0, DISCOVERY)
-            self.procs['plant'].release()
+        self.node.create_subscription(JointState, 'true_state', self._on_state, record_qos(mode))
 
     # ---------------------------------------------------------------- recording
     def _on_state(self, m):
