@@ -10,7 +10,6 @@ SIGINT or SIGTERM, and every node (the monitor too) must exit 0 without a traceb
 
 import math
 import signal
-import threading
 import time
 
 from invpend_ros.nodes.messages import stamp_ns
@@ -168,20 +167,17 @@ SCENARIOS = ('controller', 'estimator')
 
 @pytest.fixture(scope='module')
 def realtime_faults(tmp_path_factory):
-    """Run the two scenarios at once (each starts balanced at rest: a fault each)."""
-    results = {}
-    tmp = {n: tmp_path_factory.mktemp(n) for n in SCENARIOS}
+    """Run the two scenarios one after the other (each starts balanced at rest: a fault each).
 
-    def scenario(name):
+    Not at once: two realtime loops and their probes on two cores made the restart outage
+    7.4 s in a CI run on a slow VM (the 5 m pole fell); the test is about the fault handling.
+    """
+    results = {}
+    for name in SCENARIOS:
         try:
-            results[name] = _stall_kill_restart(name, tmp[name])
-        except BaseException as exc:  # noqa: B902 - re-raised by the test
+            results[name] = _stall_kill_restart(name, tmp_path_factory.mktemp(name))
+        except Exception as exc:  # noqa: B902 - re-raised by the test
             results[name] = exc
-    threads = [threading.Thread(target=scenario, args=(n,)) for n in SCENARIOS]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
     return results
 
 
