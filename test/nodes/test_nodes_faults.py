@@ -171,13 +171,23 @@ def realtime_faults(tmp_path_factory):
 
     Not at once: two realtime loops and their probes on two cores made the restart outage
     7.4 s in a CI run on a slow VM (the 5 m pole fell); the test is about the fault handling.
+    A scenario runs a second time, and only then, when the probe's best-effort reader lost the
+    last force before the kill (seen once in a CI run on a loaded VM): without its stamp the
+    watchdog's timing cannot be judged.  That is the instrument failing, not the plant; the
+    second run's result stands whatever it is, and ``attempts`` in the report says it happened.
     """
     results = {}
     for name in SCENARIOS:
-        try:
-            results[name] = _stall_kill_restart(name, tmp_path_factory.mktemp(name))
-        except Exception as exc:  # noqa: B902 - re-raised by the test
-            results[name] = exc
+        for attempt in (1, 2):
+            try:
+                results[name] = _stall_kill_restart(name, tmp_path_factory.mktemp(name))
+            except Exception as exc:  # noqa: B902 - re-raised by the test
+                results[name] = exc
+                break
+            report = results[name][0]
+            report['attempts'] = attempt
+            if math.isfinite(report['watchdog_force_age_s'][0]):
+                break
     return results
 
 
