@@ -14,6 +14,7 @@ import shutil
 import subprocess
 import sys
 import threading
+import time
 from urllib.parse import urlsplit
 
 from geometry_msgs.msg import WrenchStamped
@@ -233,10 +234,11 @@ def test_pause_and_resume_drive_the_lifecycle(live, page):
         page.wait_text('last_result', 'pause: ok plant, controller, estimator inactive')
         page.page.wait_for_function('() => document.querySelector(\'[data-action="pause"]\')'
                                     '.textContent.trim() === "resume"', timeout=30_000)
-        loop.spin_for(0.5)
+        # paused = the states stop: none for 1 s (a trailing probe drains what was in flight
+        # first, which took over 0.5 s on a slow VM); a plant that kept publishing never is
+        assert loop.spin_until(lambda: time.monotonic() - loop.states[-1][-1] > 1.0, 30.0), \
+            'the plant still publishes while paused'
         n = len(loop.states)
-        loop.spin_for(1.0)
-        assert len(loop.states) == n, 'the plant still publishes while paused'
         assert page.wait_text('diag.plant', 'inactive')
     finally:
         button.click()
