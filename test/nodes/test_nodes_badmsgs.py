@@ -164,7 +164,10 @@ def test_bad_messages_and_loss_are_refused_counted_and_survived(tmp_path):
                                      record_qos('realtime'))
         seen['on'] = True
         relay.mode = 'corrupt'
-        run.spin_for(2.5)
+        # at least 2.5 s, and until every kind went out 5 times (a slow VM injected only 4)
+        t0 = time.monotonic()
+        run.spin_until(lambda: time.monotonic() - t0 >= 2.5 and min(injected.values()) >= 5
+                       and min(relay.sent.values(), default=0) >= 5, 30.0)
         relay.mode = 'pass'
         seen['on'] = False
         t_end = time.monotonic() + 0.1  # then a diagnostics round of every node

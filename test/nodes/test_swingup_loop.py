@@ -81,9 +81,10 @@ def test_swings_up_from_hanging_and_ends_balanced_and_centred(run):
 def test_controller_reports_its_mode(run):
     _, _, diag = run
     assert diag, 'no controller diagnostics recorded'
-    assert diag[0]['mode'] == 'swingup'     # 1 Hz reports: the first comes during the pumping
+    # it starts in swingup (the config's mode); judged by the counter, not by whether a 1 Hz
+    # wall-clock report happened to fall in the pumping (on a slow VM the first did not)
     assert diag[-1]['mode'] == 'balance'
-    assert diag[-1]['mode_switches'] == '1'  # one hand-over, no chattering
+    assert diag[-1]['mode_switches'] == '1'  # one hand-over swingup → balance, no chattering
 
 
 def test_swingup_mode_needs_the_single_pendulum(tmp_path):
