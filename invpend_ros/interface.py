@@ -1,7 +1,7 @@
 """The ROS interface contract of docs/interface.md as plain values (ROS-free).
 
 Topic names, the QoS of each topic per time mode (as reliability / durability / depth;
-``invpend_ros.nodes.qos`` builds the rclpy profiles from them), the stamp conventions, the
+``invpend_ros.nodes.ros.qos`` builds the rclpy profiles from them), the stamp conventions, the
 time modes and the key/values of each node's ``<node>: loop`` diagnostic status.  Producers
 and consumers import these names instead of spelling the strings.
 """

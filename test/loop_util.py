@@ -5,7 +5,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from invpend_ros.nodes.messages import stamp_ns
+from invpend_ros.nodes.ros.messages import stamp_ns
 from nodes_util import DISCOVERY, fresh_namespace, NodeProcess, NODES, observer_layer, Probe
 import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy

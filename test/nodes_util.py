@@ -73,9 +73,9 @@ class NodeProcess:
         self.name = name
         self.log = Path(log_dir) / f'{namespace.strip("/")}_{name}{tag}.err'
         module = f'invpend_ros.nodes.{name}'
-        run = (['-c', 'import sys; from invpend_ros.nodes.entry import prepare; prepare(); '
+        run = (['-c', 'import sys; from invpend_ros.nodes.start import prepare; prepare(); '
                 f'import {module} as m; sys.stdin.readline(); m.main()']
-               if standby else ['-m', 'invpend_ros.nodes.entry', name])
+               if standby else ['-m', 'invpend_ros.nodes.start', name])
         cmd = [sys.executable, *run, *args, '--ros-args', '-r', f'__ns:={namespace}']
         for p in params:
             cmd += ['--params-file', str(p)]
@@ -142,7 +142,7 @@ def run_config_error(node, params, extra_args=(), timeout=60.0, env=None):
     no pass/fail threshold on the start-up time, which depends on the machine's load.
     ``env`` adds (or, with value None, removes) environment variables.
     """
-    cmd = [sys.executable, '-m', 'invpend_ros.nodes.entry', node, '--ros-args',
+    cmd = [sys.executable, '-m', 'invpend_ros.nodes.start', node, '--ros-args',
            '-r', f'__ns:={fresh_namespace()}']
     for p in params:
         cmd += ['--params-file', str(p)]

@@ -63,7 +63,7 @@ def test_setup_cfg_script_dirs():
 
 def test_console_entry_makes_blas_single_threaded_unless_chosen():
     """Set before numpy loads: BLAS threads livelock under SCHED_FIFO (entry.py)."""
-    from invpend_ros.nodes.entry import BLAS_THREAD_VARIABLES, single_thread_blas
+    from invpend_ros.nodes.start import BLAS_THREAD_VARIABLES, single_thread_blas
     env = {'OMP_NUM_THREADS': '4'}
     single_thread_blas(env)
     assert env == {**dict.fromkeys(BLAS_THREAD_VARIABLES, '1'), 'OMP_NUM_THREADS': '4'}

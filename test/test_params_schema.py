@@ -5,8 +5,11 @@ import re
 
 import pytest
 
-from invpend_ros import config, config_model, params, swingup
-from invpend_ros.params import LOOP_NODES, PARAMETERS
+from invpend_ros.params import settings as config
+from invpend_ros.params import settings as config_model
+from invpend_ros.params import schema as params
+from invpend_ros.laws import swingup
+from invpend_ros.params.schema import LOOP_NODES, PARAMETERS
 
 ROOT = Path(__file__).resolve().parents[1]
 

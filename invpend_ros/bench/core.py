@@ -17,13 +17,13 @@ from typing import Any, Callable
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from invpend_ros.config import controller_from_params, estimator_from_params
-from invpend_ros.design import design_controller
-from invpend_ros.estimation import KalmanEstimator
-from invpend_ros.feedback import Controller
-from invpend_ros.integrate import rk4_step
-from invpend_ros.model import default_double, default_model
-from invpend_ros.stats import percentiles
+from invpend_ros.params.settings import controller_from_params, estimator_from_params
+from invpend_ros.design.lqr import design_controller
+from invpend_ros.estimation.filters import KalmanEstimator
+from invpend_ros.laws.feedback import Controller
+from invpend_ros.physics.integrate import rk4_step
+from invpend_ros.physics.model import default_double, default_model
+from invpend_ros.analysis.stats import percentiles
 
 PERIOD = 0.01
 MEASURED = {1: ["cart_position"], 2: ["cart_position", "pole1_angle", "pole2_angle"],

@@ -31,8 +31,8 @@ import time
 from typing import Callable, Dict, List, Optional, Sequence
 
 from invpend_ros import interface as ifc
-from invpend_ros import stats
-from invpend_ros.tools.processes import stdout_to_stderr
+from invpend_ros.analysis import stats
+from invpend_ros.tools.harness_parts.processes import stdout_to_stderr
 
 PING_TOPIC = 'invpend_bench/floor/ping'
 PONG_TOPIC = 'invpend_bench/floor/pong'
@@ -65,24 +65,24 @@ def _init_rclpy(argv: Optional[List[str]] = None):
 
 def loop_qos():
     """Return the contract's realtime-mode loop QoS (``interface.LOOP_QOS``)."""
-    from invpend_ros.nodes.qos import loop_qos as contract_qos
+    from invpend_ros.nodes.ros.qos import loop_qos as contract_qos
     return contract_qos(ifc.REALTIME)
 
 
 def lockstep_qos():
     """Return the contract's lockstep-mode loop QoS (``interface.LOOP_QOS``)."""
-    from invpend_ros.nodes.qos import loop_qos as contract_qos
+    from invpend_ros.nodes.ros.qos import loop_qos as contract_qos
     return contract_qos(ifc.LOCKSTEP)
 
 
 #: Executor of both sides: ``rclpy`` (SingleThreadedExecutor) or ``lean`` (the nodes' own,
-#: :class:`invpend_ros.nodes.executor.LeanExecutor`); set by ``--executor``.
+#: :class:`invpend_ros.nodes.ros.executor.LeanExecutor`); set by ``--executor``.
 EXECUTOR = os.environ.get('INVPEND_FLOOR_EXECUTOR', 'rclpy')
 
 
 def make_executor(node):
     """Return the executor spinning ``node`` (see :data:`EXECUTOR`)."""
-    from invpend_ros.nodes.executor import make_executor as make
+    from invpend_ros.nodes.ros.executor import make_executor as make
     return make(node, EXECUTOR)
 
 

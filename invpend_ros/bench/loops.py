@@ -1,7 +1,7 @@
 """
 The benchmark's harness sections: the realtime loop at each rate, and lockstep speed.
 
-Each row is one :func:`invpend_ros.tools.session.run` of ``config/single.yaml`` (lockstep:
+Each row is one :func:`invpend_ros.tools.harness_parts.session.run` of ``config/single.yaml`` (lockstep:
 ``single`` or ``double``) with ``control_rate`` and ``physics_rate`` overridden; what is taken
 from its summary and diagnostics is listed in :mod:`invpend_ros.bench.run`.
 """
@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from invpend_ros import interface as ifc
-from invpend_ros.paramfile import config_file
-from invpend_ros.stats import percentiles
-from invpend_ros.tools.scenario import NODES, HarnessError, Scenario
-from invpend_ros.tools.session import run
-from invpend_ros.tools.table import read_csv
+from invpend_ros.params.files import config_file
+from invpend_ros.analysis.stats import percentiles
+from invpend_ros.tools.harness_parts.scenario import NODES, HarnessError, Scenario
+from invpend_ros.tools.harness_parts.session import run
+from invpend_ros.tools.harness_parts.table import read_csv
 
 LOCKSTEP_CONFIGS = {"single": "single.yaml", "double": "double.yaml"}
 #: The config files' physics step is 1/400 s; never coarser, and a multiple of the control rate.

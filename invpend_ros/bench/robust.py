@@ -5,10 +5,10 @@ The section ``robustness`` of :mod:`invpend_ros.bench.run`:
 * ``robustness`` run time per shipped config: the whole command (``python -m
   invpend_ros.tools.robustness --json``, a new interpreter each time, imports included) and the
   analysis alone (:func:`~invpend_ros.tools.robustness.configured_loop` +
-  :func:`~invpend_ros.analysis.analyse` in a child process with one BLAS thread, as the nodes
+  :func:`~invpend_ros.analysis.margins.analyse` in a child process with one BLAS thread, as the nodes
   run it: what the controller pays per (re)design); medians of ``repeats`` runs, with the CPU
   time.
-* campaign throughput (:func:`invpend_ros.bench.campaign.measure`) with 1 and 2 local Dask
+* campaign throughput (:func:`invpend_ros.bench.campaign_rate.measure`) with 1 and 2 local Dask
   workers, ``repeats`` times: median samples/s per cluster size and the ratio 2 : 1.
 
 Medians and ratios only: on the shared machine a threshold would measure the neighbours.
@@ -64,13 +64,15 @@ def analysis_time(config: str, repeats: int) -> dict[str, float]:
 
 
 def _analysis_here(config: str, repeats: int) -> dict[str, float]:
-    from invpend_ros.analysis import analyse
-    from invpend_ros.tools.robustness import configured_loop
+    from invpend_ros.analysis.margins import analyse
+    from invpend_ros.assembly.designed_loop import configured_loop
+    from invpend_ros.params.files import loop_params
 
     walls, cpus = [], []
     for _ in range(repeats):
         c0, t0 = time.process_time(), time.perf_counter()
-        analyse(configured_loop(str(ROOT / "config" / f"{config}.yaml")).loop)
+        p = loop_params(ROOT / "config" / f"{config}.yaml")
+        analyse(configured_loop(p["controller"], p["estimator"], p["plant"]).loop)
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     return {"wall_s": statistics.median(walls), "cpu_s": statistics.median(cpus)}
@@ -79,7 +81,7 @@ def _analysis_here(config: str, repeats: int) -> dict[str, float]:
 def campaign_throughput(samples: int, duration: float, repeats: int,
                         workers: Sequence[int] = (1, 2)) -> dict[str, Any]:
     """Median samples/s per cluster size over ``repeats`` runs, and the ratio to 1 worker."""
-    from invpend_ros.bench import campaign
+    from invpend_ros.bench import campaign_rate as campaign
 
     runs = [campaign.measure(samples, duration, workers) for _ in range(repeats)]
     rows = []

@@ -43,9 +43,9 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from invpend_ros.bench import floor, loops
-from invpend_ros.bench.report import derive, tables
-from invpend_ros.tools.processes import stdout_to_stderr
-from invpend_ros.tools.summary import json_ready
+from invpend_ros.bench.tables import derive, tables
+from invpend_ros.tools.harness_parts.processes import stdout_to_stderr
+from invpend_ros.analysis.run_metrics import json_ready
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -32,8 +32,8 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
-from invpend_ros.model import default_model
-from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
+from invpend_ros.physics.model import default_model
+from invpend_ros.nodes.ros.qos import DEFAULT_QOS, loop_qos
 
 LOOP_NODES = ("plant", "estimator", "controller")
 #: Diagnostics keys read by the dashboard (the plant's ``<node>: loop`` status values).

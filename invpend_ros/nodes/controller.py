@@ -5,9 +5,9 @@ One force per estimate, stamped with the estimate's stamp and already saturated 
 more than ``reset_gap`` seconds (0.05 s: 5 periods at 100 Hz).  ``setpoint`` (topic) sets the
 ``setpoint`` parameter, so both always agree; every live change is designed and validated
 first and swapped in whole before the next control step.  ``mode: swingup`` (single pendulum) runs
-:class:`~invpend_ros.swingup.SwingUpController`: energy swing-up, hand-over to the same
+:class:`~invpend_ros.laws.swingup.SwingUpController`: energy swing-up, hand-over to the same
 balance law inside the catch set (the automatic one is swept when a configuration is built).
-Every (re)design is analysed off the control step (:mod:`invpend_ros.nodes.margins_report`):
+Every (re)design is analysed off the control step (:mod:`invpend_ros.nodes.ros.margins_report`):
 one log line, the margins in ``/diagnostics``, WARN when the delay margin is below the
 measured latency p99 (realtime) or Ms > 6.
 """
@@ -24,15 +24,15 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
-from invpend_ros.config_model import model_from_params
-from invpend_ros.node_configs import build_controller, make_controller
-from invpend_ros.nodes.managed import ManagedNode
-from invpend_ros.nodes.margins_report import DesignMargins
-from invpend_ros.nodes.messages import ForceWriter, refuse_future, StateReader, stamp_ns
-from invpend_ros.nodes.parameters import LiveConfig
-from invpend_ros.nodes.qos import DEFAULT_QOS, loop_qos
-from invpend_ros.nodes.runtime import run
-from invpend_ros.params import for_node
+from invpend_ros.params.settings import model_from_params
+from invpend_ros.assembly.designed_loop import build_controller, make_controller
+from invpend_ros.nodes.ros.managed import ManagedNode
+from invpend_ros.nodes.ros.margins_report import DesignMargins
+from invpend_ros.nodes.ros.messages import ForceWriter, refuse_future, StateReader, stamp_ns
+from invpend_ros.nodes.ros.parameters import LiveConfig
+from invpend_ros.nodes.ros.qos import DEFAULT_QOS, loop_qos
+from invpend_ros.nodes.ros.runtime import run
+from invpend_ros.params.schema import for_node
 
 
 class ControllerNode(ManagedNode):
@@ -91,8 +91,8 @@ class ControllerNode(ManagedNode):
         self.last_ns = ns
         new = self.live.take()
         if new is not None:
-            extra = () if new.swingup is None else (new.swingup,)
-            self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit, *extra)
+            self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit,
+                            new.swingup)
             self.margins.redesigned(self.live.values, new.design)
         u = self.ctl.step(x)
         self.n["steps"] += 1
@@ -111,8 +111,8 @@ class ControllerNode(ManagedNode):
             "rate_hz": rate, "K": d.K, "k_z": d.k_z, "K_I": d.K_I, "integral": d.integral,
             "closed_loop_max_abs_eig": float(abs(d.eigenvalues).max()), "design": d.design,
             "setpoint": self.ctl.setpoint, ifc.FORCE_LIMIT: self.ctl.force_limit,
-            "integrator_z": self.ctl.z, "mode": getattr(self.ctl, "mode", "balance"),
-            "mode_switches": getattr(self.ctl, "switches", 0),
+            "integrator_z": self.ctl.z, "mode": self.ctl.mode,
+            "mode_switches": self.ctl.switches,
             ifc.SATURATION_SHARE: self.n["saturated"] / max(steps, 1), **self.n,
             ifc.CONFIG_CHANGES: self.live.changes, **margins})
 

@@ -24,16 +24,16 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
-from invpend_ros.estimation import make_estimator
-from invpend_ros.node_configs import build_estimator
-from invpend_ros.nodes.diagnostics import RecentStats
-from invpend_ros.nodes.managed import ManagedNode
-from invpend_ros.nodes.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
+from invpend_ros.estimation.filters import make_estimator
+from invpend_ros.assembly.designed_loop import build_estimator
+from invpend_ros.nodes.ros.diagnostics import RecentStats
+from invpend_ros.nodes.ros.managed import ManagedNode
+from invpend_ros.nodes.ros.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
                                         read_force, refuse_future, StateWriter, stamp_ns)
-from invpend_ros.nodes.parameters import LiveConfig
-from invpend_ros.nodes.qos import loop_qos
-from invpend_ros.nodes.runtime import run
-from invpend_ros.params import for_node
+from invpend_ros.nodes.ros.parameters import LiveConfig
+from invpend_ros.nodes.ros.qos import loop_qos
+from invpend_ros.nodes.ros.runtime import run
+from invpend_ros.params.schema import for_node
 
 
 class EstimatorNode(ManagedNode):

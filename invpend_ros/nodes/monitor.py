@@ -4,9 +4,9 @@ Live console monitor of the balancing loop (contract: ``docs/interface.md``).
 Only subscribes (never publishes a loop topic), so it coexists with ``ros2 topic echo``. Loop
 topics are read BEST_EFFORT / VOLATILE, which matches both the realtime (best-effort) and the
 lockstep (reliable) publishers, so one monitor works in either time mode.  What it shows:
-:mod:`invpend_ros.monitor_view`.  ``--plain`` / ``plain:=true`` prints one line per refresh;
+:mod:`invpend_ros.nodes.viewers.monitor_view`.  ``--plain`` / ``plain:=true`` prints one line per refresh;
 ``--once`` / ``once:=true`` prints one snapshot once the data is complete, then exits.
-``--foxglove PORT`` also serves a Foxglove live view (:mod:`invpend_ros.nodes.foxglove_monitor`).
+``--foxglove PORT`` also serves a Foxglove live view (:mod:`invpend_ros.nodes.viewers.foxglove_monitor`).
 """
 
 from __future__ import annotations
@@ -26,14 +26,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from invpend_ros import interface as ifc
-from invpend_ros.monitor_view import render, REQUIRED, Snapshot, Status
-from invpend_ros.nodes.diagnostics import steady_clock
-from invpend_ros.nodes.log import ThrottledLogging
-from invpend_ros.nodes.messages import stamp_ns
-from invpend_ros.nodes.parameters import declare_table, read_table
-from invpend_ros.nodes.qos import loop_qos
-from invpend_ros.nodes.runtime import run
-from invpend_ros.params import for_node
+from invpend_ros.nodes.viewers.monitor_view import render, REQUIRED, Snapshot, Status
+from invpend_ros.nodes.ros.diagnostics import steady_clock
+from invpend_ros.nodes.ros.log import ThrottledLogging
+from invpend_ros.nodes.ros.messages import stamp_ns
+from invpend_ros.nodes.ros.parameters import declare_table, read_table
+from invpend_ros.nodes.ros.qos import loop_qos
+from invpend_ros.nodes.ros.runtime import run
+from invpend_ros.params.schema import for_node
 
 TYPES = {ifc.TRUE_STATE: JointState, ifc.STATE_ESTIMATE: JointState,
          ifc.STATE_COVARIANCE: Float64MultiArray, ifc.MEASUREMENT: JointState,
@@ -72,7 +72,7 @@ class Monitor(ThrottledLogging, Node):
                           clock=steady_clock())
         self.foxglove = None
         if foxglove is not None:   # the SDK loads only when asked for
-            from invpend_ros.nodes.foxglove_monitor import serve
+            from invpend_ros.nodes.viewers.foxglove_monitor import serve
             self.foxglove = serve(self, *foxglove)
 
     def destroy_node(self) -> None:

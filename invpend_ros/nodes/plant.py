@@ -1,8 +1,8 @@
 """Plant node: simulates the cart-pendulum, publishes true_state and noisy measurements.
 
-Forces take effect by :class:`~invpend_ros.loop_clock.LoopClock`'s rules (docs/interface.md
+Forces take effect by :class:`~invpend_ros.plant.clock.LoopClock`'s rules (docs/interface.md
 "Time modes": realtime on arrival or at the next tick, lockstep from their stamp, plus
-``actuation_delay``); physics in :class:`~invpend_ros.simulation.Simulation`.
+``actuation_delay``); physics in :class:`~invpend_ros.plant.simulation.Simulation`.
 """
 
 from __future__ import annotations
@@ -14,19 +14,19 @@ from geometry_msgs.msg import WrenchStamped
 from std_srvs.srv import Trigger
 
 from invpend_ros import interface as ifc
-from invpend_ros.loop_clock import LoopClock
-from invpend_ros.nodes.diagnostics import steady_clock
-from invpend_ros.nodes.managed import ManagedNode
-from invpend_ros.nodes.messages import read_force, stamp_ns
-from invpend_ros.nodes.parameters import LiveConfig
-from invpend_ros.nodes.plant_outputs import PlantOutputs
-from invpend_ros.nodes.plant_pushes import PlantPushes
-from invpend_ros.nodes.plant_report import PlantStats
-from invpend_ros.nodes.qos import loop_qos
-from invpend_ros.nodes.runtime import run
-from invpend_ros.params import for_node
-from invpend_ros.simulation import build_plant, PlantConfig, Simulation
-from invpend_ros.truth import truth_report
+from invpend_ros.plant.clock import LoopClock
+from invpend_ros.nodes.ros.diagnostics import steady_clock
+from invpend_ros.nodes.ros.managed import ManagedNode
+from invpend_ros.nodes.ros.messages import read_force, stamp_ns
+from invpend_ros.nodes.ros.parameters import LiveConfig
+from invpend_ros.nodes.plant_io.outputs import PlantOutputs
+from invpend_ros.nodes.plant_io.pushes import PlantPushes
+from invpend_ros.nodes.plant_io.counters import PlantStats
+from invpend_ros.nodes.ros.qos import loop_qos
+from invpend_ros.nodes.ros.runtime import run
+from invpend_ros.params.schema import for_node
+from invpend_ros.plant.simulation import build_plant, PlantConfig, Simulation
+from invpend_ros.plant.truth import truth_report
 
 
 class PlantNode(ManagedNode):

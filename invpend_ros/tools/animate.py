@@ -1,9 +1,9 @@
 """
 Animate a recorded run: the cart and its poles, the force as an arrow, and the time.
 
-Drawn from a run's CSV alone (:func:`invpend_ros.tools.table.write_csv`): the joints come from
+Drawn from a run's CSV alone (:func:`invpend_ros.tools.harness_parts.table.write_csv`): the joints come from
 the ``true_*`` columns, the link lengths from ``--link-lengths`` or else the default model with
-that many links (:func:`invpend_ros.model.default_model`).  The estimate, where the CSV has
+that many links (:func:`invpend_ros.physics.model.default_model`).  The estimate, where the CSV has
 it, is drawn as a translucent ghost.  Frames are sampled every ``speed / fps`` seconds of run
 time, so the default 25 frames/s with ``speed = 1`` plays in real time.  ``.gif`` is written
 with matplotlib's Pillow writer, ``.mp4`` with its ffmpeg writer where ffmpeg is installed.
@@ -22,8 +22,8 @@ from matplotlib import animation  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from invpend_ros.model import default_model  # noqa: E402
-from invpend_ros.tools.table import table_state_names  # noqa: E402
+from invpend_ros.physics.model import default_model  # noqa: E402
+from invpend_ros.tools.harness_parts.table import table_state_names  # noqa: E402
 
 #: Arrow length per newton, as a share of the total pole length.
 ARROW_PER_N = 0.02

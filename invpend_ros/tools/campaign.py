@@ -2,8 +2,8 @@
 Monte-Carlo campaign: how often the configured loop stabilises plants that are not its model.
 
 ``campaign --params-file F --vary NAME=SPEC … --samples N --seed S`` draws N true plants
-(:mod:`invpend_ros.variation`), runs each against the nominal estimator and controller with
-the batch simulation of the lockstep loop (:mod:`invpend_ros.campaign_sim`) for ``--duration``
+(:mod:`invpend_ros.analysis.variation`), runs each against the nominal estimator and controller with
+the batch simulation of the lockstep loop (:mod:`invpend_ros.analysis.monte_carlo`) for ``--duration``
 s, and reports the share the harness would call *stabilised* with a 95 % Wilson interval.
 The samples are split into tasks on Dask: a local cluster with one worker process per core,
 or ``--scheduler tcp://host:8786``.  ``--nodes K`` replays the first K samples through the
@@ -25,11 +25,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, NoReturn, Sequence
 
-from invpend_ros import campaign_setup, campaign_sim, variation
 from invpend_ros import interface as ifc
-from invpend_ros.config_checks import ConfigError
+from invpend_ros.analysis import monte_carlo, variation
+from invpend_ros.assembly.designed_loop import build_belief
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.params.schema import with_defaults
 from invpend_ros.tools import harness
-from invpend_ros.tools.campaign_report import format_report, write_outputs
+from invpend_ros.tools.campaign_parts.outputs import format_report, write_outputs
 
 CONNECT_TIMEOUT_S = 5.0
 
@@ -43,7 +45,7 @@ class Plan:
     """Everything a campaign runs: per-node parameters, the belief and the cases."""
 
     params: dict[str, dict]
-    belief: campaign_setup.Belief
+    belief: monte_carlo.Belief
     cases: list[dict[str, Any]]
     steps: int
     time_mode: str
@@ -74,13 +76,13 @@ def make_plan(args: argparse.Namespace) -> Plan:
         if not Path(sc.params_file).is_file():
             raise CampaignError(f"--params-file {sc.params_file}: not found")
         params = sc.params()
-        period = 1.0 / float(params["controller"].get("control_rate", 100.0))
+        period = 1.0 / float(with_defaults("controller", params["controller"])["control_rate"])
         steps = int(round(args.duration / period))
-        belief = campaign_setup.build_belief(params["estimator"], params["controller"], steps,
-                                             params["plant"].get("actuation", "on_arrival"))
+        belief = build_belief(params["estimator"], params["controller"], steps,
+                              with_defaults("plant", params["plant"])["actuation"])
         cases = variation.draw_cases(varies, params["plant"], args.samples, args.seed)
         for case in cases:   # a drawn value the plant would refuse (a..b below zero…)
-            campaign_setup.truth_from_params(params["plant"], case)
+            monte_carlo.truth_from_params(params["plant"], case)
     except (variation.VaryError, harness.HarnessError) as exc:
         raise CampaignError(str(exc)) from None
     except ConfigError as exc:
@@ -136,7 +138,7 @@ def distribute(client: Any, plan: Plan, progress: bool) -> tuple[list[dict], flo
     start = time.perf_counter()
     belief = client.scatter(plan.belief, broadcast=True)
     parts = chunks(plan.cases, workers)
-    futures = [client.submit(campaign_sim.simulate_cases, belief, plan.params["plant"], part,
+    futures = [client.submit(monte_carlo.simulate_cases, belief, plan.params["plant"], part,
                              plan.steps, pure=False) for part in parts]
     order = {f.key: i for i, f in enumerate(futures)}
     results: list[list[dict]] = [[] for _ in parts]

@@ -3,8 +3,8 @@ Run one simulation: start the nodes, record, stop them, write and print the resu
 
 The ``plant``, ``estimator`` and ``controller`` nodes run as separate OS processes — the
 executables ``ros2 run invpend_ros <exe>`` starts when the package is installed, else
-``python -m invpend_ros.nodes.entry <exe>`` — each with ``--ros-args --params-file <yaml>`` and a
-generated override file.  An in-process recorder node (:mod:`invpend_ros.tools.record`)
+``python -m invpend_ros.nodes.start <exe>`` — each with ``--ros-args --params-file <yaml>`` and a
+generated override file.  An in-process recorder node (:mod:`invpend_ros.tools.harness_parts.recorder`)
 records the loop topics; the run's artefacts go to ``--out`` (default ``runs/<timestamp>/``):
 ``run.csv``, ``run.mcap``, ``run.png``, ``summary.json`` and ``logs/<node>.{stdout,stderr}``.
 
@@ -29,11 +29,11 @@ from typing import Sequence
 import yaml
 
 from invpend_ros import interface as ifc
-from invpend_ros.tools.processes import stdout_to_stderr
-from invpend_ros.tools.report import format_report
-from invpend_ros.tools.scenario import (HarnessError, Scenario, default_params_file,
+from invpend_ros.tools.harness_parts.processes import stdout_to_stderr
+from invpend_ros.tools.harness_parts.run_files import format_report
+from invpend_ros.tools.harness_parts.scenario import (HarnessError, Scenario, default_params_file,
                                         parse_launch_prefix)
-from invpend_ros.tools.session import run
+from invpend_ros.tools.harness_parts.session import run
 
 
 def _floats(text: str) -> list[float]:

@@ -8,7 +8,7 @@ r"""Region-of-attraction sweep of the balancing loop: JSON summary and a heat-ma
 Without ``--params-file`` the core defaults are used (:func:`config.model_from_params` etc.
 on an empty mapping).  With one, the ``controller`` (and for ``--estimator`` the
 ``estimator``) of the root namespace gets its parameters as ROS 2 gives them
-(:mod:`invpend_ros.paramfile`: ``/**``, ``/**/controller``, ``/controller``); the plant's
+(:mod:`invpend_ros.params.files`: ``/**``, ``/**/controller``, ``/controller``); the plant's
 supply ``physics_rate`` (RK4 substeps), ``track_limit`` and ``fall_angle``.  Command-line
 values override the file.  No rclpy.
 """
@@ -30,13 +30,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from invpend_ros import paramfile  # noqa: E402
-from invpend_ros.config import (controller_from_params, estimator_from_params,  # noqa: E402
+from invpend_ros.params import files as paramfile  # noqa: E402
+from invpend_ros.params.settings import (controller_from_params, estimator_from_params,  # noqa: E402
                                 timing_from_params)
-from invpend_ros.config_model import model_from_params  # noqa: E402
-from invpend_ros.design import design_controller  # noqa: E402
-from invpend_ros.roa import (BatchKalman, ClosedLoop, Criteria, RoaGrid,  # noqa: E402
-                             default_ranges, region_of_attraction)
+from invpend_ros.params.settings import model_from_params  # noqa: E402
+from invpend_ros.design.lqr import design_controller  # noqa: E402
+from invpend_ros.analysis.attraction import (default_ranges,  # noqa: E402
+                                             region_of_attraction, RoaGrid)
+from invpend_ros.analysis.batch import BatchKalman, ClosedLoop, Criteria  # noqa: E402
 
 _LABELS = {"theta1": "θ1 [rad]", "theta2": "θ2 [rad]", "theta1_dot": "θ̇1 [rad/s]"}
 

@@ -7,8 +7,8 @@ r"""Robustness of a configured loop: margins, sensitivity peaks and the fundamen
 
 Reads the params file as the nodes would (``/**`` merged with the estimator's and the
 controller's sections), designs the loop with the core (the delay the loop has from
-``actuation_delay``, ``time_mode`` and ``actuation``, :func:`invpend_ros.delay.design_delay`),
-and prints the margins of :func:`invpend_ros.analysis.analyse` with the loop broken at the
+``actuation_delay``, ``time_mode`` and ``actuation``, :func:`invpend_ros.design.delay.design_delay`),
+and prints the margins of :func:`invpend_ros.analysis.margins.analyse` with the loop broken at the
 plant input, then the fundamental |S| bound of the standard sensor sets.  ``--json`` prints
 one JSON object instead; ``--out DIR`` writes ``nyquist.png`` and ``sensitivity.png``.
 A ``filter: ekf`` estimator is analysed as its upright linearisation (the KF), a
@@ -30,39 +30,25 @@ import sys  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from typing import Any, Mapping, NoReturn, Sequence  # noqa: E402
 
-from invpend_ros import paramfile  # noqa: E402
-from invpend_ros.analysis import (Robustness, analyse, fundamental_bound,  # noqa: E402
-                                  loop_response)
-from invpend_ros.config import (controller_from_params, estimator_from_params,  # noqa: E402
-                                timing_from_params)
-from invpend_ros.config_checks import ConfigError  # noqa: E402
-from invpend_ros.config_model import measurement_matrix, model_from_params  # noqa: E402
-from invpend_ros.delay import design_delay  # noqa: E402
-from invpend_ros.design import check_observable, design_controller  # noqa: E402
+from invpend_ros.analysis.margins import (analyse, fundamental_bound,  # noqa: E402
+                                         loop_response, Robustness)
+from invpend_ros.analysis.sampled_loop import SampledLoop  # noqa: E402
+from invpend_ros.assembly.designed_loop import configured_loop  # noqa: E402
 from invpend_ros.interface import TIME_MODES  # noqa: E402
-from invpend_ros.loop import SampledLoop, sampled_loop  # noqa: E402
-from invpend_ros.model import CartPendulum  # noqa: E402
-from invpend_ros.params import default  # noqa: E402
-from invpend_ros.truth import differing  # noqa: E402
+from invpend_ros.params import files  # noqa: E402
+from invpend_ros.params.checks import ConfigError  # noqa: E402
+from invpend_ros.params.schema import with_defaults  # noqa: E402
+from invpend_ros.params.settings import measurement_matrix  # noqa: E402
+from invpend_ros.physics.model import CartPendulum  # noqa: E402
 
 
 class UsageError(Exception):
     """A user mistake: reported as one line, exit code 2."""
 
 
-# ------------------------------------------------------------------ params
-def node_values(path: str, node: str) -> dict[str, Any]:
-    """Return the parameters the node ``node`` of the root namespace gets from ``path``."""
-    try:
-        return paramfile.node_params(paramfile.load(path), node)
-    except paramfile.ParamFileError as exc:
-        raise UsageError(f"--params-file: cannot read {' '.join(str(exc).split())}") from None
-
-
-# ------------------------------------------------------------------ the loop
 @dataclass(frozen=True)
 class Configured:
-    """The analysed loop and what it was built from."""
+    """The analysed loop of a params file and what it was built from."""
 
     model_name: str
     model: CartPendulum
@@ -72,35 +58,19 @@ class Configured:
     truth_differs: tuple[str, ...] = ()
 
 
-def configured_loop(path: str, time_mode: str | None = None) -> Configured:
-    """Build the loop of a params file (ConfigError for an invalid configuration).
+def configured(path: str, time_mode: str | None = None) -> Configured:
+    """The loop of a params file (:func:`invpend_ros.assembly.designed_loop.configured_loop`).
 
-    The estimator and the controller believe ``/**`` + their sections; the plant is
-    ``/**`` + its section, so a physical parameter or ``actuation_delay`` set only there
-    is a truth the design does not know (:mod:`invpend_ros.truth`), and the loop analysed is
-    the true one: its model, input delay (``actuation_delay``, ``actuation``) and
-    ``actuator_gain``.
+    A ConfigError for an invalid configuration, a UsageError for an unreadable file.
     """
-    ctl, est, plant = (node_values(path, n) for n in ("controller", "estimator", "plant"))
-    if time_mode is not None:
-        ctl["time_mode"] = est["time_mode"] = plant["time_mode"] = time_mode
-    model = model_from_params(ctl)
-    timing = timing_from_params(ctl)
-    settings = controller_from_params(model, ctl)
-    estimator = estimator_from_params(model, est)
-    check_observable(model.linearize()[0], estimator.C, estimator.channels)
-    delay, plant_delay = (design_delay(v.get("actuation_delay", 0.0), timing.time_mode,
-                                       v.get("actuation", "on_arrival"), timing.period)
-                          for v in (ctl, plant))
-    design = design_controller(model, settings, timing.period, delay)
-    if not design.stable:
-        raise ConfigError(f"Q: the designed closed loop is unstable "
-                          f"(eigenvalues {design.eigenvalues.round(4).tolist()})")
-    differs = tuple(differing(plant, ctl))
-    loop = sampled_loop(model, estimator, design, plant_delay, model_from_params(plant),
-                        plant.get("actuator_gain", default("actuator_gain")))
-    return Configured(str(ctl.get("model", "single")), model, estimator.channels,
-                      timing.time_mode, loop, differs)
+    try:
+        p = files.loop_params(path, time_mode)
+    except files.ParamFileError as exc:
+        raise UsageError(f"--params-file: cannot read {' '.join(str(exc).split())}") from None
+    c = configured_loop(p["controller"], p["estimator"], p["plant"])
+    return Configured(with_defaults("controller", p["controller"])["model"], c.controller.model,
+                      c.estimator.settings.channels, c.controller.timing.time_mode, c.loop,
+                      c.truth_differs)
 
 
 def standard_sensor_sets(model: CartPendulum) -> list[list[str]]:
@@ -159,7 +129,7 @@ def plots(loop: SampledLoop, out: str) -> list[str]:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from invpend_ros.analysis import frequency_grid
+    from invpend_ros.analysis.margins import frequency_grid
 
     os.makedirs(out, exist_ok=True)
     w = frequency_grid(loop.period)
@@ -209,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``robustness``; exit 2 with one line on a user mistake."""
     try:
         args = parse_args(argv)
-        c = configured_loop(args.params_file, args.time_mode)
+        c = configured(args.params_file, args.time_mode)
     except (UsageError, ConfigError) as exc:
         print(f"robustness: {exc}", file=sys.stderr)
         return 2

@@ -5,7 +5,7 @@ r"""Print the URDF robot description of the plant's model.
     ros2 run invpend_ros urdf [--params-file config/double.yaml] [--model single|double|triple]
 
 The model comes from the sections of the file that apply to the plant of the root namespace
-(``/**``, ``/**/plant``, ``plant``; :func:`invpend_ros.paramfile.node_params`), read as the
+(``/**``, ``/**/plant``, ``plant``; :func:`invpend_ros.params.files.node_params`), read as the
 plant reads them (``config.model_from_params``);
 ``track_limit`` and ``force_limit`` of the plant become the cart joint's limits.  Without a
 file the core defaults of ``--model`` (default single) are used.  No rclpy.
@@ -17,10 +17,10 @@ import argparse
 import sys
 from typing import Any
 
-from invpend_ros import paramfile
-from invpend_ros.config import plant_from_params
-from invpend_ros.config_model import model_from_params
-from invpend_ros.urdf import urdf_xml
+from invpend_ros.params import files as paramfile
+from invpend_ros.params.settings import plant_from_params
+from invpend_ros.params.settings import model_from_params
+from invpend_ros.physics.description import urdf_xml
 
 
 def plant_parameters(path: str) -> dict[str, Any]:

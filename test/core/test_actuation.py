@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from invpend_ros.actuation import (Actuator, Disturbance, ForceSchedule, actuator_from_params,
-                                   command_index, delay_steps, lockstep_effect_ns, mode_delay,
+from invpend_ros.plant.actuation import (Actuator, Disturbance, ForceSchedule, actuator_from_params,
+                                   command_index, delay_steps, lockstep_effect_ns,
                                    pivot_torque)
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.integrate import rk4_step_floats
-from invpend_ros.model import default_single, uniform_rods
-from invpend_ros.simulation import Simulation, build_plant
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.physics.integrate import rk4_step_floats
+from invpend_ros.physics.model import default_single, uniform_rods
+from invpend_ros.plant.simulation import Simulation, build_plant
 
 PERIOD_NS, SUB = 10_000_000, 4
 H = 0.01 / SUB
@@ -182,15 +182,6 @@ def test_actuator_is_validated(params, message):
     """Gain finite > 0, delay finite >= 0."""
     with pytest.raises(ConfigError, match=message):
         actuator_from_params(params)
-
-
-def test_mode_delay():
-    """Lockstep none; realtime next_tick one period; on_arrival none (+ the latency)."""
-    assert mode_delay("lockstep", "next_tick", 0.01) == 0.0
-    assert mode_delay("realtime", "next_tick", 0.01) == 0.01
-    assert mode_delay("realtime", "on_arrival", 0.01) == 0.0
-    with pytest.raises(ConfigError, match="actuation"):
-        mode_delay("realtime", "later", 0.01)
 
 
 def _quiet_plant(**extra):

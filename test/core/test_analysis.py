@@ -18,14 +18,14 @@ import scipy.linalg
 import scipy.optimize
 import yaml
 
-from invpend_ros.analysis import analyse, fundamental_bound, lqg_cost, loop_response
-from invpend_ros.config import controller_from_params, estimator_from_params
-from invpend_ros.config_model import measurement_matrix, model_from_params
-from invpend_ros.design import design_controller
-from invpend_ros.estimation import make_estimator
-from invpend_ros.estimation_design import discrete_process_noise
-from invpend_ros.feedback import Controller
-from invpend_ros.loop import sampled_loop
+from invpend_ros.analysis.margins import analyse, fundamental_bound, lqg_cost, loop_response
+from invpend_ros.params.settings import controller_from_params, estimator_from_params
+from invpend_ros.params.settings import measurement_matrix, model_from_params
+from invpend_ros.design.lqr import design_controller
+from invpend_ros.estimation.filters import make_estimator
+from invpend_ros.design.kalman import discrete_process_noise
+from invpend_ros.laws.feedback import Controller
+from invpend_ros.analysis.sampled_loop import sampled_loop
 
 T = 0.01
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
@@ -228,7 +228,7 @@ def _nonlinear_run(name, gain=1.0, periods_late=0, seconds=30.0):
     The plant applies gain × the force sent ``periods_late`` periods earlier; returns the
     largest |θ1| of the last 5 s (or inf once a pole passes 1 rad).
     """
-    from invpend_ros.integrate import zoh_step
+    from invpend_ros.physics.integrate import zoh_step
 
     ref = ReferenceLoop(name)
     kf, ctl, model = ref.kf, ref.ctl, ref.model

@@ -5,18 +5,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from invpend_ros import campaign_sim as cs
-from invpend_ros.actuation import Disturbance
-from invpend_ros.campaign_setup import belief_design, build_belief, truth_from_params
-from invpend_ros.config import (controller_from_params, estimator_from_params,
+from invpend_ros.analysis import monte_carlo as cs
+from invpend_ros.plant.actuation import Disturbance
+from invpend_ros.analysis.monte_carlo import truth_from_params
+from invpend_ros.assembly.designed_loop import build_belief
+from invpend_ros.design.lqr import design_controller
+from invpend_ros.params.settings import (controller_from_params, estimator_from_params,
                                 initial_estimate_from_params)
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.config_model import model_from_params
-from invpend_ros.estimation import make_estimator
-from invpend_ros.feedback import Controller
-from invpend_ros.model import default_double, default_single
-from invpend_ros.simulation import Simulation, build_plant
-from invpend_ros.tools import summary
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.params.settings import model_from_params
+from invpend_ros.estimation.filters import make_estimator
+from invpend_ros.laws.feedback import Controller
+from invpend_ros.physics.model import default_double, default_single
+from invpend_ros.plant.simulation import Simulation, build_plant
+from invpend_ros.analysis import run_metrics as summary
 from invpend_ros.tools.harness import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,7 +51,7 @@ def reference(params, case, steps, lag=0, gain=1.0, push=lambda k: 0.0, known=0.
     emodel = model_from_params(est)
     kf = make_estimator(emodel, estimator_from_params(emodel, est), sim.cfg.timing.period,
                         delay=known)
-    design = belief_design(model_from_params(params["controller"]),
+    design = design_controller(model_from_params(params["controller"]),
                            controller_from_params(model_from_params(params["controller"]),
                                                   params["controller"]),
                            sim.cfg.timing.period, known)

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from invpend_ros.config import controller_from_params, estimator_from_params
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.delay import delayed_zoh, design_delay, split_delay
-from invpend_ros.design import design_controller, discretize
-from invpend_ros.estimation import KalmanEstimator, make_estimator
-from invpend_ros.feedback import Controller
-from invpend_ros.model import default_double, default_single
+from invpend_ros.params.settings import controller_from_params, estimator_from_params
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.design.delay import delayed_zoh, design_delay, mode_delay, split_delay
+from invpend_ros.design.lqr import design_controller, discretize
+from invpend_ros.estimation.filters import KalmanEstimator, make_estimator
+from invpend_ros.laws.feedback import Controller
+from invpend_ros.physics.model import default_double, default_single
 
 T = 0.01
 
@@ -193,3 +193,12 @@ def test_delayed_designs_are_stable_and_report_their_closed_loop(model, integral
         Acl = Aa - Ba @ K
     np.testing.assert_allclose(np.sort(np.abs(d.eigenvalues)),
                                np.sort(np.abs(np.linalg.eigvals(Acl))), atol=1e-8)
+
+
+def test_mode_delay():
+    """Lockstep none; realtime next_tick one period; on_arrival none (+ the latency)."""
+    assert mode_delay("lockstep", "next_tick", 0.01) == 0.0
+    assert mode_delay("realtime", "next_tick", 0.01) == 0.01
+    assert mode_delay("realtime", "on_arrival", 0.01) == 0.0
+    with pytest.raises(ConfigError, match="actuation"):
+        mode_delay("realtime", "later", 0.01)

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from invpend_ros.config import controller_from_params
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.design import (check_controllable, check_observable, design_controller,
+from invpend_ros.params.settings import controller_from_params
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.design.lqr import (check_controllable, check_observable, design_controller,
                                 discretize)
-from invpend_ros.feedback import Controller
-from invpend_ros.integrate import zoh_step
-from invpend_ros.model import default_double, default_single, default_triple
+from invpend_ros.laws.feedback import Controller
+from invpend_ros.physics.integrate import zoh_step
+from invpend_ros.physics.model import default_double, default_single, default_triple
 
 MODELS = {"single": default_single, "double": default_double, "triple": default_triple}
 T = 0.01
@@ -184,7 +184,7 @@ def test_retune_and_reset():
 
 
 def test_gravity_zero_is_named_as_the_uncontrollable_cause():
-    from invpend_ros.config_model import model_from_params
+    from invpend_ros.params.settings import model_from_params
     model = model_from_params({"model": "single", "gravity": 0.0})
     settings = controller_from_params(model, {"Q": None, "R": None})
     with pytest.raises(ConfigError, match=r"^gravity: \(A, B\) is not controllable.*rank 2 of 4"):

@@ -6,28 +6,34 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from invpend_ros import design_margins as dm
-from invpend_ros.analysis import analyse
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.node_configs import build_controller
-from invpend_ros.tools.robustness import configured_loop, node_values
+from invpend_ros.assembly import margins as dm
+from invpend_ros.analysis.margins import analyse
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.assembly.designed_loop import build_controller
+from invpend_ros.assembly.designed_loop import configured_loop
+from invpend_ros.params.files import loop_params
+
+
+def loop_of(path, time_mode='lockstep'):
+    """The configured loop of a params file, as ``robustness`` builds it."""
+    return configured_loop(**loop_params(path, time_mode))
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _controller(name, **extra):
-    values = {**node_values(str(ROOT / 'config' / name), 'controller'),
+    values = {**loop_params(str(ROOT / 'config' / name))['controller'],
               'time_mode': 'lockstep', **extra}
     return values, build_controller({**_defaults(), **values}).design
 
 
 def _defaults():
-    from invpend_ros.params import for_node
+    from invpend_ros.params.schema import for_node
     return {p.name: p.default for p in for_node('controller')}
 
 
 def _noise(name):
-    est = node_values(str(ROOT / 'config' / name), 'estimator')
+    est = loop_params(str(ROOT / 'config' / name))['estimator']
     return {'Vd': est.get('Vd'), 'Vn': est.get('Vn')}
 
 
@@ -36,7 +42,7 @@ def test_margins_are_those_of_the_configured_loop(name):
     """With the estimator's Vd/Vn the hook gives robustness's margins of the same file."""
     values, design = _controller(name)
     m = dm.design_margins(values, design, _noise(name))
-    ref = analyse(configured_loop(str(ROOT / 'config' / name), 'lockstep').loop)
+    ref = analyse(loop_of(str(ROOT / 'config' / name)).loop)
     assert m.noise == dm.FROM_ESTIMATOR and m.seconds > 0
     assert m.robustness == ref
 
@@ -83,7 +89,7 @@ def test_diagnostics_before_any_analysis_and_infinite_margins():
 def test_worker_keeps_only_the_newest_request():
     values, design = _controller('single.yaml')
     _, full = _controller('single_full_state.yaml')
-    full_values = node_values(str(ROOT / 'config' / 'single_full_state.yaml'), 'controller')
+    full_values = loop_params(str(ROOT / 'config' / 'single_full_state.yaml'))['controller']
     w = dm.MarginsWorker()
     try:
         first = w.submit(values, design, None)
@@ -119,16 +125,14 @@ def _layered(tmp_path, name, shared, plant):
 
 def test_why_an_unknown_delay_fails_single_and_a_known_one_does_not(tmp_path):
     """single.yaml: delay margin 7.8 ms < 2T, so 2T unknown is unstable; known it is not."""
-    nominal = analyse(configured_loop(str(ROOT / 'config' / 'single.yaml'), 'lockstep').loop)
+    nominal = analyse(loop_of(str(ROOT / 'config' / 'single.yaml')).loop)
     assert nominal.delay_margin_s < 0.01
-    unknown = configured_loop(_layered(tmp_path, 'single.yaml', {}, {'actuation_delay': 0.02}),
-                              'lockstep').loop
+    unknown = loop_of(_layered(tmp_path, 'single.yaml', {}, {'actuation_delay': 0.02})).loop
     assert unknown.design_delay == 0.0 and unknown.plant_delay == 0.02
     assert unknown.spectral_radius() > 1.0
-    known = configured_loop(_layered(tmp_path, 'single.yaml', {'actuation_delay': 0.02}, {}),
-                            'lockstep').loop
+    known = loop_of(_layered(tmp_path, 'single.yaml', {'actuation_delay': 0.02}, {})).loop
     assert known.design_delay == known.plant_delay == 0.02
     assert known.spectral_radius() < 1.0
-    full = configured_loop(_layered(tmp_path, 'single_full_state.yaml', {},
-                                    {'actuation_delay': 0.02}), 'lockstep').loop
+    full = loop_of(_layered(tmp_path, 'single_full_state.yaml', {},
+                                    {'actuation_delay': 0.02})).loop
     assert full.spectral_radius() < 1.0     # 2T is inside the full-state loop's 172 ms

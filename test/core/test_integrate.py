@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from invpend_ros.config import Timing
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.integrate import rk4_step, zoh_step
-from invpend_ros.model import default_double
+from invpend_ros.params.settings import Timing
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.physics.integrate import rk4_step, zoh_step
+from invpend_ros.physics.model import default_double
 
 
 def test_rk4_is_fourth_order():

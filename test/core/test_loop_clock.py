@@ -2,7 +2,7 @@
 
 import pytest
 
-from invpend_ros.loop_clock import LoopClock
+from invpend_ros.plant.clock import LoopClock
 
 T = 10_000_000   # 100 Hz in ns
 
@@ -76,13 +76,13 @@ def test_watchdog_trips_and_resumes_once():
 
 
 def test_watchdog_event_messages():
-    from invpend_ros.loop_clock import WatchdogEvent
+    from invpend_ros.plant.clock import WatchdogEvent
     assert WatchdogEvent("tripped", 0.25).message.startswith("watchdog: no force for 0.250 s")
     assert WatchdogEvent("resumed", 1.5).message == "watchdog: force resumed after 1.500 s at zero"
 
 
 def test_start_waits_for_matches_that_hold_for_the_settle_time():
-    from invpend_ros.loop_clock import SETTLE_S
+    from invpend_ros.plant.clock import SETTLE_S
     c = LoopClock(T, lockstep=True, watchdog_timeout=0.2)
     assert not c.settled(True, 10.0)                   # matched now: the settle time starts
     assert not c.settled(True, 10.0 + SETTLE_S / 2)

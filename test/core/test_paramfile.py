@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from invpend_ros import paramfile as pf
+from invpend_ros.params import files as pf
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -1,7 +1,7 @@
 """The plant's stepping: the float RK4 hot path is rk4_step to the bit, the noise is N(0, Vd·h).
 
-Expected values come from the numpy :func:`~invpend_ros.integrate.rk4_step` /
-:func:`~invpend_ros.integrate.zoh_step` on ``model.dynamics`` and from matrix exponentials
+Expected values come from the numpy :func:`~invpend_ros.physics.integrate.rk4_step` /
+:func:`~invpend_ros.physics.integrate.zoh_step` on ``model.dynamics`` and from matrix exponentials
 computed here, never from the simulation under test.
 """
 
@@ -11,8 +11,8 @@ import pytest
 import scipy.linalg
 from scipy.stats import chi2, norm
 
-from invpend_ros.integrate import rk4_step, rk4_step_floats, zoh_step
-from invpend_ros.simulation import build_plant as build, Simulation
+from invpend_ros.physics.integrate import rk4_step, rk4_step_floats, zoh_step
+from invpend_ros.plant.simulation import build_plant as build, Simulation
 
 MODELS = ('single', 'double', 'triple')
 T = 0.01

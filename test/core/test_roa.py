@@ -6,13 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from invpend_ros.config import controller_from_params, estimator_from_params
-from invpend_ros.design import design_controller
-from invpend_ros.estimation import KalmanEstimator
-from invpend_ros.feedback import Controller, step_batch
-from invpend_ros.model import default_double, default_single
-from invpend_ros.roa import (BatchKalman, ClosedLoop, Criteria, largest_angles,
-                             simulate_batch, sweep_plane)
+from invpend_ros.params.settings import controller_from_params, estimator_from_params
+from invpend_ros.design.lqr import design_controller
+from invpend_ros.estimation.filters import KalmanEstimator
+from invpend_ros.laws.feedback import Controller, step_batch
+from invpend_ros.physics.model import default_double, default_single
+from invpend_ros.analysis.attraction import largest_angles, sweep_plane
+from invpend_ros.analysis.batch import BatchKalman, ClosedLoop, Criteria, simulate_batch
 from invpend_ros.tools import roa as cli
 
 T = 0.01

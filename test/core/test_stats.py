@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from invpend_ros.angles import wrap_angle
-from invpend_ros.stats import percentiles
+from invpend_ros.physics.angles import wrap_angle
+from invpend_ros.analysis.stats import percentiles
 
 
 def test_percentiles_type7_over_finite_values():
@@ -35,7 +35,7 @@ def test_wrap_angle_half_open_interval():
 
 def test_shared_core_helpers_import_no_rclpy():
     """stats, angles and paramfile stay ROS-free."""
-    code = ("import sys; import invpend_ros.stats, invpend_ros.angles, invpend_ros.paramfile; "
+    code = ("import sys; import invpend_ros.analysis.stats, invpend_ros.physics.angles, invpend_ros.params.files; "
             "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs'))]; "
             "print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -5,16 +5,18 @@ import math
 import numpy as np
 import pytest
 
-from invpend_ros.config import controller_from_params, estimator_from_params
-from invpend_ros.config_checks import ConfigError
-from invpend_ros.design import design_controller
-from invpend_ros.estimation import make_estimator
-from invpend_ros.integrate import zoh_step
-from invpend_ros.model import default_double, default_single
-from invpend_ros.roa import ClosedLoop, Criteria, simulate_batch, sweep_plane
-from invpend_ros.swingup import (SwingUpController, SwingUpSettings, catch_box,
-                                 force_for_acceleration, pivot_energy, pumping_direction,
-                                 resolve_catch, swingup_from_params, upright_rate, wrap_angle)
+from invpend_ros.params.settings import controller_from_params, estimator_from_params
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.design.lqr import design_controller
+from invpend_ros.estimation.filters import make_estimator
+from invpend_ros.physics.integrate import zoh_step
+from invpend_ros.physics.model import default_double, default_single
+from invpend_ros.analysis.attraction import catch_box, resolve_catch, sweep_plane
+from invpend_ros.analysis.batch import ClosedLoop, Criteria, simulate_batch
+from invpend_ros.laws.swingup import (force_for_acceleration, pivot_energy, pumping_direction,
+                                      swingup_from_params, SwingUpController, SwingUpSettings,
+                                      upright_rate)
+from invpend_ros.physics.angles import wrap_angle
 
 T, SUBSTEPS, FORCE, TRACK = 0.01, 4, 20.0, 1.5
 BALANCE = {"Q": [10.0, 100.0, 10.0, 10.0], "integral": "lqi", "Qi": 1.0}
@@ -131,7 +133,8 @@ def check_swung_up(ctl, log):
 
 def test_swingup_from_hanging_full_state(pic):
     model, design = pic
-    ctl = SwingUpController(model, design, 0.0, FORCE, SwingUpSettings(track_limit=TRACK))
+    ctl = SwingUpController(model, design, 0.0, FORCE,
+                           resolve_catch(model, design, FORCE, SwingUpSettings(track_limit=TRACK)))
     log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0])
     check_swung_up(ctl, log)
     # Regression band, not a derived bound: the noise-free run is deterministic and measured
@@ -142,7 +145,8 @@ def test_swingup_from_hanging_full_state(pic):
 
 def test_swingup_with_ekf_on_cart_and_angle(pic):
     model, design = pic
-    ctl = SwingUpController(model, design, 0.0, FORCE, SwingUpSettings(track_limit=TRACK))
+    ctl = SwingUpController(model, design, 0.0, FORCE,
+                           resolve_catch(model, design, FORCE, SwingUpSettings(track_limit=TRACK)))
     log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0],
                    measured=["cart_position", "pole1_angle"], seed=1)
     check_swung_up(ctl, log)
@@ -150,7 +154,7 @@ def test_swingup_with_ekf_on_cart_and_angle(pic):
 
 def test_swingup_with_ekf_on_cart_only_needs_the_hanging_prior(pic):
     model, design = pic
-    settings = SwingUpSettings(track_limit=TRACK)
+    settings = resolve_catch(model, design, FORCE, SwingUpSettings(track_limit=TRACK))
     ctl = SwingUpController(model, design, 0.0, FORCE, settings)
     log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0], measured=["cart_position"],
                    sigma=1e-4, hanging_prior=True)
@@ -219,19 +223,22 @@ def test_double_pendulum_partial_result_energy_pumped_not_caught():
 
 
 def test_resolve_catch_and_retune_with_settings(pic, monkeypatch):
-    """The node resolves the automatic catch set once (cached) and can swap settings live."""
-    from invpend_ros import swingup, swingup_catch
+    """The builder resolves the automatic catch set once (cached); the law needs it resolved."""
+    from invpend_ros.analysis import attraction
     model, design = pic
     auto = SwingUpSettings(track_limit=TRACK)
     resolved = resolve_catch(model, design, FORCE, auto)
     assert not resolved.auto_catch and resolved.track_limit == TRACK
-    ctl = SwingUpController(model, design, 0.0, FORCE, auto)
+    with pytest.raises(ValueError, match="catch set must be explicit"):
+        SwingUpController(model, design, 0.0, FORCE, auto)
+    ctl = SwingUpController(model, design, 0.0, FORCE, resolved)
     assert (resolved.catch_angle, resolved.catch_rate) == pytest.approx(ctl.catch)
+    with pytest.raises(ValueError, match="catch set must be explicit"):
+        ctl.retune(design, 0.0, FORCE, auto)
 
     def sweep_again(*args):
         raise AssertionError("the catch set was swept again instead of taken from the cache")
-    monkeypatch.setattr(swingup, "auto_catch_box", sweep_again)
-    monkeypatch.setattr(swingup_catch, "auto_catch_box", sweep_again)   # resolve_catch's
+    monkeypatch.setattr(attraction, "auto_catch_box", sweep_again)   # resolve_catch's
     assert resolve_catch(model, design, FORCE, auto) == resolved           # from the cache
     explicit = SwingUpSettings(catch_angle=0.2, catch_rate=0.3)
     assert resolve_catch(model, design, FORCE, explicit) is explicit

@@ -2,7 +2,7 @@
 
 import math
 
-from invpend_ros.truth import (belief_from_files, describe, differing, params_files,
+from invpend_ros.plant.truth import (belief_from_files, describe, differing, params_files,
                                truth_report)
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yourdfpy
 
-from invpend_ros.model import default_model, point_masses
+from invpend_ros.physics.model import default_model, point_masses
 from invpend_ros.tools.urdf import main as urdf_main
-from invpend_ros.urdf import model_from_urdf, urdf_xml
+from invpend_ros.physics.description import model_from_urdf, urdf_xml
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {1: 'single.yaml', 2: 'double.yaml', 3: 'triple.yaml'}
@@ -147,8 +147,8 @@ def test_executable_bad_input_one_line_exit_2(content, words, tmp_path):
 
 def test_new_core_and_view_modules_import_no_rclpy():
     """geometry, urdf, the urdf tool and the Foxglove view load no rclpy / ROS messages."""
-    code = ('import sys; import invpend_ros.geometry, invpend_ros.urdf, invpend_ros.tools.urdf, '
-            'invpend_ros.nodes.foxglove_view, invpend_ros.nodes.foxglove_layout; '
+    code = ('import sys; import invpend_ros.physics.geometry, invpend_ros.physics.description, invpend_ros.tools.urdf, '
+            'invpend_ros.nodes.viewers.foxglove_view, invpend_ros.nodes.viewers.foxglove_layout; '
             "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs', "
             "'visualization_msgs'))]; print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from invpend_ros.variation import (NAMES, VaryError, draw_cases, nominal_value, parse_vary,
+from invpend_ros.analysis.variation import (NAMES, VaryError, draw_cases, nominal_value, parse_vary,
                                    plant_seed)
 
 PLANT = {"model": "single", "cart_mass": 5.0, "link_masses": [1.0], "link_lengths": [2.0],

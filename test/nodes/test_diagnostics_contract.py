@@ -25,8 +25,8 @@ import re
 import signal
 
 from invpend_ros import interface as ifc
-from invpend_ros.monitor_view import WATCH_KEYS
-from invpend_ros.params import PARAMETERS
+from invpend_ros.nodes.viewers.monitor_view import WATCH_KEYS
+from invpend_ros.params.schema import PARAMETERS
 from loop_util import LoopRun
 from nodes_util import CONFIG, lockstep_layer
 import pytest

@@ -12,8 +12,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 import websockets
 
-from invpend_ros.model import default_model
-from invpend_ros.nodes.foxglove_view import TOPICS, FoxgloveView
+from invpend_ros.physics.model import default_model
+from invpend_ros.nodes.viewers.foxglove_view import TOPICS, FoxgloveView
 
 SUBPROTOCOLS = ['foxglove.sdk.v1', 'foxglove.websocket.v1']
 TIMEOUT = 20.0  # s, only to fail instead of hanging; no result depends on it
@@ -170,8 +170,8 @@ def test_feed_from_ros_messages():
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
 
-    from invpend_ros.nodes.foxglove_feed import FoxgloveFeed
-    from invpend_ros.urdf import urdf_xml
+    from invpend_ros.nodes.viewers.foxglove_feed import FoxgloveFeed
+    from invpend_ros.physics.description import urdf_xml
 
     model = default_model(1).with_parameters(link_lengths=(1.5,))
     view = FoxgloveView(None, port=0)

@@ -14,7 +14,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from invpend_ros import interface as ifc
-from invpend_ros.nodes.messages import stamp_ns
+from invpend_ros.nodes.ros.messages import stamp_ns
 from lifecycle_util import Lifecycle, service_types, SERVICES
 from loop_util import LoopRun, record_qos
 from nodes_util import CONFIG, fresh_namespace, lockstep_layer, NodeProcess, NODES, Probe

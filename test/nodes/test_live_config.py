@@ -2,9 +2,9 @@
 
 import math
 
-from invpend_ros.config_checks import ConfigError, positive
-from invpend_ros.nodes.parameters import LiveConfig
-from invpend_ros.params import Param
+from invpend_ros.params.checks import ConfigError, positive
+from invpend_ros.nodes.ros.parameters import LiveConfig
+from invpend_ros.params.schema import Param
 import pytest
 import rclpy
 from rclpy.node import Node

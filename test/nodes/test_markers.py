@@ -7,8 +7,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 from visualization_msgs.msg import Marker
 
-from invpend_ros.model import default_model
-from invpend_ros.nodes.markers import marker_array
+from invpend_ros.physics.model import default_model
+from invpend_ros.nodes.viewers.markers import marker_array
 
 
 def _ends(model, q):
@@ -92,7 +92,7 @@ def test_header_ids_and_actions():
 
 def test_throttle_follows_stamps():
     """At 30 Hz over a 100 Hz loop: every 4th sample (≥ 1/30 s of stamps since the last)."""
-    from invpend_ros.nodes.markers import Throttle
+    from invpend_ros.nodes.viewers.markers import Throttle
 
     throttle = Throttle(30.0)
     period = 10_000_000

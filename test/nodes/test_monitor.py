@@ -12,7 +12,7 @@ import time
 from conftest import require_import
 import pytest
 
-from invpend_ros.monitor_view import at_limit, HOME_CLEAR, render, Snapshot, Status
+from invpend_ros.nodes.viewers.monitor_view import at_limit, HOME_CLEAR, render, Snapshot, Status
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -90,7 +90,7 @@ def fake_loop():
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from invpend_ros.nodes.qos import loop_qos
+    from invpend_ros.nodes.ros.qos import loop_qos
 
     ns = fresh_namespace()
     ctx = rclpy.Context()
@@ -149,7 +149,7 @@ def fake_loop():
 
 
 def _monitor(ns, *extra, ros=()):
-    cmd = [sys.executable, '-m', 'invpend_ros.nodes.entry', 'monitor', *extra,
+    cmd = [sys.executable, '-m', 'invpend_ros.nodes.start', 'monitor', *extra,
            '--ros-args', '-r', f'__ns:={ns}', *ros]
     env = dict(os.environ, PYTHONPATH=f'{ROOT}{os.pathsep}{os.environ.get("PYTHONPATH", "")}',
                PYTHONUNBUFFERED='1')

@@ -13,7 +13,7 @@ import socket
 import struct
 import time
 
-from invpend_ros.nodes.foxglove_view import TOPICS
+from invpend_ros.nodes.viewers.foxglove_view import TOPICS
 from loop_util import LoopRun
 from nodes_util import CONFIG, lockstep_layer, NodeProcess
 import pytest

@@ -15,9 +15,9 @@ import signal
 import time
 
 from geometry_msgs.msg import WrenchStamped
-from invpend_ros.nodes.messages import set_stamp, stamp_ns
-from invpend_ros.nodes.qos import loop_qos
-from invpend_ros.params import default
+from invpend_ros.nodes.ros.messages import set_stamp, stamp_ns
+from invpend_ros.nodes.ros.qos import loop_qos
+from invpend_ros.params.schema import default
 from loop_util import assert_clean_exit, LoopRun, record_qos
 from nodes_util import CONFIG
 import numpy as np

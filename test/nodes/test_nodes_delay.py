@@ -1,19 +1,21 @@
 """Delay-aware design through the nodes (lockstep): gains, margins in /diagnostics, live Vd/Vn.
 
 The expected gains come from an augmented model built here by hand (past inputs as states,
-Åström & Wittenmark §2.3) and ``control.dlqr``, not from :mod:`invpend_ros.delay`.
+Åström & Wittenmark §2.3) and ``control.dlqr``, not from :mod:`invpend_ros.design.delay`.
 """
 
 import math
 
 import control
-from invpend_ros import campaign_sim as cs, design_margins as dm, paramfile
-from invpend_ros.campaign_setup import build_belief, truth_from_params
-from invpend_ros.config import controller_from_params
-from invpend_ros.config_model import model_from_params
-from invpend_ros.node_configs import build_controller
-from invpend_ros.params import for_node
-from invpend_ros.tools.robustness import node_values
+from invpend_ros.analysis import monte_carlo as cs
+from invpend_ros.assembly import margins as dm
+from invpend_ros.params import files as paramfile
+from invpend_ros.analysis.monte_carlo import truth_from_params
+from invpend_ros.params.settings import controller_from_params
+from invpend_ros.params.settings import model_from_params
+from invpend_ros.assembly.designed_loop import build_belief, build_controller
+from invpend_ros.params.schema import for_node
+from invpend_ros.params.files import loop_params
 from loop_util import assert_clean_exit, LoopRun
 from nodes_util import CONFIG, lockstep_layer
 import numpy as np
@@ -32,7 +34,7 @@ def _layer(tmp_path, shared):
 
 def expected_gains(config, d):
     """LQI on [x; u[k-1..k-d]; z] from c2d and a hand-built shift register, dlqr."""
-    values = {**node_values(str(CONFIG / config), 'controller'), 'time_mode': 'lockstep'}
+    values = {**loop_params(str(CONFIG / config))['controller'], 'time_mode': 'lockstep'}
     model = model_from_params(values)
     s = controller_from_params(model, values)
     A, B = model.linearize()
@@ -107,9 +109,9 @@ def test_live_estimator_noise_updates_the_controller_margins(tmp_path):
         (res,) = run.probe.set(f'{run.ns}/estimator', [Parameter('Vd', value=new_vd)])
         assert res.successful, res.reason
         values = {**{p.name: p.default for p in for_node('controller')},
-                  **node_values(str(CONFIG / 'single.yaml'), 'controller'),
+                  **loop_params(str(CONFIG / 'single.yaml'))['controller'],
                   'time_mode': 'lockstep'}
-        est = node_values(str(CONFIG / 'single.yaml'), 'estimator')
+        est = loop_params(str(CONFIG / 'single.yaml'))['estimator']
         want = dm.design_margins(values, build_controller(values).design,
                                  {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
         later = run.wait_diag('controller', _peak_is(want), timeout=20.0)
@@ -164,7 +166,7 @@ def test_known_delay_through_the_nodes_equals_the_batch(known_delay_run):
     """Nodes = campaign_sim on the same layers (delay-aware filter and gain): |Δ| < 1e-9.
 
     True states and forces matched by stamp over the whole 10 s; the batch reads the same
-    parameter files with :mod:`invpend_ros.paramfile`, not through ROS.
+    parameter files with :mod:`invpend_ros.params.files`, not through ROS.
     """
     _, params, x, u, codes = known_delay_run
     assert_clean_exit(codes)

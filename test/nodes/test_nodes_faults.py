@@ -12,7 +12,7 @@ import math
 import signal
 import time
 
-from invpend_ros.nodes.messages import stamp_ns
+from invpend_ros.nodes.ros.messages import stamp_ns
 from loop_util import assert_clean_exit, LoopRun, record_qos
 from nodes_util import CONFIG, lockstep_layer, NODES
 import numpy as np

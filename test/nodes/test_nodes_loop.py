@@ -8,8 +8,8 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from invpend_ros.nodes.messages import stamp_ns
-from invpend_ros.nodes.qos import loop_qos
+from invpend_ros.nodes.ros.messages import stamp_ns
+from invpend_ros.nodes.ros.qos import loop_qos
 from nodes_util import (CONFIG, fresh_namespace, lockstep_layer, observer_layer, Probe, start,
                         stop_all)
 import numpy as np

@@ -15,8 +15,8 @@ import signal
 from types import SimpleNamespace
 
 import control
-from invpend_ros.config_model import model_from_params
-from invpend_ros.nodes.parameters import plain
+from invpend_ros.params.settings import model_from_params
+from invpend_ros.nodes.ros.parameters import plain
 from loop_util import assert_clean_exit, LoopRun
 from nodes_util import CONFIG, lockstep_layer
 import numpy as np

@@ -1,6 +1,6 @@
 """Node start-up: topics answer, YAML parameters arrive, bad configs exit 2, signals exit 0.
 
-Every node runs as its own OS process (``python -m invpend_ros.nodes.entry <node>``, the console
+Every node runs as its own OS process (``python -m invpend_ros.nodes.start <node>``, the console
 scripts' path) in a namespace of its own, on the session's DDS domain (see conftest.py).
 """
 
@@ -11,7 +11,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from invpend_ros.nodes.qos import loop_qos
+from invpend_ros.nodes.ros.qos import loop_qos
 from nodes_util import (CONFIG, DISCOVERY, fresh_namespace, node_lines, NODES, NodeProcess,
                         Probe, run_config_error, start, stop_all)
 import pytest
@@ -179,7 +179,7 @@ def test_signal_during_start_up_exits_0_without_traceback(tmp_path, node, sig):
 
     "Any moment" counts from the console script's first line, which installs the signal
     watcher (before that, Python itself is starting).  With rclpy's own handlers such a signal
-    could be lost, leaving the node spinning (invpend_ros/nodes/shutdown.py).  The delays span
+    could be lost, leaving the node spinning (invpend_ros/nodes/ros/shutdown.py).  The delays span
     the imports (about a second) and the node build.
     """
     procs, timers = [], []

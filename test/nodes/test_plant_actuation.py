@@ -1,30 +1,36 @@
 """The plant's actuator and pushes through the real nodes, in lockstep (deterministic).
 
 Plant-only ``actuator_gain`` / ``actuation_delay`` are a truth the design does not know: inside
-the margins :mod:`invpend_ros.analysis` computes for the configured loop the pendulum stays up,
+the margins :mod:`invpend_ros.analysis.margins` computes for the configured loop the pendulum stays up,
 well outside them it falls, and the nodes' trajectory equals the batch simulation's
-(:mod:`invpend_ros.campaign_sim`, separate code) for the same truth.  A stamped push repeats
+(:mod:`invpend_ros.analysis.monte_carlo`, separate code) for the same truth.  A stamped push repeats
 bit for bit and changes the system's horizontal momentum by F·Δt.
 """
 
 import math
 
 from geometry_msgs.msg import WrenchStamped
-from invpend_ros import campaign_sim as cs
-from invpend_ros.actuation import Disturbance
-from invpend_ros.analysis import analyse
-from invpend_ros.campaign_setup import build_belief, truth_from_params
-from invpend_ros.nodes.messages import set_stamp
-from invpend_ros.nodes.qos import DEFAULT_QOS
-from invpend_ros.tools.robustness import configured_loop
-from invpend_ros.tools.scenario import Scenario
-from invpend_ros.tools.session import run
-from invpend_ros.tools.table import read_csv, state_block
+from invpend_ros.analysis import monte_carlo as cs
+from invpend_ros.plant.actuation import Disturbance
+from invpend_ros.analysis.margins import analyse
+from invpend_ros.analysis.monte_carlo import truth_from_params
+from invpend_ros.assembly.designed_loop import build_belief, configured_loop
+from invpend_ros.nodes.ros.messages import set_stamp
+from invpend_ros.nodes.ros.qos import DEFAULT_QOS
+from invpend_ros.params.files import loop_params
+from invpend_ros.tools.harness_parts.scenario import Scenario
+from invpend_ros.tools.harness_parts.session import run
+from invpend_ros.tools.harness_parts.table import read_csv, state_block
 from loop_util import LoopRun, record_qos
 from nodes_util import CONFIG, DISCOVERY, fresh_namespace, lockstep_layer
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
+
+
+def loop_of(path, time_mode='lockstep'):
+    """The configured loop of a params file, as ``robustness`` builds it."""
+    return configured_loop(**loop_params(path, time_mode))
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 FULL = CONFIG / 'single_full_state.yaml'
@@ -34,7 +40,7 @@ DURATION = 8.0
 @pytest.fixture(scope='module')
 def margins():
     """Gain margins and delay margin of single_full_state.yaml in lockstep (core analysis)."""
-    r = analyse(configured_loop(str(FULL), 'lockstep').loop)
+    r = analyse(loop_of(str(FULL)).loop)
     return r.gain_margin, r.delay_margin_s
 
 

@@ -12,8 +12,8 @@ import math
 from contextlib import redirect_stdout
 
 from invpend_ros import interface as ifc
-from invpend_ros.nodes.messages import stamp_ns
-from invpend_ros.nodes.qos import profile
+from invpend_ros.nodes.ros.messages import stamp_ns
+from invpend_ros.nodes.ros.qos import profile
 from invpend_ros.tools import urdf as urdf_tool
 from loop_util import LoopRun
 from nodes_util import CONFIG, lockstep_layer

@@ -16,8 +16,8 @@ from pathlib import Path
 import subprocess
 import sys
 
-from invpend_ros.tools import mcap_io
-from invpend_ros.tools import table as run_table
+from invpend_ros.tools.harness_parts import mcap_io
+from invpend_ros.tools.harness_parts import table as run_table
 from nodes_util import CONFIG, node_lines, run_config_error
 import numpy as np
 import pytest

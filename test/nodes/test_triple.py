@@ -29,10 +29,10 @@ from pathlib import Path
 import subprocess
 import sys
 
-from invpend_ros.integrate import rk4_step
-from invpend_ros.model import CartPendulum, default_triple
-from invpend_ros.tools import mcap_io
-from invpend_ros.tools import table as run_table
+from invpend_ros.physics.integrate import rk4_step
+from invpend_ros.physics.model import CartPendulum, default_triple
+from invpend_ros.tools.harness_parts import mcap_io
+from invpend_ros.tools.harness_parts import table as run_table
 import numpy as np
 import pytest
 

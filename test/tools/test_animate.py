@@ -6,11 +6,11 @@ import numpy as np
 from PIL import Image
 import pytest
 
-from invpend_ros.integrate import zoh_step
-from invpend_ros.model import default_double
+from invpend_ros.physics.integrate import zoh_step
+from invpend_ros.physics.model import default_double
 from invpend_ros.tools import plot
 from invpend_ros.tools.animate import frame_rows, RunAnimation
-from invpend_ros.tools.table import read_csv, state_names, write_csv
+from invpend_ros.tools.harness_parts.table import read_csv, state_names, write_csv
 
 PERIOD = 0.01  # 100 Hz rows
 STEPS = 150    # 1.5 s of run

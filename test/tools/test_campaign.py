@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from invpend_ros import campaign_sim as cs
-from invpend_ros.campaign_setup import build_belief, truth_from_params
+from invpend_ros.analysis import monte_carlo as cs
+from invpend_ros.analysis.monte_carlo import truth_from_params
+from invpend_ros.assembly.designed_loop import build_belief
 from invpend_ros.tools import campaign
-from invpend_ros.tools import table as table_io
+from invpend_ros.tools.harness_parts import table as table_io
 from invpend_ros.tools.harness import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -18,7 +18,7 @@ import time
 from urllib.parse import urlsplit
 
 from geometry_msgs.msg import WrenchStamped
-from invpend_ros.nodes.messages import stamp_ns
+from invpend_ros.nodes.ros.messages import stamp_ns
 from loop_util import LoopRun
 from nodes_util import CONFIG, DISCOVERY, lockstep_layer, node_env, ROOT
 import numpy as np

@@ -10,9 +10,15 @@ import numpy as np
 import pytest
 import yaml
 
-from invpend_ros import paramfile
-from invpend_ros.tools import analysis, mcap_io, processes, record, report, scenario, summary
-from invpend_ros.tools import table as run_table
+from invpend_ros.params import files as paramfile
+from invpend_ros.tools.harness_parts import evaluate as analysis
+from invpend_ros.tools.harness_parts import mcap_io
+from invpend_ros.tools.harness_parts import processes
+from invpend_ros.tools.harness_parts import recorder as record
+from invpend_ros.tools.harness_parts import run_files as report
+from invpend_ros.tools.harness_parts import scenario
+from invpend_ros.analysis import run_metrics as summary
+from invpend_ros.tools.harness_parts import table as run_table
 
 ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "config" / "single.yaml"
@@ -101,10 +107,10 @@ def test_last_error_line():
 
 
 def test_node_command_falls_back_to_module(monkeypatch):
-    """Without an installed package: ``python -m invpend_ros.nodes.entry <exe>``."""
+    """Without an installed package: ``python -m invpend_ros.nodes.start <exe>``."""
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(ROOT / "no-such-prefix"))
     cmd, installed = processes.node_command("plant")
-    assert not installed and cmd == [sys.executable, "-m", "invpend_ros.nodes.entry", "plant"]
+    assert not installed and cmd == [sys.executable, "-m", "invpend_ros.nodes.start", "plant"]
 
 
 def test_format_report_and_plant_diagnostics():

@@ -10,9 +10,9 @@ import os
 import subprocess
 
 from conftest import require
-from invpend_ros.tools import netns_link
-from invpend_ros.tools import netns_sweep as sweep
-from invpend_ros.tools import table as run_table
+from invpend_ros.tools.netns_parts import link as netns_link
+from invpend_ros.tools.netns_parts import sweep
+from invpend_ros.tools.harness_parts import table as run_table
 from nodes_util import CONFIG
 import numpy as np
 import pytest

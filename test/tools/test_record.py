@@ -14,9 +14,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
-from invpend_ros.tools import mcap_io
-from invpend_ros.tools import record as r
-from invpend_ros.tools import table as tb
+from invpend_ros.tools.harness_parts import mcap_io
+from invpend_ros.tools.harness_parts import recorder as r
+from invpend_ros.tools.harness_parts import table as tb
 
 T_NS = 10_000_000  # 100 Hz
 

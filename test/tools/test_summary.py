@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from invpend_ros.tools import summary as s
+from invpend_ros.analysis import run_metrics as s
 
 T = 0.01
 

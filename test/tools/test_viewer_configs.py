@@ -12,10 +12,10 @@ import xml.etree.ElementTree as ET
 import pytest
 import yaml
 
-from invpend_ros.model import default_model
-from invpend_ros.nodes.foxglove_layout import layout
-from invpend_ros.nodes.foxglove_view import SCHEMAS, TOPICS
-from invpend_ros.urdf import urdf_xml
+from invpend_ros.physics.model import default_model
+from invpend_ros.nodes.viewers.foxglove_layout import layout
+from invpend_ros.nodes.viewers.foxglove_view import SCHEMAS, TOPICS
+from invpend_ros.physics.description import urdf_xml
 
 ROOT = Path(__file__).resolve().parents[2]
 RVIZ = ROOT / 'viewers' / 'invpend.rviz'

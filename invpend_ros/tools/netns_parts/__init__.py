@@ -1,0 +1,1 @@
+"""netns_parts."""
