@@ -27,10 +27,10 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'plant = invpend_ros.nodes.entry:plant',
-            'estimator = invpend_ros.nodes.entry:estimator',
-            'controller = invpend_ros.nodes.entry:controller',
-            'monitor = invpend_ros.nodes.entry:monitor',
+            'plant = invpend_ros.nodes.start:plant',
+            'estimator = invpend_ros.nodes.start:estimator',
+            'controller = invpend_ros.nodes.start:controller',
+            'monitor = invpend_ros.nodes.start:monitor',
             'harness = invpend_ros.tools.entry:harness',
             'plot = invpend_ros.tools.entry:plot',
             'roa = invpend_ros.tools.entry:roa',

@@ -1,6 +1,6 @@
 # Swing-up of the single pendulum of single.yaml (1 kg bob at 2 m on a 5 kg cart) from hanging
 # at rest, then balance at the centre.  Controller mode swingup: Åström-Furuta energy
-# swing-up (invpend_ros/swingup.py), hand-over to the LQI balance law of single.yaml inside a
+# swing-up (invpend_ros/laws/swingup.py), hand-over to the LQI balance law of single.yaml inside a
 # catch set derived from its region of attraction under the 20 N limit.
 #   python -m invpend_ros.tools.harness --params-file config/single_swingup.yaml \
 #       --duration 20 --time-mode lockstep
