@@ -1,8 +1,9 @@
 """Region of attraction of the balancing loop by batched closed-loop simulation.
 
 A whole grid of initial states is run at once through the nonlinear model (eq 2.7 of seed
-000) closed by the configured law, by :func:`invpend_ros.analysis.batch.simulate_batch`, either on the true state or on the estimate of a
-batched steady-state Kalman filter (:class:`~invpend_ros.analysis.batch.BatchKalman`).
+000) closed by the configured law, by :func:`invpend_ros.analysis.batch.simulate_batch`, either on
+the true state or on the estimate of a batched steady-state Kalman filter
+(:class:`~invpend_ros.analysis.batch.BatchKalman`).
 
 A run is *stabilised* when, after ``horizon`` seconds, every |θ_i| < ``settle_angle`` and it
 never left the admissible set: |θ_i| ≤ ``fall_angle`` throughout and, with a
@@ -29,7 +30,6 @@ from invpend_ros.design.lqr import Design
 from invpend_ros.laws.swingup import SwingUpSettings, upright_rate
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.physics.model import CartPendulum
-
 
 
 def plane_indices(model: CartPendulum) -> tuple[int, int, str, str]:
@@ -246,11 +246,11 @@ def catch_box(grid: RoaGrid, slope: float, margin: float = 0.8) -> tuple[float, 
     """Return the largest-area catch set of eq S3 free of unstabilised grid points.
 
     The set is |θ| ≤ θ_c, |θ̇ + slope·θ| ≤ ω_c.
-    ``grid`` is a single-link θ1–θ̇1 sweep (:func:`invpend_ros.analysis.attraction.sweep_plane`).  For each
-    θ_c on the grid, ω_c is the distance in ν = θ̇ + slope·θ to the nearest unstabilised grid
-    point with |θ| ≤ θ_c (and the set must stay inside the swept θ̇ range); the pair with
-    the largest θ_c·ω_c is returned, both scaled by ``margin`` (grid resolution, cart not
-    at rest at the catch).
+    ``grid`` is a single-link θ1–θ̇1 sweep (:func:`invpend_ros.analysis.attraction.sweep_plane`).
+    For each θ_c on the grid, ω_c is the distance in ν = θ̇ + slope·θ to the nearest unstabilised
+    grid point with |θ| ≤ θ_c (and the set must stay inside the swept θ̇ range); the pair with the
+    largest θ_c·ω_c is returned, both scaled by ``margin`` (grid resolution, cart not at rest at
+    the catch).
 
     Parameters
     ----------

@@ -5,8 +5,8 @@ A whole batch of initial states is run at once through the nonlinear model (eq 2
 :func:`invpend_ros.laws.feedback.step_batch` (the same code as
 :class:`~invpend_ros.laws.feedback.Controller`), either on the true state or on the estimate of a
 batched steady-state Kalman filter (:class:`BatchKalman`).  What counts as stabilised is
-described in :mod:`invpend_ros.analysis.attraction`; runs that leave the admissible set are dropped from the
-batch at once.
+described in :mod:`invpend_ros.analysis.attraction`; runs that leave the admissible set are dropped
+from the batch at once.
 """
 
 from __future__ import annotations

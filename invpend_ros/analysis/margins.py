@@ -1,7 +1,7 @@
 """Robustness of a configured loop: margins, sensitivity peaks and the fundamental limit.
 
-Everything is computed on :class:`invpend_ros.analysis.sampled_loop.SampledLoop`, the loop broken at the plant
-input (one force, so L(z) is SISO whatever is measured):
+Everything is computed on :class:`invpend_ros.analysis.sampled_loop.SampledLoop`, the loop broken
+at the plant input (one force, so L(z) is SISO whatever is measured):
 
 * gain margins [g₋, g₊]: the actuator-gain factors where the closed loop loses stability.
   The characteristic equation with v = g·u is 1 + g L(z) = 0, so stability can change only

@@ -20,9 +20,9 @@ run with that seed to rounding.  The filter is the nominal linear KF: its gain s
 not depend on the data and is computed once, with the belief (:func:`belief`, built from
 parameter values by :func:`invpend_ros.assembly.designed_loop.build_belief`, as the nodes
 build theirs; the truths: :func:`truth_from_params`).  The verdict is the harness's:
-:func:`invpend_ros.analysis.run_metrics.fall_step` and :func:`~invpend_ros.analysis.run_metrics.stabilised`
-on the states at t = kT, k = 0..duration/T (docs/robustness-campaign.md, "What the batch
-simulation reproduces").
+:func:`invpend_ros.analysis.run_metrics.fall_step` and
+:func:`~invpend_ros.analysis.run_metrics.stabilised` on the states at t = kT, k = 0..duration/T
+(docs/robustness-campaign.md, "What the batch simulation reproduces").
 """
 
 from __future__ import annotations
@@ -297,7 +297,8 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
     Parameters
     ----------
     belief : Belief
-        The nominal estimator and controller (:func:`invpend_ros.assembly.designed_loop.build_belief`).
+        The nominal estimator and controller
+        (:func:`invpend_ros.assembly.designed_loop.build_belief`).
     truths : Sequence[Truth]
         The S plants, all with the belief's control rate and one physics rate.
     steps : int

@@ -22,7 +22,8 @@ Definitions (the defaults are the fields of :class:`Thresholds`):
 * **peak |θ|**, **peak |force|** — maxima of the absolute values over the run (all links).
 * **RMS estimation error** — per state, ``sqrt(mean((x̂ − x)²))`` over the steps where both the
   estimate and the true state (joined by stamp) exist; angle errors wrapped to (−π, π].
-* **latency p50 / p99** — percentiles (:func:`invpend_ros.analysis.stats.percentiles`) of the per-step
+* **latency p50 / p99** — percentiles (:func:`invpend_ros.analysis.stats.percentiles`) of the
+  per-step
   latencies in ms.
 * **real-time factor** — simulated seconds covered / wall seconds it took.
 """

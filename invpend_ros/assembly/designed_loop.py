@@ -43,8 +43,8 @@ from invpend_ros.params.checks import ConfigError, gap_threshold
 from invpend_ros.params.schema import with_defaults
 from invpend_ros.params.settings import (controller_from_params, ControllerSettings,
                                          estimator_from_params, EstimatorSettings,
-                                         initial_estimate_from_params, model_from_params,
-                                         Timing, timing_from_params)
+                                         initial_estimate_from_params, model_from_params, Timing,
+                                         timing_from_params)
 from invpend_ros.physics.model import CartPendulum
 from invpend_ros.plant.truth import differing
 
@@ -167,7 +167,8 @@ def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
     Parameters
     ----------
     values : Mapping[str, Any]
-        Plain values of the controller's rows of :mod:`invpend_ros.params.schema` (``None``: unset).
+        Plain values of the controller's rows of :mod:`invpend_ros.params.schema` (``None``:
+        unset).
 
     Returns
     -------

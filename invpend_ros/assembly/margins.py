@@ -1,11 +1,12 @@
 """The controller's robustness report: margins of the designed loop at every (re)design.
 
 At start, after a live redesign, and when the estimator's Vd or Vn change, the controller
-node hands its design to :class:`MarginsWorker`, which runs :func:`invpend_ros.analysis.margins.analyse`
-on :func:`invpend_ros.analysis.sampled_loop.sampled_loop` of the believed model (delay known: the loop as
-designed) in a background thread.  The analysis takes 30-70 ms (single to triple), several
-control periods, so it never runs in the control step: the new gain is swapped in first and
-the margins follow when ready.  While it runs the GIL switch interval is lowered to
+node hands its design to :class:`MarginsWorker`, which runs
+:func:`invpend_ros.analysis.margins.analyse` on
+:func:`invpend_ros.analysis.sampled_loop.sampled_loop` of the believed model (delay known: the loop
+as designed) in a background thread.  The analysis takes 30-70 ms (single to triple), several
+control periods, so it never runs in the control step: the new gain is swapped in first and the
+margins follow when ready.  While it runs the GIL switch interval is lowered to
 :data:`SWITCH_INTERVAL_S`, so the control step's callback is not held for Python's 5 ms.
 
 The filter's Vd and Vn belong to the estimator; the controller reads them from it

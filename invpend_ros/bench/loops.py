@@ -1,9 +1,9 @@
 """
 The benchmark's harness sections: the realtime loop at each rate, and lockstep speed.
 
-Each row is one :func:`invpend_ros.tools.harness_parts.session.run` of ``config/single.yaml`` (lockstep:
-``single`` or ``double``) with ``control_rate`` and ``physics_rate`` overridden; what is taken
-from its summary and diagnostics is listed in :mod:`invpend_ros.bench.run`.
+Each row is one :func:`invpend_ros.tools.harness_parts.session.run` of ``config/single.yaml``
+(lockstep: ``single`` or ``double``) with ``control_rate`` and ``physics_rate`` overridden; what is
+taken from its summary and diagnostics is listed in :mod:`invpend_ros.bench.run`.
 """
 
 from __future__ import annotations

@@ -5,8 +5,8 @@ The section ``robustness`` of :mod:`invpend_ros.bench.run`:
 * ``robustness`` run time per shipped config: the whole command (``python -m
   invpend_ros.tools.robustness --json``, a new interpreter each time, imports included) and the
   analysis alone (:func:`~invpend_ros.tools.robustness.configured_loop` +
-  :func:`~invpend_ros.analysis.margins.analyse` in a child process with one BLAS thread, as the nodes
-  run it: what the controller pays per (re)design); medians of ``repeats`` runs, with the CPU
+  :func:`~invpend_ros.analysis.margins.analyse` in a child process with one BLAS thread, as the
+  nodes run it: what the controller pays per (re)design); medians of ``repeats`` runs, with the CPU
   time.
 * campaign throughput (:func:`invpend_ros.bench.campaign_rate.measure`) with 1 and 2 local Dask
   workers, ``repeats`` times: median samples/s per cluster size and the ratio 2 : 1.

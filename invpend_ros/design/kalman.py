@@ -1,10 +1,10 @@
 """Kalman filter design: discretised process noise, gains, initial covariance (seed 002 §5).
 
-The noise conventions are those of :mod:`invpend_ros.estimation.filters` (seed 002 eq 23): ``Vd`` the
-continuous-time intensity of w_d, ``Vn`` the covariance of one measurement sample.  The filters
-there (:class:`~invpend_ros.estimation.filters.KalmanEstimator`) take Q_d and P₀ from here; the batched
-filter of :mod:`invpend_ros.analysis.batch` and the sampled loop of :mod:`invpend_ros.analysis.sampled_loop` take Q_d
-and the steady-state gain.
+The noise conventions are those of :mod:`invpend_ros.estimation.filters` (seed 002 eq 23): ``Vd``
+the continuous-time intensity of w_d, ``Vn`` the covariance of one measurement sample.  The filters
+there (:class:`~invpend_ros.estimation.filters.KalmanEstimator`) take Q_d and P₀ from here; the
+batched filter of :mod:`invpend_ros.analysis.batch` and the sampled loop of
+:mod:`invpend_ros.analysis.sampled_loop` take Q_d and the steady-state gain.
 """
 
 from __future__ import annotations

@@ -37,9 +37,10 @@ and hands back only outside ``release_factor`` times that set (hysteresis).  λ 
 √(g h₁/D₁₁) aligns the set with the direction θ̇ = −ω₀ θ along which the pumped pendulum
 arrives (the homoclinic orbit near the top); the balance loop's region of attraction under
 a force limit is a narrow band along that same direction, so an axis-aligned box
-(λ = 0) fitting inside it is several times smaller.  :func:`invpend_ros.analysis.attraction.catch_box` picks the
-largest-area θ_c, ω_c free of unstabilised points of a region-of-attraction grid of the
-balance loop under the same force limit (:mod:`invpend_ros.analysis.attraction`), shrunk by a margin.
+(λ = 0) fitting inside it is several times smaller.
+:func:`invpend_ros.analysis.attraction.catch_box` picks the largest-area θ_c, ω_c free of
+unstabilised points of a region-of-attraction grid of the balance loop under the same force limit
+(:mod:`invpend_ros.analysis.attraction`), shrunk by a margin.
 
 More links.  Everything above is written for N links (E_p, eq S1 and S2 hold as they
 stand), but for the double pendulum it is a partial result: E_p reaches about E_up within
@@ -157,10 +158,10 @@ class SwingUpSettings:
     energy_gain k in (m/s²)/J, accel_limit a_max in m/s², centring_gain k_x in 1/s²,
     centring_damping k_v in 1/s; catch_angle θ_c (rad), catch_rate ω_c (rad/s) and
     catch_slope λ (1/s) of eq S3 — θ_c = ω_c = 0 picks them from the balance loop's region
-    of attraction (:func:`invpend_ros.analysis.attraction.auto_catch_box`), a negative slope means λ = ω₀
-    (:func:`upright_rate`); release_factor (≥ 1) scales the catch set to the set outside
-    which balance hands back to swing-up; track_limit (m, 0: none) enters that region of
-    attraction as a failure bound.
+    of attraction (:func:`invpend_ros.analysis.attraction.auto_catch_box`), a negative slope means
+    λ = ω₀ (:func:`upright_rate`); release_factor (≥ 1) scales the catch set to the set outside
+    which balance hands back to swing-up; track_limit (m, 0: none) enters that region of attraction
+    as a failure bound.
 
     Parameters
     ----------

@@ -29,7 +29,7 @@ from invpend_ros.assembly.designed_loop import build_estimator
 from invpend_ros.nodes.ros.diagnostics import RecentStats
 from invpend_ros.nodes.ros.managed import ManagedNode
 from invpend_ros.nodes.ros.messages import (CovarianceWriter, MeasurementLayout, MeasurementReader,
-                                        read_force, refuse_future, StateWriter, stamp_ns)
+                                            read_force, refuse_future, StateWriter, stamp_ns)
 from invpend_ros.nodes.ros.parameters import LiveConfig
 from invpend_ros.nodes.ros.qos import loop_qos
 from invpend_ros.nodes.ros.runtime import run

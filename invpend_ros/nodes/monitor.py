@@ -4,9 +4,10 @@ Live console monitor of the balancing loop (contract: ``docs/interface.md``).
 Only subscribes (never publishes a loop topic), so it coexists with ``ros2 topic echo``. Loop
 topics are read BEST_EFFORT / VOLATILE, which matches both the realtime (best-effort) and the
 lockstep (reliable) publishers, so one monitor works in either time mode.  What it shows:
-:mod:`invpend_ros.nodes.viewers.monitor_view`.  ``--plain`` / ``plain:=true`` prints one line per refresh;
-``--once`` / ``once:=true`` prints one snapshot once the data is complete, then exits.
-``--foxglove PORT`` also serves a Foxglove live view (:mod:`invpend_ros.nodes.viewers.foxglove_monitor`).
+:mod:`invpend_ros.nodes.viewers.monitor_view`.  ``--plain`` / ``plain:=true`` prints one line per
+refresh; ``--once`` / ``once:=true`` prints one snapshot once the data is complete, then exits.
+``--foxglove PORT`` also serves a Foxglove live view
+(:mod:`invpend_ros.nodes.viewers.foxglove_monitor`).
 """
 
 from __future__ import annotations

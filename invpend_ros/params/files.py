@@ -226,7 +226,7 @@ def source_config_dir() -> Path:
     pathlib.Path
         The source checkout's ``config/`` (it may not exist in an installed package).
     """
-    return Path(__file__).resolve().parents[1] / "config"
+    return Path(__file__).resolve().parents[2] / "config"
 
 
 def installed_config_dir() -> Path | None:

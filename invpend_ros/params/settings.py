@@ -23,8 +23,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from invpend_ros.interface import TIME_MODES
-from invpend_ros.params.checks import (as_matrix, check_pd, check_psd, choice, ConfigError,
-                                       finite, is_set, non_negative, positive)
+from invpend_ros.params.checks import (as_matrix, check_pd, check_psd, choice, ConfigError, finite,
+                                       is_set, non_negative, positive)
 from invpend_ros.params.schema import default
 from invpend_ros.physics.model import CartPendulum, default_model
 

@@ -1,10 +1,10 @@
 """URDF robot description of the cart-pendulum model (ROS-free).
 
-The kinematic chain is :func:`invpend_ros.physics.geometry.chain`: ``world`` → ``base_link`` (fixed)
-→ ``cart`` (prismatic along x, limits ±``track_limit``) → ``pole1`` (continuous about y, θ1
+The kinematic chain is :func:`invpend_ros.physics.geometry.chain`: ``world`` → ``base_link``
+(fixed) → ``cart`` (prismatic along x, limits ±``track_limit``) → ``pole1`` (continuous about y, θ1
 from the upward vertical, positive towards +x) → ``pole1_tip`` (fixed, at L1) → ``pole2_level``
-(mimic of ``pole1``, multiplier −1, which undoes θ1 because the model's angles are absolute)
-→ ``pole2`` → … → ``poleN_tip``.  The joints ``cart``, ``pole1`` … ``poleN`` carry the names and
+(mimic of ``pole1``, multiplier −1, which undoes θ1 because the model's angles are absolute) →
+``pole2`` → … → ``poleN_tip``.  The joints ``cart``, ``pole1`` … ``poleN`` carry the names and
 values of the ``true_state`` JointState, so ``robot_state_publisher`` drives it directly.
 
 Link ``poleK`` has mass m_K, its centre of mass at l_K along the link and the inertia I_K about

@@ -19,7 +19,8 @@ Terms
 -----
 
 Link i has mass ``m_i``, length ``L_i`` (pivot to next pivot), centre of mass at ``l_i``
-from its lower pivot and inertia ``I_i`` about its centre of mass.  The centre of mass of link i is at
+from its lower pivot and inertia ``I_i`` about its centre of mass.  The centre of mass of link i is
+at
 
     x_i = x_cart + Σ_{j<i} L_j sin θ_j + l_i sin θ_i,   y_i = Σ_{j<i} L_j cos θ_j + l_i cos θ_i.
 

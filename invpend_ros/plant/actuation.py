@@ -5,9 +5,10 @@ The force the cart feels from command ``u_k`` (sampled at t_k) is (eq A1)
     u_applied(t) = g_a · sat(u_k)   from t_k + d until the next command takes effect,
 
 ``g_a`` = ``actuator_gain`` applied after the force limit, ``d`` the delay before a force takes
-effect: ``actuation_delay`` plus the time mode's own (:func:`invpend_ros.design.delay.mode_delay`): none in lockstep;
-realtime ``next_tick`` one period T (the force of sample k applies from tick k+1); realtime
-``on_arrival`` the arrival latency (the force takes effect when the plant receives it).
+effect: ``actuation_delay`` plus the time mode's own (:func:`invpend_ros.design.delay.mode_delay`):
+none in lockstep; realtime ``next_tick`` one period T (the force of sample k applies from tick
+k+1); realtime ``on_arrival`` the arrival latency (the force takes effect when the plant receives
+it).
 
 **On the physics step.**  The plant integrates a period in ``substeps`` RK4 steps of
 h = T/substeps.  In lockstep (deterministic) the delay is rounded to whole physics steps,

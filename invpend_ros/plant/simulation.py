@@ -16,8 +16,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from invpend_ros.plant.actuation import (ACTUATION_MODES, Actuator, Disturbance, ForceSchedule,
-                                   actuator_from_params, lockstep_effect_ns)
-from invpend_ros.params.settings import PlantSettings, Timing, plant_from_params, timing_from_params
+                                         actuator_from_params, lockstep_effect_ns)
+from invpend_ros.params.settings import (PlantSettings, Timing, plant_from_params,
+                                         timing_from_params)
 from invpend_ros.params.checks import ConfigError, choice, non_negative, positive
 from invpend_ros.params.settings import model_from_params
 from invpend_ros.physics.integrate import rk4_step_floats

@@ -1,11 +1,11 @@
 """
 Animate a recorded run: the cart and its poles, the force as an arrow, and the time.
 
-Drawn from a run's CSV alone (:func:`invpend_ros.tools.harness_parts.table.write_csv`): the joints come from
-the ``true_*`` columns, the link lengths from ``--link-lengths`` or else the default model with
-that many links (:func:`invpend_ros.physics.model.default_model`).  The estimate, where the CSV has
-it, is drawn as a translucent ghost.  Frames are sampled every ``speed / fps`` seconds of run
-time, so the default 25 frames/s with ``speed = 1`` plays in real time.  ``.gif`` is written
+Drawn from a run's CSV alone (:func:`invpend_ros.tools.harness_parts.table.write_csv`): the joints
+come from the ``true_*`` columns, the link lengths from ``--link-lengths`` or else the default
+model with that many links (:func:`invpend_ros.physics.model.default_model`).  The estimate, where
+the CSV has it, is drawn as a translucent ghost.  Frames are sampled every ``speed / fps`` seconds
+of run time, so the default 25 frames/s with ``speed = 1`` plays in real time.  ``.gif`` is written
 with matplotlib's Pillow writer, ``.mp4`` with its ffmpeg writer where ffmpeg is installed.
 """
 

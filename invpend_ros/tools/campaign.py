@@ -2,11 +2,11 @@
 Monte-Carlo campaign: how often the configured loop stabilises plants that are not its model.
 
 ``campaign --params-file F --vary NAME=SPEC … --samples N --seed S`` draws N true plants
-(:mod:`invpend_ros.analysis.variation`), runs each against the nominal estimator and controller with
-the batch simulation of the lockstep loop (:mod:`invpend_ros.analysis.monte_carlo`) for ``--duration``
-s, and reports the share the harness would call *stabilised* with a 95 % Wilson interval.
-The samples are split into tasks on Dask: a local cluster with one worker process per core,
-or ``--scheduler tcp://host:8786``.  ``--nodes K`` replays the first K samples through the
+(:mod:`invpend_ros.analysis.variation`), runs each against the nominal estimator and controller
+with the batch simulation of the lockstep loop (:mod:`invpend_ros.analysis.monte_carlo`) for
+``--duration`` s, and reports the share the harness would call *stabilised* with a 95 % Wilson
+interval. The samples are split into tasks on Dask: a local cluster with one worker process per
+core, or ``--scheduler tcp://host:8786``.  ``--nodes K`` replays the first K samples through the
 real nodes in lockstep (the harness) and reports how many verdicts agree.
 
 Exit status: 0 done, 2 bad input or no scheduler, 130 interrupted.

@@ -4,9 +4,10 @@ Run one simulation: start the nodes, record, stop them, write and print the resu
 The ``plant``, ``estimator`` and ``controller`` nodes run as separate OS processes — the
 executables ``ros2 run invpend_ros <exe>`` starts when the package is installed, else
 ``python -m invpend_ros.nodes.start <exe>`` — each with ``--ros-args --params-file <yaml>`` and a
-generated override file.  An in-process recorder node (:mod:`invpend_ros.tools.harness_parts.recorder`)
-records the loop topics; the run's artefacts go to ``--out`` (default ``runs/<timestamp>/``):
-``run.csv``, ``run.mcap``, ``run.png``, ``summary.json`` and ``logs/<node>.{stdout,stderr}``.
+generated override file.  An in-process recorder node
+(:mod:`invpend_ros.tools.harness_parts.recorder`) records the loop topics; the run's artefacts go
+to ``--out`` (default ``runs/<timestamp>/``): ``run.csv``, ``run.mcap``, ``run.png``,
+``summary.json`` and ``logs/<node>.{stdout,stderr}``.
 
 Exit status: 0 when the run completed (stabilised or not), 1 with ``--require-stable`` when it
 did not stabilise, 2 when it could not complete (a node exited early, no data, a stall), 130
@@ -32,7 +33,7 @@ from invpend_ros import interface as ifc
 from invpend_ros.tools.harness_parts.processes import stdout_to_stderr
 from invpend_ros.tools.harness_parts.run_files import format_report
 from invpend_ros.tools.harness_parts.scenario import (HarnessError, Scenario, default_params_file,
-                                        parse_launch_prefix)
+                                                      parse_launch_prefix)
 from invpend_ros.tools.harness_parts.session import run
 
 

@@ -28,7 +28,8 @@ from invpend_ros import interface as ifc
 from invpend_ros.params.files import config_file
 from invpend_ros.tools.netns_parts.link import NetnsError, netem_available, unavailable
 from invpend_ros.tools.netns_parts.relay import relay
-from invpend_ros.tools.netns_parts.sweep import format_table, grouped, row, run_split, tolerated, verdict
+from invpend_ros.tools.netns_parts.sweep import (format_table, grouped, row, run_split, tolerated,
+                                                 verdict)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -31,12 +31,12 @@ from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from invpend_ros.params import files as paramfile  # noqa: E402
-from invpend_ros.params.settings import (controller_from_params, estimator_from_params,  # noqa: E402
-                                timing_from_params)
+from invpend_ros.params.settings import (controller_from_params,  # noqa: E402
+                                         estimator_from_params, timing_from_params)
 from invpend_ros.params.settings import model_from_params  # noqa: E402
 from invpend_ros.design.lqr import design_controller  # noqa: E402
-from invpend_ros.analysis.attraction import (default_ranges,  # noqa: E402
-                                             region_of_attraction, RoaGrid)
+from invpend_ros.analysis.attraction import (default_ranges, region_of_attraction,  # noqa: E402
+                                             RoaGrid)
 from invpend_ros.analysis.batch import BatchKalman, ClosedLoop, Criteria  # noqa: E402
 
 _LABELS = {"theta1": "θ1 [rad]", "theta2": "θ2 [rad]", "theta1_dot": "θ̇1 [rad/s]"}

@@ -7,12 +7,13 @@ r"""Robustness of a configured loop: margins, sensitivity peaks and the fundamen
 
 Reads the params file as the nodes would (``/**`` merged with the estimator's and the
 controller's sections), designs the loop with the core (the delay the loop has from
-``actuation_delay``, ``time_mode`` and ``actuation``, :func:`invpend_ros.design.delay.design_delay`),
-and prints the margins of :func:`invpend_ros.analysis.margins.analyse` with the loop broken at the
-plant input, then the fundamental |S| bound of the standard sensor sets.  ``--json`` prints
-one JSON object instead; ``--out DIR`` writes ``nyquist.png`` and ``sensitivity.png``.
-A ``filter: ekf`` estimator is analysed as its upright linearisation (the KF), a
-``mode: swingup`` controller by its balance law.  No rclpy.
+``actuation_delay``, ``time_mode`` and ``actuation``,
+:func:`invpend_ros.design.delay.design_delay`), and prints the margins of
+:func:`invpend_ros.analysis.margins.analyse` with the loop broken at the plant input, then the
+fundamental |S| bound of the standard sensor sets.  ``--json`` prints one JSON object instead;
+``--out DIR`` writes ``nyquist.png`` and ``sensitivity.png``. A ``filter: ekf`` estimator is
+analysed as its upright linearisation (the KF), a ``mode: swingup`` controller by its balance law.
+No rclpy.
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ import sys  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from typing import Any, Mapping, NoReturn, Sequence  # noqa: E402
 
-from invpend_ros.analysis.margins import (analyse, fundamental_bound,  # noqa: E402
-                                         loop_response, Robustness)
+from invpend_ros.analysis.margins import (analyse, fundamental_bound, loop_response,  # noqa: E402
+                                          Robustness)
 from invpend_ros.analysis.sampled_loop import SampledLoop  # noqa: E402
 from invpend_ros.assembly.designed_loop import configured_loop  # noqa: E402
 from invpend_ros.interface import TIME_MODES  # noqa: E402

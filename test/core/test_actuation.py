@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from invpend_ros.plant.actuation import (Actuator, Disturbance, ForceSchedule, actuator_from_params,
-                                   command_index, delay_steps, lockstep_effect_ns,
-                                   pivot_torque)
+from invpend_ros.plant.actuation import (Actuator, Disturbance, ForceSchedule,
+                                         actuator_from_params, command_index, delay_steps,
+                                         lockstep_effect_ns, pivot_torque)
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.physics.integrate import rk4_step_floats
 from invpend_ros.physics.model import default_single, uniform_rods

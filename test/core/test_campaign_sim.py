@@ -11,7 +11,7 @@ from invpend_ros.analysis.monte_carlo import truth_from_params
 from invpend_ros.assembly.designed_loop import build_belief
 from invpend_ros.design.lqr import design_controller
 from invpend_ros.params.settings import (controller_from_params, estimator_from_params,
-                                initial_estimate_from_params)
+                                         initial_estimate_from_params)
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.params.settings import model_from_params
 from invpend_ros.estimation.filters import make_estimator
@@ -52,9 +52,9 @@ def reference(params, case, steps, lag=0, gain=1.0, push=lambda k: 0.0, known=0.
     kf = make_estimator(emodel, estimator_from_params(emodel, est), sim.cfg.timing.period,
                         delay=known)
     design = design_controller(model_from_params(params["controller"]),
-                           controller_from_params(model_from_params(params["controller"]),
-                                                  params["controller"]),
-                           sim.cfg.timing.period, known)
+                               controller_from_params(model_from_params(params["controller"]),
+                                                      params["controller"]),
+                               sim.cfg.timing.period, known)
     ctl = Controller(design, 0.0, 0.0)
     kf.reset(sim.sample(), x0=initial_estimate_from_params(emodel, est))
     xs, sent = [sim.x.copy()], [0.0] * int(lag)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from invpend_ros.params.settings import (controller_from_params, estimator_from_params,
-                                initial_estimate_from_params, plant_from_params, Timing,
-                                timing_from_params)
+                                         initial_estimate_from_params, plant_from_params, Timing,
+                                         timing_from_params)
 from invpend_ros.params.checks import as_matrix, ConfigError, gap_threshold
 from invpend_ros.params.settings import channel_index, measurement_matrix, model_from_params
 from invpend_ros.physics.model import default_double, default_single

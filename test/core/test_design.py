@@ -8,7 +8,7 @@ import scipy.linalg
 from invpend_ros.params.settings import controller_from_params
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.design.lqr import (check_controllable, check_observable, design_controller,
-                                discretize)
+                                    discretize)
 from invpend_ros.laws.feedback import Controller
 from invpend_ros.physics.integrate import zoh_step
 from invpend_ros.physics.model import default_double, default_single, default_triple

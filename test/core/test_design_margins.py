@@ -18,6 +18,7 @@ def loop_of(path, time_mode='lockstep'):
     """The configured loop of a params file, as ``robustness`` builds it."""
     return configured_loop(**loop_params(path, time_mode))
 
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -134,5 +135,5 @@ def test_why_an_unknown_delay_fails_single_and_a_known_one_does_not(tmp_path):
     assert known.design_delay == known.plant_delay == 0.02
     assert known.spectral_radius() < 1.0
     full = loop_of(_layered(tmp_path, 'single_full_state.yaml', {},
-                                    {'actuation_delay': 0.02})).loop
+                            {'actuation_delay': 0.02})).loop
     assert full.spectral_radius() < 1.0     # 2T is inside the full-state loop's 172 ms

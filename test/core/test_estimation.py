@@ -10,8 +10,7 @@ from scipy.stats import chi2
 from invpend_ros.params.settings import controller_from_params, estimator_from_params
 from invpend_ros.design.lqr import design_controller
 from invpend_ros.estimation.filters import ExtendedKalmanEstimator, KalmanEstimator, make_estimator
-from invpend_ros.design.kalman import (continuous_gain, discrete_process_noise,
-                                           steady_state_gain)
+from invpend_ros.design.kalman import continuous_gain, discrete_process_noise, steady_state_gain
 from invpend_ros.laws.feedback import Controller
 from invpend_ros.physics.integrate import zoh_step
 from invpend_ros.physics.model import default_double, default_single

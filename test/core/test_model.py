@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from invpend_ros.physics.integrate import rk4_step
-from invpend_ros.physics.model import (CartPendulum, default_double, default_single, default_triple,
-                               point_masses, uniform_rods)
+from invpend_ros.physics.model import (CartPendulum, default_double, default_single,
+                                       default_triple, point_masses, uniform_rods)
 
 MODELS = {"single": default_single, "double": default_double, "triple": default_triple}
 

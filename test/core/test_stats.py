@@ -35,7 +35,8 @@ def test_wrap_angle_half_open_interval():
 
 def test_shared_core_helpers_import_no_rclpy():
     """stats, angles and paramfile stay ROS-free."""
-    code = ("import sys; import invpend_ros.analysis.stats, invpend_ros.physics.angles, invpend_ros.params.files; "
+    code = ("import sys; import invpend_ros.analysis.stats, invpend_ros.physics.angles, "
+            "invpend_ros.params.files; "
             "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs'))]; "
             "print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -133,8 +133,8 @@ def check_swung_up(ctl, log):
 
 def test_swingup_from_hanging_full_state(pic):
     model, design = pic
-    ctl = SwingUpController(model, design, 0.0, FORCE,
-                           resolve_catch(model, design, FORCE, SwingUpSettings(track_limit=TRACK)))
+    settings = resolve_catch(model, design, FORCE, SwingUpSettings(track_limit=TRACK))
+    ctl = SwingUpController(model, design, 0.0, FORCE, settings)
     log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0])
     check_swung_up(ctl, log)
     # Regression band, not a derived bound: the noise-free run is deterministic and measured
@@ -145,8 +145,8 @@ def test_swingup_from_hanging_full_state(pic):
 
 def test_swingup_with_ekf_on_cart_and_angle(pic):
     model, design = pic
-    ctl = SwingUpController(model, design, 0.0, FORCE,
-                           resolve_catch(model, design, FORCE, SwingUpSettings(track_limit=TRACK)))
+    settings = resolve_catch(model, design, FORCE, SwingUpSettings(track_limit=TRACK))
+    ctl = SwingUpController(model, design, 0.0, FORCE, settings)
     log = simulate(model, ctl, [0.0, math.pi - 0.05, 0.0, 0.0],
                    measured=["cart_position", "pole1_angle"], seed=1)
     check_swung_up(ctl, log)

@@ -3,7 +3,7 @@
 import math
 
 from invpend_ros.plant.truth import (belief_from_files, describe, differing, params_files,
-                               truth_report)
+                                     truth_report)
 
 
 def test_differing_compares_with_schema_defaults_and_forms():

@@ -147,7 +147,8 @@ def test_executable_bad_input_one_line_exit_2(content, words, tmp_path):
 
 def test_new_core_and_view_modules_import_no_rclpy():
     """geometry, urdf, the urdf tool and the Foxglove view load no rclpy / ROS messages."""
-    code = ('import sys; import invpend_ros.physics.geometry, invpend_ros.physics.description, invpend_ros.tools.urdf, '
+    code = ('import sys; import invpend_ros.physics.geometry, invpend_ros.physics.description, '
+            'invpend_ros.tools.urdf, '
             'invpend_ros.nodes.viewers.foxglove_view, invpend_ros.nodes.viewers.foxglove_layout; '
             "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs', "
             "'visualization_msgs'))]; print(bad); sys.exit(1 if bad else 0)")

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from invpend_ros.analysis.variation import (NAMES, VaryError, draw_cases, nominal_value, parse_vary,
-                                   plant_seed)
+from invpend_ros.analysis.variation import (NAMES, VaryError, draw_cases, nominal_value,
+                                            parse_vary, plant_seed)
 
 PLANT = {"model": "single", "cart_mass": 5.0, "link_masses": [1.0], "link_lengths": [2.0],
          "link_com": [2.0], "link_inertias": [0.0], "Vd": [1e-8, 1e-8, 1e-8, 1e-8],

@@ -12,8 +12,8 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.ros.qos import loop_qos
-from nodes_util import (CONFIG, DISCOVERY, fresh_namespace, node_lines, NODES, NodeProcess,
-                        Probe, run_config_error, start, stop_all)
+from nodes_util import (CONFIG, DISCOVERY, fresh_namespace, node_lines, NODES, NodeProcess, Probe,
+                        run_config_error, start, stop_all)
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState

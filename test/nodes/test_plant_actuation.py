@@ -1,10 +1,10 @@
 """The plant's actuator and pushes through the real nodes, in lockstep (deterministic).
 
 Plant-only ``actuator_gain`` / ``actuation_delay`` are a truth the design does not know: inside
-the margins :mod:`invpend_ros.analysis.margins` computes for the configured loop the pendulum stays up,
-well outside them it falls, and the nodes' trajectory equals the batch simulation's
-(:mod:`invpend_ros.analysis.monte_carlo`, separate code) for the same truth.  A stamped push repeats
-bit for bit and changes the system's horizontal momentum by F·Δt.
+the margins :mod:`invpend_ros.analysis.margins` computes for the configured loop the pendulum stays
+up, well outside them it falls, and the nodes' trajectory equals the batch simulation's
+(:mod:`invpend_ros.analysis.monte_carlo`, separate code) for the same truth.  A stamped push
+repeats bit for bit and changes the system's horizontal momentum by F·Δt.
 """
 
 import math
@@ -31,6 +31,7 @@ from sensor_msgs.msg import JointState
 def loop_of(path, time_mode='lockstep'):
     """The configured loop of a params file, as ``robustness`` builds it."""
     return configured_loop(**loop_params(path, time_mode))
+
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 FULL = CONFIG / 'single_full_state.yaml'

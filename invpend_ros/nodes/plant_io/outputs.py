@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 
 from invpend_ros import interface as ifc
 from invpend_ros.nodes.ros.messages import (MeasurementLayout, MeasurementWriter, set_stamp,
-                                        StateWriter)
+                                            StateWriter)
 from invpend_ros.nodes.plant_io.views import PlantViews, visualization_rate
 from invpend_ros.nodes.ros.qos import CLOCK_QOS
 from invpend_ros.plant.simulation import PlantConfig

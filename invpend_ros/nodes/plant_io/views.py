@@ -5,8 +5,8 @@ robot_state_publisher publishes it) is the URDF of the plant's own model, the tr
 (:func:`invpend_ros.physics.description.urdf_xml`), sent on every activation.  ``visualization``
 (``visualization_msgs/MarkerArray``, BEST_EFFORT) is drawn from the true state and the
 applied force at ``visualization_rate`` Hz of sample stamps (simulated time in lockstep;
-:class:`~invpend_ros.nodes.viewers.markers.Throttle`); the setpoint marker is the last value heard on
-``setpoint`` (0 until then).
+:class:`~invpend_ros.nodes.viewers.markers.Throttle`); the setpoint marker is the last value heard
+on ``setpoint`` (0 until then).
 """
 
 from __future__ import annotations

@@ -2,9 +2,9 @@
 
 Declaring
 ---------
-Each node declares the rows of :mod:`invpend_ros.params.schema` that name it, statically typed, with
-the description (and unit) as the ParameterDescriptor.  Unset means "use the core default"
-and is spelt so that every parameter still has a value (rclpy's GetParameters answers
+Each node declares the rows of :mod:`invpend_ros.params.schema` that name it, statically typed,
+with the description (and unit) as the ParameterDescriptor.  Unset means "use the core default" and
+is spelt so that every parameter still has a value (rclpy's GetParameters answers
 *nothing* for a whole request that names an uninitialised parameter, which would break
 ``ros2 param get/dump``):
 

@@ -35,7 +35,7 @@ from foxglove.messages import (ArrowPrimitive, Color, CubePrimitive, CylinderPri
                                SceneUpdate, SpherePrimitive, Timestamp, Vector3)
 
 from invpend_ros.physics.geometry import (COLOURS, Body, bodies, force_arrow, joint_transforms,
-                                  setpoint_position, shapes, track_lines)
+                                          setpoint_position, shapes, track_lines)
 from invpend_ros.physics.model import CartPendulum
 
 _NUMBERS = {"type": "array", "items": {"type": "number"}}

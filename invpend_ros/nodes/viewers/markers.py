@@ -17,7 +17,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from invpend_ros.physics.geometry import (COLOURS, Body, bodies, force_arrow, setpoint_position,
-                                  shapes, track_lines)
+                                          shapes, track_lines)
 from invpend_ros.physics.model import CartPendulum
 
 #: Marker namespace; ids: 0 cart, 1…N the links, N+1 force, N+2 track, N+3 setpoint.

@@ -87,7 +87,7 @@ def missing_steps(t: Any, period: float) -> int:
 
 def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict]) -> tuple[
         dict, dict]:
-    """Per-step table and summary dict of a recording (see :mod:`invpend_ros.analysis.run_metrics`)."""
+    """Per-step table and summary dict of a recording (:mod:`invpend_ros.analysis.run_metrics`)."""
     ctrl, plant = params["controller"], params["plant"]
     setpoint = float(ctrl.get("setpoint", 0.0) or 0.0)
     table = trim(build_table(rec.samples, setpoint=setpoint), sc.duration)

@@ -27,7 +27,7 @@ _EXC_LINE = re.compile(r"^[A-Za-z_][\w.]*(Error|Exception|Interrupt)\b:?")
 
 def package_root() -> Path:
     """Directory holding the ``invpend_ros`` Python package (the repository when run from it)."""
-    return Path(__file__).resolve().parents[2]
+    return Path(__file__).resolve().parents[3]
 
 
 def with_package_path(env: Mapping[str, str]) -> dict[str, str]:

@@ -20,8 +20,8 @@ from typing import Any, Sequence
 from invpend_ros import interface as ifc
 from invpend_ros.tools.harness_parts import recorder as record
 from invpend_ros.tools.harness_parts.evaluate import analyse
-from invpend_ros.tools.harness_parts.processes import (NodeProcess, child_env, cpu_percent, cpu_snapshot,
-                                         node_command, stop_all)
+from invpend_ros.tools.harness_parts.processes import (NodeProcess, child_env, cpu_percent,
+                                                       cpu_snapshot, node_command, stop_all)
 from invpend_ros.tools.harness_parts.run_files import write_files
 from invpend_ros.tools.harness_parts.scenario import NODES, HarnessError, Scenario, override_yaml
 
@@ -56,7 +56,7 @@ def out_dir(out: Path | None) -> Path:
 
 
 def _origin(stamp: int) -> int:
-    """Time origin of the stamps, as :func:`invpend_ros.tools.harness_parts.table.build_table` takes it."""
+    """Time origin of the stamps, as ``harness_parts.table.build_table`` takes it."""
     return 0 if stamp < 10 ** 15 else stamp
 
 
