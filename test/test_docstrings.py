@@ -1,11 +1,14 @@
-"""Public core API has numpydoc docstrings: Parameters when it takes any, Returns when it returns.
+"""ROS-free public API has numpydoc sections: Parameters when it takes any, Returns if it returns.
 
-Every public module-level function and class of the modules in :data:`COVERED` is validated
+Every public module-level function and class of the modules in :data:`CHECKED` is validated
 with ``numpydoc.validate`` (a class's Parameters are its constructor's, a dataclass's its
 fields), and so is every public method those classes define
-(:func:`test_numpydoc_sections_of_methods`).  Modules are listed explicitly; every core module
-``invpend_ros/*.py`` is (:func:`test_every_core_module_is_covered`), so a new core module is added
-here with its sections.
+(:func:`test_numpydoc_sections_of_methods`).  The modules are discovered, not listed: every
+module of the ROS-free packages of ``invpend_ros`` (all but :data:`ROS_PACKAGES`, the same split
+as ``.importlinter``), walked with :mod:`pkgutil`, so a new module is checked from the start.
+The modules of :data:`NOT_YET_DOCUMENTED` are left out of the section checks until they are
+documented, and :func:`test_not_yet_documented_modules_still_lack_sections` makes the list
+shrink as they are.
 """
 
 import ast
@@ -13,45 +16,101 @@ import functools
 import importlib
 import inspect
 from pathlib import Path
+import pkgutil
 
 from numpydoc.docscrape import get_doc_object
 from numpydoc.validate import validate, Validator
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
-#: Core modules whose public functions and classes are checked.
-COVERED = ('actuation', 'analysis', 'angles', 'batch_sim', 'blas', 'campaign_setup',
-           'campaign_sim', 'config', 'config_checks', 'config_model', 'delay', 'design',
-           'design_margins', 'estimation', 'estimation_design', 'feedback', 'geometry',
-           'integrate', 'interface', 'loop', 'loop_clock', 'model', 'model_kernel', 'model_terms',
-           'monitor_view', 'node_configs',
-           'paramfile', 'params', 'roa', 'simulation', 'stats', 'swingup', 'swingup_catch',
-           'truth', 'urdf', 'variation')
+#: The subpackages of invpend_ros that run with ROS: their modules are not covered here.
+ROS_PACKAGES = ('nodes', 'tools', 'dashboard', 'bench')
+#: ROS-free modules whose numpydoc sections are not checked yet, to be documented later
+#: (relative to invpend_ros).  They are still discovered and imported; they came under the
+#: check with the subpackage layout and lack sections today:
+NOT_YET_DOCUMENTED = (
+    # 13 items: Thresholds and 12 functions have one-line docstrings (no Parameters/Returns).
+    'analysis.run_metrics',
+    # 3 items: Law.step, Law.retune (no Parameters); class Law: PR01 for *args/**kwargs, the
+    # constructor signature typing.Protocol gives it (a Protocol is never instantiated).
+    'laws.law',
+)
 #: numpydoc checks required: a docstring, every parameter documented (and none unknown) with a
 #: description, a Returns section with a description when the function returns a value.
 CHECKS = {'GL08', 'PR01', 'PR02', 'PR07', 'RT01', 'RT03'}
 
 
+def _discover():
+    """Names (relative to invpend_ros) of the ROS-free modules, packages' ``__init__`` included.
+
+    Returns
+    -------
+    tuple of str
+        The top-level modules and every module, at any depth, of the packages not in
+        :data:`ROS_PACKAGES`, sorted.
+    """
+    names = []
+    for info in pkgutil.iter_modules([str(ROOT)]):
+        if info.name in ROS_PACKAGES:
+            continue
+        names.append(info.name)
+        if info.ispkg:
+            names += [f'{info.name}.{sub.name}' for sub in
+                      pkgutil.walk_packages([str(ROOT / info.name)], onerror=_raise)]
+    return tuple(sorted(names))
+
+
+def _raise(name):
+    """Make :func:`pkgutil.walk_packages` fail on a package that does not import."""
+    raise ImportError(name)
+
+
+#: Every ROS-free module (relative to invpend_ros).
+COVERED = _discover()
+#: ROS-free modules whose public functions, classes and methods are checked.
+CHECKED = tuple(m for m in COVERED if m not in NOT_YET_DOCUMENTED)
+
+
+def _path(module):
+    """Return the source file of ``module`` (relative to invpend_ros)."""
+    path = ROOT.joinpath(*module.split('.'))
+    return path / '__init__.py' if path.is_dir() else path.with_suffix('.py')
+
+
 def _public(module):
     """Dotted names of the public functions and classes ``module`` defines at top level."""
-    tree = ast.parse((ROOT / f'{module}.py').read_text())
+    tree = ast.parse(_path(module).read_text())
     return [f'invpend_ros.{module}.{n.name}' for n in tree.body
             if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith('_')]
 
 
-ITEMS = [name for module in COVERED for name in _public(module)]
+ITEMS = [name for module in CHECKED for name in _public(module)]
 
 
-def test_every_core_module_is_covered():
-    core = {p.stem for p in ROOT.glob('*.py') if p.stem != '__init__'}
-    assert core == set(COVERED), sorted(core ^ set(COVERED))
+def test_discovery_finds_every_ros_free_module():
+    """The pkgutil walk and the files agree, and it leaves out exactly the ROS packages."""
+    files = {'.'.join(p.relative_to(ROOT).with_suffix('').parts).removesuffix('.__init__')
+             for p in ROOT.rglob('*.py') if p.relative_to(ROOT).parts[0] not in ROS_PACKAGES}
+    files.discard('__init__')
+    assert set(_discover()) == files, sorted(set(_discover()) ^ files)
+    assert {'interface', 'blas', 'physics.model', 'params.settings', 'design.lqr',
+            'laws.feedback', 'estimation.filters', 'plant.simulation', 'analysis.stats',
+            'assembly.designed_loop'} <= set(COVERED)
+    assert all((ROOT / p).is_dir() for p in ROS_PACKAGES)
+    assert not [m for m in COVERED if m.split('.')[0] in ROS_PACKAGES]
 
 
-def test_every_covered_module_is_a_core_module_with_public_items():
+def test_not_yet_documented_modules_exist():
+    assert set(NOT_YET_DOCUMENTED) <= set(COVERED), NOT_YET_DOCUMENTED
+    assert len(CHECKED) == len(COVERED) - len(NOT_YET_DOCUMENTED)
+
+
+def test_every_covered_module_is_a_ros_free_module_with_public_items():
+    """Each covered module imports; each that is not a package's ``__init__`` has public items."""
     for module in COVERED:
-        assert (ROOT / f'{module}.py').is_file(), module
-        assert _public(module), module
+        assert _path(module).is_file(), module
         importlib.import_module(f'invpend_ros.{module}')
+        assert _public(module) or _path(module).name == '__init__.py', module
 
 
 @pytest.mark.parametrize('name', ITEMS)
@@ -142,13 +201,23 @@ def _method_errors(name):
 
 
 _SEEN: set = set()
-METHODS = [name for module in COVERED for name in _methods(f'invpend_ros.{module}', _SEEN)]
+METHODS = [name for module in CHECKED for name in _methods(f'invpend_ros.{module}', _SEEN)]
 
 
 @pytest.mark.parametrize('name', METHODS)
 def test_numpydoc_sections_of_methods(name):
     errors = _method_errors(name)
     assert not errors, errors
+
+
+@pytest.mark.parametrize('module', NOT_YET_DOCUMENTED)
+def test_not_yet_documented_modules_still_lack_sections(module):
+    """An exclusion ends once its module passes: then it is taken off NOT_YET_DOCUMENTED."""
+    functions = {name: [code for code, _ in validate(name)['errors'] if code in CHECKS]
+                 for name in _public(module)}
+    methods = {name: _method_errors(name) for name in _methods(f'invpend_ros.{module}')}
+    assert any({**functions, **methods}.values()), \
+        f'{module} passes every check: remove it from NOT_YET_DOCUMENTED'
 
 
 METHOD_CASES = '''

@@ -1,6 +1,7 @@
 """Every validation path of the configuration builders: one line naming parameter and reason."""
 
 from pathlib import Path
+import pkgutil
 import subprocess
 import sys
 
@@ -197,25 +198,56 @@ def test_channels():
 
 ROS_PREFIXES = ("rclpy", "rcl_", "sensor_msgs", "std_msgs", "geometry_msgs", "diagnostic_msgs",
                 "rosgraph_msgs", "builtin_interfaces")
-CORE = sorted(p.stem for p in (Path(__file__).resolve().parents[2] / "invpend_ros").glob("*.py")
-              if p.stem != "__init__")
+REPO = Path(__file__).resolve().parents[2]
+#: The subpackages of invpend_ros that run with ROS; all the others are ROS-free (.importlinter).
+ROS_PACKAGES = ("nodes", "tools", "dashboard", "bench")
+
+
+def _ros_free_modules():
+    """Dotted names of every ROS-free module of invpend_ros, discovered with pkgutil."""
+    names = []
+    for info in pkgutil.iter_modules([str(REPO / "invpend_ros")], "invpend_ros."):
+        if info.name.split(".")[1] in ROS_PACKAGES:
+            continue
+        names.append(info.name)
+        if info.ispkg:
+            path = REPO.joinpath(*info.name.split("."))
+            names += [m.name for m in pkgutil.walk_packages([str(path)], info.name + ".")]
+    return sorted(names)
+
+
+CORE = _ros_free_modules()
 
 
 def test_core_imports_no_rclpy():
-    """Every top-level module of invpend_ros/ imports without ROS (checked after each import)."""
+    """Every ROS-free module imports without ROS (checked after each import and at the end)."""
     code = ("import importlib, sys\n"
             f"for name in {CORE!r}:\n"
-            "    importlib.import_module('invpend_ros.' + name)\n"
+            "    module = importlib.import_module(name)\n"
+            f"    if not module.__file__.startswith({str(REPO / 'invpend_ros')!r}):\n"
+            "        sys.exit(f'{name} imported from {module.__file__}, not the source tree')\n"
             f"    bad = [m for m in sys.modules if m.startswith({ROS_PREFIXES!r})]\n"
             "    if bad:\n"
-            "        sys.exit(f'invpend_ros.{name} imports {bad}')\n")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+            "        sys.exit(f'{name} imports {bad}')\n"
+            "assert 'rclpy' not in sys.modules\n")
+    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                            text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
 
 
 def test_core_list_is_complete():
-    assert {"config", "interface", "loop_clock", "model", "monitor_view", "node_configs",
-            "params", "simulation", "swingup"} <= set(CORE)
+    """The walk finds every module of the ROS-free packages, and none of the ROS ones."""
+    files = {".".join(p.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__")
+             for p in (REPO / "invpend_ros").rglob("*.py")
+             if p.relative_to(REPO / "invpend_ros").parts[0] not in ROS_PACKAGES}
+    files.discard("invpend_ros")
+    assert set(CORE) == files, sorted(set(CORE) ^ files)
+    assert {"invpend_ros.interface", "invpend_ros.blas", "invpend_ros.physics.model",
+            "invpend_ros.params.settings", "invpend_ros.params.files", "invpend_ros.design.lqr",
+            "invpend_ros.laws.swingup", "invpend_ros.estimation.filters",
+            "invpend_ros.plant.clock", "invpend_ros.plant.simulation",
+            "invpend_ros.analysis.run_metrics", "invpend_ros.assembly.designed_loop"} <= set(CORE)
+    assert all((REPO / "invpend_ros" / p / "__init__.py").is_file() for p in ROS_PACKAGES)
 
 
 def test_gap_threshold_needs_two_periods():
