@@ -1,4 +1,4 @@
-"""The parameter schema is the one list: the docs' tables and the nodes' defaults follow it."""
+"""The parameter schema is the one list: the docs' one table and the nodes' defaults follow it."""
 
 from pathlib import Path
 import re
@@ -26,24 +26,47 @@ def test_interface_md_holds_the_generated_table():
     assert match.group(1) == params.markdown_table()
 
 
-def _readme_rows():
-    text = (ROOT / 'README.md').read_text()
-    lines = text[text.index('| where | name | meaning | live |'):].splitlines()[2:]
+def _interface_rows():
+    """(node, name, live) for every row of the generated table in docs/interface.md."""
+    text = (ROOT / 'docs' / 'interface.md').read_text()
+    block = re.search(r'<!-- params:begin -->\n(.*?)<!-- params:end -->', text, re.S).group(1)
     rows = set()
-    for line in lines:
-        if not line.startswith('|'):
-            break
-        where, names, _meaning, live = [c.strip() for c in line.strip('|').split(' | ')]
-        nodes = LOOP_NODES if where == '`/**`' else (where.strip('`'),)
-        for name in re.findall(r'`([^`]+)`', names):
-            rows |= {(node, name, live != 'no') for node in nodes}
+    for line in block.splitlines()[2:]:
+        node, name, _type, _default, _unit, live, _text = \
+            [c.strip() for c in re.split(r'(?<!\\)\|', line.strip().strip('|'))]
+        nodes = LOOP_NODES if node == '/**' else tuple(n.strip() for n in node.split(','))
+        rows |= {(n, name.strip('`'), live != 'no') for n in nodes}
     return rows
 
 
-def test_readme_table_lists_exactly_the_schema():
-    readme, schema = _readme_rows(), _schema_rows()
-    assert readme - schema == set(), 'in README.md, not in params.py (or live differs)'
-    assert schema - readme == set(), 'in params.py, not in README.md (or live differs)'
+def test_interface_table_lists_exactly_the_schema():
+    table, schema = _interface_rows(), _schema_rows()
+    assert table - schema == set(), 'in docs/interface.md, not in the schema (or live differs)'
+    assert schema - table == set(), 'in the schema, not in docs/interface.md (or live differs)'
+
+
+def _table_headers(text):
+    """Header cells of every markdown table in ``text`` (a row followed by a |---| row)."""
+    lines = text.splitlines()
+    return [[c.strip() for c in line.strip().strip('|').split('|')]
+            for line, below in zip(lines, lines[1:])
+            if line.lstrip().startswith('|') and re.match(r'^\s*\|[\s:|-]+\|\s*$', below)]
+
+
+def test_readme_links_to_the_one_parameter_table():
+    """The README holds no parameter table; it links to the generated one in docs/interface.md."""
+    readme = (ROOT / 'README.md').read_text()
+    for header in _table_headers(readme):
+        cells = {c.strip('`').lower() for c in header}
+        assert not cells & {'name', 'live', 'default'}, \
+            f'README.md: a parameter table {header}; it belongs in docs/interface.md only'
+    rows = [line for line in readme.splitlines() if line.lstrip().startswith('|')]
+    named = {p.name for p in PARAMETERS if any(f'| `{p.name}` |' in row for row in rows)}
+    assert not named, f'README.md: table rows for the parameters {sorted(named)}'
+    assert 'docs/interface.md#parameters' in readme, \
+        'README.md: no link to the parameter table (docs/interface.md#parameters)'
+    interface = (ROOT / 'docs' / 'interface.md').read_text()
+    assert re.search(r'^## Parameters$', interface, re.M), 'docs/interface.md: no "## Parameters"'
 
 
 def test_one_row_per_name_and_node():

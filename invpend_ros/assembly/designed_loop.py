@@ -9,7 +9,7 @@ designed closed loop is stable and, in swing-up mode, the catch set is resolved 
 The plant's counterpart is :func:`invpend_ros.plant.simulation.build_plant`.
 
 Callers: the controller and estimator nodes (:func:`build_controller`, :func:`build_estimator`,
-:func:`make_controller`), the controller's margins (:mod:`invpend_ros.assembly.margins`),
+:func:`make_controller`), the controller's margins (:mod:`invpend_ros.assembly.design_margins`),
 ``robustness`` and the benchmark (:func:`configured_loop`), ``campaign``
 (:func:`build_belief`).
 

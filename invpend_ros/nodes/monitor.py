@@ -31,7 +31,7 @@ from invpend_ros.nodes.viewers.monitor_view import render, REQUIRED, Snapshot, S
 from invpend_ros.nodes.ros.diagnostics import steady_clock
 from invpend_ros.nodes.ros.log import ThrottledLogging
 from invpend_ros.nodes.ros.messages import stamp_ns
-from invpend_ros.nodes.ros.parameters import declare_table, read_table
+from invpend_ros.nodes.ros.parameters import check_unknown, declare_table, read_table
 from invpend_ros.nodes.ros.qos import loop_qos
 from invpend_ros.nodes.ros.runtime import run
 from invpend_ros.params.schema import for_node
@@ -57,6 +57,7 @@ class Monitor(ThrottledLogging, Node):
         super().__init__(self.NODE_NAME)
         table = for_node(self.NODE_NAME)
         declare_table(self, table)
+        check_unknown(self, self.NODE_NAME)
         p = read_table(self, table)
         self.window = float(p["rate_window"])
         self.once = once or bool(p["once"])

@@ -15,8 +15,9 @@ field in the matching configuration (``config.py``, ``simulation.py`` or
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 from invpend_ros.physics.model import STANDARD_GRAVITY
 
@@ -83,6 +84,8 @@ PARAMETERS: tuple[Param, ...] = (
           "pivot to centre of mass (unset: L/2)"),
     Param("link_inertias", "float[]", None, "kg m^2", False, _ALL,
           "inertia about the centre of mass (unset: mL^2/12)"),
+    Param("strict_parameters", "bool", False, "", False, NODES,
+          "refuse to start (exit 2) on a parameter name this node does not declare"),
     Param("autostart", "bool", True, "", False, _ALL,
           "configure and activate at start (false: wait for the lifecycle services)"),
     Param("cart_friction", "float", None, "N s/m", False, _ALL,
@@ -257,6 +260,48 @@ def with_defaults(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
         Every row of ``node`` (``None``: unset), then ``values``.
     """
     return {**{p.name: p.default for p in for_node(node)}, **values}
+
+
+#: Parameters rclpy itself gives every node: never reported as unknown.
+ROS_OWN = ("use_sim_time", "start_type_description_service")
+
+
+def unknown_parameters(names: Iterable[str], node: str) -> list[str]:
+    """One line per name in ``names`` that ``node`` does not declare, saying why.
+
+    A name another node of the package reads says which node reads it; any other name says
+    that no node declares it and gives the closest known name (:func:`difflib.get_close_matches`),
+    so a typo (``Qq`` for ``Q``) is not silently the default.
+
+    Parameters
+    ----------
+    names : Iterable[str]
+        The parameter names the node was given (params files and ``-p``).
+    node : str
+        One of :data:`NODES`.
+
+    Returns
+    -------
+    list[str]
+        ``"<name>: <reason>"`` lines, sorted by name; empty when every name is known.
+    """
+    mine = {p.name for p in for_node(node)}
+    readers: dict[str, list[str]] = {}
+    for p in PARAMETERS:
+        known = readers.setdefault(p.name, [])
+        known.extend(n for n in p.nodes if n not in known)
+    out = []
+    for name in sorted(set(names)):
+        if name in mine or name in ROS_OWN or name.startswith("qos_overrides."):
+            continue
+        if name in readers:
+            out.append(f"{name}: read by the {' and '.join(readers[name])}, not by the "
+                       f"{node}; set it in that node's section or in /**")
+            continue
+        close = difflib.get_close_matches(name, list(readers), n=1)
+        hint = f"; did you mean {close[0]}?" if close else ""
+        out.append(f"{name}: no node of invpend_ros declares it (ignored){hint}")
+    return out
 
 
 def _cell(p: Param) -> str:

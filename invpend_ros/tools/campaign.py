@@ -31,7 +31,7 @@ from invpend_ros.assembly.designed_loop import build_belief
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.params.schema import with_defaults
 from invpend_ros.tools import harness
-from invpend_ros.tools.campaign_parts.outputs import format_report, write_outputs
+from invpend_ros.tools.campaign_parts.campaign_files import format_report, write_outputs
 
 CONNECT_TIMEOUT_S = 5.0
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from invpend_ros.assembly import margins as dm
+from invpend_ros.assembly import design_margins as dm
 from invpend_ros.analysis.margins import analyse
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.assembly.designed_loop import build_controller

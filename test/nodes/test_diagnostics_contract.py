@@ -33,11 +33,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2] / 'invpend_ros'
 #: Modules that write the statuses (their counters are plain dicts keyed by the names).
-PRODUCERS = ('interface.py', 'nodes/plant.py', 'nodes/plant_report.py', 'nodes/estimator.py',
-             'nodes/controller.py', 'nodes/diagnostics.py')
+PRODUCERS = ('interface.py', 'nodes/plant.py', 'nodes/plant_io/counters.py',
+             'nodes/estimator.py', 'nodes/controller.py', 'nodes/ros/diagnostics.py')
 #: Consumers the scan must find constant reads in (proof that it sees them).
-KNOWN_CONSUMERS = ('monitor_view.py', 'tools/analysis.py', 'bench/loops.py',
-                   'dashboard/node.py', 'nodes/foxglove_feed.py')
+KNOWN_CONSUMERS = ('nodes/viewers/monitor_view.py', 'tools/harness_parts/evaluate.py',
+                   'bench/loops.py', 'dashboard/node.py', 'nodes/viewers/foxglove_feed.py')
 PRODUCER_HINTS = (('plant', r'plant|\bpv\b'), ('controller', r'controller|\bctrl\b'),
                   ('estimator', r'estimator'))
 WRITTEN = set().union(*ifc.DIAGNOSTICS_KEYS.values())

@@ -8,7 +8,7 @@ import math
 
 import control
 from invpend_ros.analysis import monte_carlo as cs
-from invpend_ros.assembly import margins as dm
+from invpend_ros.assembly import design_margins as dm
 from invpend_ros.params import files as paramfile
 from invpend_ros.analysis.monte_carlo import truth_from_params
 from invpend_ros.params.settings import controller_from_params

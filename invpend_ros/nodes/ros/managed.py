@@ -40,11 +40,12 @@ from invpend_ros import interface as ifc
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.nodes.ros.diagnostics import Diagnostics, Report
 from invpend_ros.nodes.ros.log import ThrottledLogging
-from invpend_ros.nodes.ros.parameters import declare_table
+from invpend_ros.nodes.ros.parameters import check_unknown, declare_table
 from invpend_ros.params.schema import PARAMETERS
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 AUTOSTART = next(p for p in PARAMETERS if p.name == "autostart")
+STRICT = next(p for p in PARAMETERS if p.name == "strict_parameters")
 
 
 class ManagedNode(ThrottledLogging, LifecycleNode):
@@ -67,7 +68,7 @@ class ManagedNode(ThrottledLogging, LifecycleNode):
         self._loop_report: Report | None = None
         self._configuring = False
         self._crash: Exception | None = None
-        declare_table(self, [AUTOSTART])
+        declare_table(self, [AUTOSTART, STRICT])
         keys = ifc.DIAGNOSTICS_KEYS[self.NODE_NAME]
         self._loop_keys = keys[:-len(ifc.LIFECYCLE_KEYS)]
         Diagnostics(self, self._status, keys)
@@ -101,6 +102,7 @@ class ManagedNode(ThrottledLogging, LifecycleNode):
         """Run ``configure()``; a ConfigError releases it and refuses the transition."""
         self._configuring = True
         try:
+            check_unknown(self, self.NODE_NAME)
             self.configure()
         except ConfigError as exc:
             self._release()

@@ -1,7 +1,7 @@
 """The controller's margins in the node: analyses per (re)design, Vd/Vn, latency, report.
 
 :class:`DesignMargins` is what the controller node holds: it submits every design to the core
-:class:`~invpend_ros.assembly.margins.MarginsWorker` (a background thread, off the control
+:class:`~invpend_ros.assembly.design_margins.MarginsWorker` (a background thread, off the control
 step), follows the estimator's Vd/Vn (:class:`~invpend_ros.nodes.ros.peer_params.PeerParameters`),
 measures now − estimate stamp at each force publish (realtime), and turns the newest result
 into the log line, the warnings and the ``controller: loop`` keys.
@@ -14,7 +14,7 @@ from typing import Any, Mapping
 from rclpy.node import Node
 
 from invpend_ros.design.lqr import Design
-from invpend_ros.assembly.margins import diagnostics_values, MarginsWorker, summary_line, warnings
+from invpend_ros.assembly.design_margins import diagnostics_values, MarginsWorker, summary_line, warnings
 from invpend_ros.nodes.ros.diagnostics import RecentStats
 from invpend_ros.nodes.ros.peer_params import PeerParameters
 

@@ -43,7 +43,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from invpend_ros.params.checks import ConfigError
-from invpend_ros.params.schema import Param
+from invpend_ros.params.schema import Param, unknown_parameters
 
 T = TypeVar("T")
 _TYPE_NAMES = {"bool": "bool", "int": "integer", "float": "double", "str": "string",
@@ -87,6 +87,26 @@ def declare_table(node: Node, table: Iterable[Param]) -> None:
             raise ConfigError(f"{p.name}: {exc}") from None
         if param.type_ == Parameter.Type.NOT_SET:
             _set_empty_array(node, p.name, desc)
+
+
+def check_unknown(node: Node, node_key: str) -> None:
+    """Warn once per parameter name the node was given but does not declare (schema's reason).
+
+    ``strict_parameters: true`` makes the first such name a ConfigError (the node refuses to
+    start, exit 2).  The names given are rclpy's overrides of the node (params files, ``-p``):
+    rclpy keeps them in ``Node._parameter_overrides`` and has no public getter, so a future
+    rclpy without that attribute makes this check see no names (never a false warning).
+    """
+    given = getattr(node, "_parameter_overrides", {})
+    lines = unknown_parameters(given, node_key)
+    if not lines:
+        return
+    strict = node.has_parameter("strict_parameters") and \
+        bool(node.get_parameter("strict_parameters").value)
+    if strict:
+        raise ConfigError(f"{lines[0]} (strict_parameters: true)")
+    for line in lines:
+        node.get_logger().warning(f"unknown parameter {line}")
 
 
 def _set_empty_array(node: Node, name: str, desc: ParameterDescriptor) -> None:
