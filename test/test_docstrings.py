@@ -31,9 +31,6 @@ ROS_PACKAGES = ('nodes', 'tools', 'dashboard', 'bench')
 NOT_YET_DOCUMENTED = (
     # 13 items: Thresholds and 12 functions have one-line docstrings (no Parameters/Returns).
     'analysis.run_metrics',
-    # 3 items: Law.step, Law.retune (no Parameters); class Law: PR01 for *args/**kwargs, the
-    # constructor signature typing.Protocol gives it (a Protocol is never instantiated).
-    'laws.law',
 )
 #: numpydoc checks required: a docstring, every parameter documented (and none unknown) with a
 #: description, a Returns section with a description when the function returns a value.
@@ -113,9 +110,19 @@ def test_every_covered_module_is_a_ros_free_module_with_public_items():
         assert _public(module) or _path(module).name == '__init__.py', module
 
 
+def _is_protocol(name):
+    """Whether ``name`` is a ``typing.Protocol`` class (never instantiated: no constructor)."""
+    module, _, attr = name.rpartition('.')
+    obj = getattr(importlib.import_module(module), attr)
+    return isinstance(obj, type) and getattr(obj, '_is_protocol', False)
+
+
 @pytest.mark.parametrize('name', ITEMS)
 def test_numpydoc_sections(name):
-    errors = [f'{code}: {msg}' for code, msg in validate(name)['errors'] if code in CHECKS]
+    """Every check of CHECKS; a Protocol's constructor parameters (``*args``) are not its own."""
+    skip = {'PR01', 'PR02'} if _is_protocol(name) else set()
+    errors = [f'{code}: {msg}' for code, msg in validate(name)['errors']
+              if code in CHECKS - skip]
     assert not errors, errors
 
 

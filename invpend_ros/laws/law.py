@@ -18,7 +18,25 @@ from invpend_ros.design.lqr import Design
 
 
 class Law(Protocol):
-    """A control law stepped by the controller node (structural: no base class needed)."""
+    """A control law stepped by the controller node (structural: no base class needed).
+
+    Attributes
+    ----------
+    design : Design
+        The balance design in use (K, k_z, K_I, K_u, T).
+    setpoint : float
+        Cart set-point x_sp, m.
+    force_limit : float
+        |u| ≤ force_limit, N (0: none).
+    z : float
+        LQI integrator state.
+    mode : str
+        The law's current mode, e.g. ``balance`` or ``swingup``.
+    switches : int
+        Mode changes since start.
+    saturated : bool
+        Whether the last force was clipped to the limit.
+    """
 
     design: Design          # the balance design in use (K, k_z, K_I, K_u, T)
     setpoint: float         # cart set-point x_sp, m
@@ -29,11 +47,35 @@ class Law(Protocol):
     saturated: bool         # whether the last force was clipped to the limit
 
     def step(self, x_hat: np.ndarray) -> float:
-        """Return this period's force u (N) from the estimate x̂; advance the law's state."""
+        """Return this period's force u (N) from the estimate x̂; advance the law's state.
+
+        Parameters
+        ----------
+        x_hat : numpy.ndarray
+            State estimate ``[q, q̇]``, shape ``(n_x,)``.
+
+        Returns
+        -------
+        float
+            The force u in N, within ±force_limit.
+        """
 
     def reset(self) -> None:
         """Clear the law's memory (integrators, past forces, mode)."""
 
     def retune(self, design: Design, setpoint: float, force_limit: float,
                settings: Any = None) -> None:
-        """Swap in a new design, set-point, limit and the law's own settings (None: keep)."""
+        """Swap in a new design, set-point, limit and the law's own settings (None: keep).
+
+        Parameters
+        ----------
+        design : Design
+            New balance design.
+        setpoint : float
+            Cart set-point x_sp, m.
+        force_limit : float
+            Saturation of |u| in N; 0 for none.
+        settings : Any, optional
+            The law's own settings (swing-up: its resolved
+            :class:`~invpend_ros.laws.swingup.SwingUpSettings`); None keeps them.
+        """
