@@ -26,12 +26,9 @@ ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
 #: The subpackages of invpend_ros that run with ROS: their modules are not covered here.
 ROS_PACKAGES = ('nodes', 'tools', 'dashboard', 'bench')
 #: ROS-free modules whose numpydoc sections are not checked yet, to be documented later
-#: (relative to invpend_ros).  They are still discovered and imported; they came under the
-#: check with the subpackage layout and lack sections today:
-NOT_YET_DOCUMENTED = (
-    # 13 items: Thresholds and 12 functions have one-line docstrings (no Parameters/Returns).
-    'analysis.run_metrics',
-)
+#: (relative to invpend_ros).  They are still discovered and imported.  None today: every
+#: module that came under the check with the subpackage layout is documented.
+NOT_YET_DOCUMENTED = ()
 #: numpydoc checks required: a docstring, every parameter documented (and none unknown) with a
 #: description, a Returns section with a description when the function returns a value.
 CHECKS = {'GL08', 'PR01', 'PR02', 'PR07', 'RT01', 'RT03'}

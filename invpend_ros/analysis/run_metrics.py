@@ -42,7 +42,25 @@ from invpend_ros.analysis.stats import percentiles
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Tolerances behind the *stabilised*, *settling time* and *fell* verdicts."""
+    """
+    Tolerances behind the *stabilised*, *settling time* and *fell* verdicts.
+
+    Parameters
+    ----------
+    final_window : float, optional
+        Length in s of the final window a stabilised run must cover and stay balanced in
+        (2 s).
+    final_angle : float, optional
+        Bound in rad on every ``|θi|`` over the final window (0.05 rad); also the angle of
+        *time to upright*.
+    final_position : float, optional
+        Bound in m on ``|x − setpoint|`` over the final window (0.1 m).
+    settle_angle : float, optional
+        Angle in rad above which a step counts against the settling time (0.02 rad).
+    fall_angle : float, optional
+        Angle in rad at which some ``|θi|`` counts as a fall (π/2; the plant's ``fall_angle``
+        when it is set, ``inf`` in swing-up runs).
+    """
 
     final_window: float = 2.0
     final_angle: float = 0.05
@@ -52,21 +70,65 @@ class Thresholds:
 
 
 def n_links_of(n_x: int) -> int:
-    """Return the number of links N for a state of dimension 2(N + 1)."""
+    """
+    Return the number of links N for a state of dimension 2(N + 1).
+
+    Parameters
+    ----------
+    n_x : int
+        State dimension, ``2(N + 1)`` with N >= 1 (columns ``[x, θ1..θN, ẋ, θ̇1..θ̇N]``).
+
+    Returns
+    -------
+    int
+        The number of links N, ``n_x // 2 − 1``.
+
+    Raises
+    ------
+    ValueError
+        If ``n_x`` is odd or smaller than 4.
+    """
     if n_x < 4 or n_x % 2:
         raise ValueError(f"state dimension {n_x} is not 2(N + 1) with N >= 1")
     return n_x // 2 - 1
 
 
 def angles(states: np.ndarray) -> np.ndarray:
-    """Return the link angle columns θ1..θN of a state array, shape ``(steps, N)``."""
+    """
+    Return the link angle columns θ1..θN of a state array, shape ``(steps, N)``.
+
+    Parameters
+    ----------
+    states : array_like
+        State array, one row per step, columns ``[x, θ1..θN, ẋ, θ̇1..θ̇N]``; a 1-D array is
+        one step.
+
+    Returns
+    -------
+    numpy.ndarray
+        The angles θ1..θN in rad as given (not wrapped), shape ``(steps, N)``.
+    """
     states = np.atleast_2d(np.asarray(states, dtype=float))
     n = n_links_of(states.shape[1])
     return states[:, 1:n + 1]
 
 
 def wrap_states(states: np.ndarray) -> np.ndarray:
-    """Copy of a state array with the angle columns wrapped to (−π, π] (swing-up runs)."""
+    """
+    Copy of a state array with the angle columns wrapped to (−π, π] (swing-up runs).
+
+    Parameters
+    ----------
+    states : array_like
+        State array, one row per step, columns ``[x, θ1..θN, ẋ, θ̇1..θ̇N]``; a 1-D array is
+        one step.
+
+    Returns
+    -------
+    numpy.ndarray
+        A new float array of shape ``(steps, 2(N + 1))``: θ1..θN wrapped to (−π, π] rad, the
+        other columns as given.
+    """
     out = np.array(np.atleast_2d(states), dtype=float)
     n = n_links_of(out.shape[1])
     out[:, 1:n + 1] = wrap_angle(out[:, 1:n + 1])
@@ -74,7 +136,26 @@ def wrap_states(states: np.ndarray) -> np.ndarray:
 
 
 def time_to_upright(t: np.ndarray, states: np.ndarray, angle: float = 0.05) -> float | None:
-    """Time from the first step of the first step with every wrapped ``|θi| < angle``."""
+    """
+    Time from the first step of the first step with every wrapped ``|θi| < angle``.
+
+    Parameters
+    ----------
+    t : array_like
+        Simulated time in s, one entry per step.
+    states : array_like
+        State array, one row per entry of ``t``, columns ``[x, θ1..θN, ẋ, θ̇1..θ̇N]``; the
+        angles are wrapped to (−π, π] here.
+    angle : float, optional
+        Bound in rad on every wrapped ``|θi|`` (``final_angle``, 0.05 rad); a step with a NaN
+        angle does not count as upright.
+
+    Returns
+    -------
+    float or None
+        ``t`` of that step minus ``t[0]``, in s; ``None`` when no step is upright (or there
+        are no steps).
+    """
     t = np.asarray(t, dtype=float)
     theta = np.abs(wrap_angle(angles(states))) if t.size else np.zeros((0, 1))
     up = np.flatnonzero((theta < angle).all(axis=1))
@@ -82,7 +163,23 @@ def time_to_upright(t: np.ndarray, states: np.ndarray, angle: float = 0.05) -> f
 
 
 def fall_step(theta: np.ndarray, fall_angle: float) -> int | None:
-    """Index of the first step at which some ``|θi| >= fall_angle``, else ``None``."""
+    """
+    Index of the first step at which some ``|θi| >= fall_angle``, else ``None``.
+
+    Parameters
+    ----------
+    theta : array_like
+        Link angles in rad, shape ``(steps, N)`` (a 1-D array is one step); NaN samples are
+        ignored.
+    fall_angle : float
+        Fall angle in rad (:attr:`Thresholds.fall_angle`, π/2 by default; ``inf`` never falls).
+
+    Returns
+    -------
+    int or None
+        Row index of the first step with some ``|θi| >= fall_angle``; ``None`` if there is
+        none or ``theta`` is empty.
+    """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     if theta.size == 0:
         return None
@@ -92,7 +189,39 @@ def fall_step(theta: np.ndarray, fall_angle: float) -> int | None:
 
 def stabilised(t: np.ndarray, theta: np.ndarray, x: np.ndarray, setpoint: np.ndarray | float,
                thresholds: Thresholds = Thresholds(), fell: bool = False) -> tuple[bool, str]:
-    """Whether the run ended balanced, and a one-line reason."""
+    """
+    Whether the run ended balanced, and a one-line reason.
+
+    The run is stabilised when it did not fall, covers at least ``final_window`` s and, over
+    the steps with ``t >= t[-1] − final_window``, every ``|θi| < final_angle`` and
+    ``|x − setpoint| < final_position`` with every sample finite (2 s, 0.05 rad, 0.1 m by
+    default).
+
+    Parameters
+    ----------
+    t : array_like
+        Simulated time in s, one entry per step.
+    theta : array_like
+        Link angles in rad, shape ``(steps, N)``.
+    x : array_like
+        Cart position in m, one entry per step.
+    setpoint : array_like or float
+        Cart position setpoint in m, one value or one per step.
+    thresholds : Thresholds, optional
+        Its ``final_window``, ``final_angle`` and ``final_position`` are used.
+    fell : bool, optional
+        Whether the run fell (:func:`fall_step` or a plant failure); then it is not
+        stabilised.
+
+    Returns
+    -------
+    ok : bool
+        True when the run is stabilised.
+    reason : str
+        One line: that it fell, that the run is shorter than the final window, that the
+        window holds non-finite states, which bound was reached, or (when ``ok``) the peak
+        ``|θ|`` in rad and ``|x − setpoint|`` in m over the window.
+    """
     t = np.asarray(t, dtype=float)
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     err = np.asarray(x, dtype=float) - np.broadcast_to(np.asarray(setpoint, float), t.shape)
@@ -118,7 +247,24 @@ def stabilised(t: np.ndarray, theta: np.ndarray, x: np.ndarray, setpoint: np.nda
 
 
 def settling_time(t: np.ndarray, theta: np.ndarray, tol: float = 0.02) -> float | None:
-    """Time from the first step of the last step with some ``|θi| > tol`` (see module doc)."""
+    """
+    Time from the first step of the last step with some ``|θi| > tol`` (see module doc).
+
+    Parameters
+    ----------
+    t : array_like
+        Simulated time in s, one entry per step.
+    theta : array_like
+        Link angles in rad, shape ``(steps, N)``; a NaN angle counts as ``> tol``.
+    tol : float, optional
+        Settling bound in rad (``settle_angle``, 0.02 rad).
+
+    Returns
+    -------
+    float or None
+        ``t`` of that step minus ``t[0]``, in s; 0.0 when no step exceeds ``tol``; ``None``
+        (not settled) when the final step still does, or there are no steps.
+    """
     t = np.asarray(t, dtype=float)
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     if t.size == 0:
@@ -133,7 +279,20 @@ def settling_time(t: np.ndarray, theta: np.ndarray, tol: float = 0.02) -> float 
 
 
 def peak_abs(values: np.ndarray) -> float | None:
-    """Largest finite ``|value|``, ``None`` when there is none."""
+    """
+    Largest finite ``|value|``, ``None`` when there is none.
+
+    Parameters
+    ----------
+    values : array_like
+        Samples of any shape (angles in rad, forces in N, …); NaN and ±inf are skipped.
+
+    Returns
+    -------
+    float or None
+        The maximum of the finite absolute values, in the unit of ``values``; ``None`` when
+        no value is finite.
+    """
     a = np.abs(np.asarray(values, dtype=float))
     a = a[np.isfinite(a)]
     return float(a.max()) if a.size else None
@@ -143,7 +302,26 @@ def rms_error(estimate: np.ndarray, true: np.ndarray) -> np.ndarray:
     """
     Per-state RMS of ``estimate − true`` over the rows where both are finite.
 
-    Angle errors are wrapped to (−π, π]; a state with no such row gives NaN.
+    Angle errors are wrapped to (−π, π]; a state with no such row gives NaN.  Rows are
+    counted per state: a row where only some states are finite still counts for those.
+
+    Parameters
+    ----------
+    estimate : array_like
+        Estimated states, shape ``(steps, 2(N + 1))``, columns ``[x, θ1..θN, ẋ, θ̇1..θ̇N]``.
+    true : array_like
+        True states joined to the estimate (by stamp), the same shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``sqrt(mean((x̂ − x)²))`` per state, shape ``(2(N + 1),)``, in the state's unit (m,
+        rad, m/s, rad/s); NaN for a state without a finite row.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ or the state dimension is not 2(N + 1).
     """
     est = np.atleast_2d(np.asarray(estimate, dtype=float))
     tru = np.atleast_2d(np.asarray(true, dtype=float))
@@ -160,7 +338,23 @@ def rms_error(estimate: np.ndarray, true: np.ndarray) -> np.ndarray:
 
 
 def real_time_factor(sim_t: np.ndarray, wall_t: np.ndarray) -> float | None:
-    """Return simulated s per wall s between the first and last step (``None`` if < 2)."""
+    """
+    Return simulated s per wall s between the first and last step (``None`` if < 2).
+
+    Parameters
+    ----------
+    sim_t : array_like
+        Simulated time in s, one entry per step.
+    wall_t : array_like
+        Wall-clock time in s of the same steps; steps where either time is non-finite are
+        dropped.
+
+    Returns
+    -------
+    float or None
+        ``(sim_t[-1] − sim_t[0]) / (wall_t[-1] − wall_t[0])`` over the kept steps; ``None``
+        when fewer than 2 remain or the wall time does not advance.
+    """
     sim_t = np.asarray(sim_t, dtype=float)
     wall_t = np.asarray(wall_t, dtype=float)
     ok = np.isfinite(sim_t) & np.isfinite(wall_t)
@@ -171,7 +365,21 @@ def real_time_factor(sim_t: np.ndarray, wall_t: np.ndarray) -> float | None:
 
 
 def json_ready(value: Any) -> Any:
-    """JSON-friendly: NaN/inf → None, numpy scalars → Python numbers."""
+    """
+    JSON-friendly: NaN/inf → None, numpy scalars → Python numbers.
+
+    Parameters
+    ----------
+    value : Any
+        A value, dict, list or tuple (nested to any depth).
+
+    Returns
+    -------
+    Any
+        Dicts with their values converted (keys kept), lists and tuples as lists; a float or
+        numpy float as a float, NaN and ±inf as ``None``; a numpy integer as an int, a numpy
+        bool as a bool; anything else as it is.
+    """
     if isinstance(value, dict):
         return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -189,7 +397,50 @@ def summarize(t: np.ndarray, true: np.ndarray, estimate: np.ndarray, force: np.n
               setpoint: np.ndarray | float = 0.0, latency_ms: np.ndarray | None = None,
               wall_t: np.ndarray | None = None, state_names: Sequence[str] | None = None,
               thresholds: Thresholds = Thresholds(), plant_failure: str = "") -> dict:
-    """All metrics of a run as a JSON-ready dict (see the module docstring)."""
+    """
+    All metrics of a run as a JSON-ready dict (see the module docstring).
+
+    Parameters
+    ----------
+    t : array_like
+        Simulated time in s from the first recorded step, one entry per control step.
+    true : array_like
+        True states, one row per entry of ``t``, columns ``[x, θ1..θN, ẋ, θ̇1..θ̇N]`` (angles
+        wrapped by the caller in swing-up runs, :func:`wrap_states`).
+    estimate : array_like
+        Estimated states joined to ``true`` by stamp, reshaped to its shape; NaN where
+        missing.
+    force : array_like
+        Applied cart force in N per step.
+    setpoint : array_like or float, optional
+        Cart position setpoint in m, one value or one per step.
+    latency_ms : array_like or None, optional
+        Per-step latencies in ms; None: no latency percentiles.
+    wall_t : array_like or None, optional
+        Wall-clock time in s of each step; None: no real-time factor.
+    state_names : sequence of str or None, optional
+        Names of the states, keys of ``rms_estimation_error``; None: ``x0``, ``x1``, ….
+    thresholds : Thresholds, optional
+        Tolerances of the verdicts (``fall_angle`` ``inf`` in swing-up runs).
+    plant_failure : str, optional
+        Failure the plant reported in its diagnostics (fall, track limit, non-finite state);
+        non-empty counts as a fall.
+
+    Returns
+    -------
+    dict
+        JSON-ready (:func:`json_ready`): ``stabilised`` (bool), ``stabilised_reason`` (str),
+        ``fell`` (bool), ``steps`` (int), ``sim_duration_s``, ``settling_time_s``,
+        ``peak_abs_theta_rad``, ``peak_abs_force_N``, ``rms_estimation_error`` (state name →
+        RMS), ``latency_ms`` (``{"p50", "p99"}``), ``real_time_factor`` and ``thresholds``
+        (the fields of ``thresholds``); a metric that cannot be computed is ``None``.
+
+    Raises
+    ------
+    ValueError
+        If ``true`` does not have one row per step, its dimension is not 2(N + 1), or
+        ``estimate`` does not have as many values.
+    """
     t = np.asarray(t, dtype=float)
     true = np.atleast_2d(np.asarray(true, dtype=float))
     if true.shape[0] != t.size:
