@@ -1,14 +1,12 @@
 """ROS-free public API has numpydoc sections: Parameters when it takes any, Returns if it returns.
 
-Every public module-level function and class of the modules in :data:`CHECKED` is validated
+Every public module-level function and class of the modules in :data:`COVERED` is validated
 with ``numpydoc.validate`` (a class's Parameters are its constructor's, a dataclass's its
 fields), and so is every public method those classes define
 (:func:`test_numpydoc_sections_of_methods`).  The modules are discovered, not listed: every
 module of the ROS-free packages of ``invpend_ros`` (all but :data:`ROS_PACKAGES`, the same split
 as ``.importlinter``), walked with :mod:`pkgutil`, so a new module is checked from the start.
-The modules of :data:`NOT_YET_DOCUMENTED` are left out of the section checks until they are
-documented, and :func:`test_not_yet_documented_modules_still_lack_sections` makes the list
-shrink as they are.
+A ``typing.Protocol`` class is not checked for constructor parameters (it is never built).
 """
 
 import ast
@@ -25,10 +23,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / 'invpend_ros'
 #: The subpackages of invpend_ros that run with ROS: their modules are not covered here.
 ROS_PACKAGES = ('nodes', 'tools', 'dashboard', 'bench')
-#: ROS-free modules whose numpydoc sections are not checked yet, to be documented later
-#: (relative to invpend_ros).  They are still discovered and imported.  None today: every
-#: module that came under the check with the subpackage layout is documented.
-NOT_YET_DOCUMENTED = ()
 #: numpydoc checks required: a docstring, every parameter documented (and none unknown) with a
 #: description, a Returns section with a description when the function returns a value.
 CHECKS = {'GL08', 'PR01', 'PR02', 'PR07', 'RT01', 'RT03'}
@@ -62,7 +56,6 @@ def _raise(name):
 #: Every ROS-free module (relative to invpend_ros).
 COVERED = _discover()
 #: ROS-free modules whose public functions, classes and methods are checked.
-CHECKED = tuple(m for m in COVERED if m not in NOT_YET_DOCUMENTED)
 
 
 def _path(module):
@@ -78,7 +71,7 @@ def _public(module):
             if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith('_')]
 
 
-ITEMS = [name for module in CHECKED for name in _public(module)]
+ITEMS = [name for module in COVERED for name in _public(module)]
 
 
 def test_discovery_finds_every_ros_free_module():
@@ -92,11 +85,6 @@ def test_discovery_finds_every_ros_free_module():
             'assembly.designed_loop'} <= set(COVERED)
     assert all((ROOT / p).is_dir() for p in ROS_PACKAGES)
     assert not [m for m in COVERED if m.split('.')[0] in ROS_PACKAGES]
-
-
-def test_not_yet_documented_modules_exist():
-    assert set(NOT_YET_DOCUMENTED) <= set(COVERED), NOT_YET_DOCUMENTED
-    assert len(CHECKED) == len(COVERED) - len(NOT_YET_DOCUMENTED)
 
 
 def test_every_covered_module_is_a_ros_free_module_with_public_items():
@@ -205,23 +193,13 @@ def _method_errors(name):
 
 
 _SEEN: set = set()
-METHODS = [name for module in CHECKED for name in _methods(f'invpend_ros.{module}', _SEEN)]
+METHODS = [name for module in COVERED for name in _methods(f'invpend_ros.{module}', _SEEN)]
 
 
 @pytest.mark.parametrize('name', METHODS)
 def test_numpydoc_sections_of_methods(name):
     errors = _method_errors(name)
     assert not errors, errors
-
-
-@pytest.mark.parametrize('module', NOT_YET_DOCUMENTED)
-def test_not_yet_documented_modules_still_lack_sections(module):
-    """An exclusion ends once its module passes: then it is taken off NOT_YET_DOCUMENTED."""
-    functions = {name: [code for code, _ in validate(name)['errors'] if code in CHECKS]
-                 for name in _public(module)}
-    methods = {name: _method_errors(name) for name in _methods(f'invpend_ros.{module}')}
-    assert any({**functions, **methods}.values()), \
-        f'{module} passes every check: remove it from NOT_YET_DOCUMENTED'
 
 
 METHOD_CASES = '''

@@ -1,1 +1,4 @@
-"""analysis."""
+"""Analyses of a designed loop.
+
+margins, batched simulation, region of attraction, Monte Carlo, run metrics.
+"""

@@ -112,7 +112,7 @@ def _kalman_gains(kf: KalmanEstimator, steps: int) -> np.ndarray:
 
 def belief(timing: Timing, design: Design, settings: ControllerSettings, kf: KalmanEstimator,
            prior: np.ndarray | None, mode_delay: float, steps: int) -> Belief:
-    """The belief of a designed controller and its Kalman filter, gains computed for ``steps``.
+    """Return the belief of a designed controller and its Kalman filter (gains for ``steps``).
 
     Parameters
     ----------

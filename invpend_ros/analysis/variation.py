@@ -16,6 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from invpend_ros.params.schema import default
 from invpend_ros.params.settings import model_from_params
 
 PHYSICAL = ("cart_mass", "link_masses", "link_lengths", "link_com", "link_inertias",
@@ -137,10 +138,10 @@ def nominal_value(name: str, plant: Mapping[str, Any]) -> list[float]:
         return [float(v) for v in np.atleast_1d(getattr(model_from_params(plant), name))]
     if name in NOISE:
         n = model_from_params(plant).n_x
-        default = [0.0] * (n if name == "Vd" else len(plant.get("measured") or [""]))
+        zeros = [0.0] * (n if name == "Vd" else len(plant.get("measured") or default("measured")))
         given = plant.get(name)
-        return [float(v) for v in (given if given is not None and len(given) else default)]
-    return [float(plant.get(name, 1.0 if name == "actuator_gain" else 0.0))]
+        return [float(v) for v in (given if given is not None and len(given) else zeros)]
+    return [float(plant.get(name, default(name)))]
 
 
 def as_parameter(name: str, values: list[float]) -> Any:

@@ -239,7 +239,7 @@ def choice_of_law(values: Mapping[str, Any]) -> str:
 
 
 def make_controller(c: ControllerConfig) -> Law:
-    """The law ``c.law`` selects, freshly built (zero integrator state).
+    """Build the law ``c.law`` selects, fresh (zero integrator state).
 
     Parameters
     ----------
@@ -314,7 +314,7 @@ def configured_loop(controller: Mapping[str, Any], estimator: Mapping[str, Any],
 
 def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
                  steps: int, actuation: str | None = None) -> monte_carlo.Belief:
-    """The campaign's nominal estimator and controller, built as the nodes build them.
+    """Build the campaign's nominal estimator and controller as the nodes build them.
 
     The filter is the linear Kalman filter of seed 002 §5.2 (eq 23) on the ZOH model with the
     known delay (:func:`invpend_ros.estimation.filters.make_estimator`); its gains are

@@ -1,1 +1,1 @@
-"""estimation."""
+"""State estimators stepped per measurement: the Kalman filter and the EKF (filterpy)."""

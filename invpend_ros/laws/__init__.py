@@ -1,1 +1,4 @@
-"""laws."""
+"""Control laws stepped once per period.
+
+the balance law (LQR/LQI) and energy swing-up, one protocol.
+"""

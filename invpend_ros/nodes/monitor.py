@@ -36,9 +36,6 @@ from invpend_ros.nodes.ros.qos import loop_qos
 from invpend_ros.nodes.ros.runtime import run
 from invpend_ros.params.schema import for_node
 
-TYPES = {ifc.TRUE_STATE: JointState, ifc.STATE_ESTIMATE: JointState,
-         ifc.STATE_COVARIANCE: Float64MultiArray, ifc.MEASUREMENT: JointState,
-         ifc.FORCE: WrenchStamped}
 #: Wall seconds ``once`` waits for a diagnostics status (they come at 1 Hz).
 DIAGNOSTICS_WAIT = 3.0
 
@@ -64,11 +61,17 @@ class Monitor(ThrottledLogging, Node):
         self.tty = not (plain or p["plain"] or not sys.stdout.isatty())
         self.timeout = timeout or float(p["timeout"])
         self.snap, self.exit_code, self.start = Snapshot(), 0, time.monotonic()
-        self.arrivals = {t: deque(maxlen=20000) for t in ifc.LOOP_TOPICS}
+        loop: tuple[tuple[str, Any, Callable[[Any], None] | None], ...] = (
+            (ifc.TRUE_STATE, JointState, self._on_true_state),
+            (ifc.STATE_ESTIMATE, JointState, self._on_state_estimate),
+            (ifc.STATE_COVARIANCE, Float64MultiArray, self._on_state_covariance),
+            (ifc.MEASUREMENT, JointState, None),   # its rate only
+            (ifc.FORCE, WrenchStamped, self._on_force))
+        self.arrivals = {topic: deque(maxlen=20000) for topic, _, _ in loop}
         qos = loop_qos(ifc.REALTIME)  # BEST_EFFORT: matches the RELIABLE lockstep publishers
         qos.depth = 10  # a little slack so the rates count what was published, not what we kept
-        for topic in ifc.LOOP_TOPICS:
-            self.create_subscription(TYPES[topic], topic, self._handler(topic), qos)
+        for topic, msg_type, on_msg in loop:
+            self.create_subscription(msg_type, topic, self._counted(topic, on_msg), qos)
         self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diag, qos)
         self.create_timer(1.0 / max(float(p["refresh_rate"]), 0.1), self._refresh,
                           clock=steady_clock())
@@ -83,10 +86,15 @@ class Monitor(ThrottledLogging, Node):
             self.foxglove.close()
         super().destroy_node()
 
-    def _handler(self, topic: str) -> Callable[[Any], None]:
+    def _counted(self, topic: str,
+                 on_msg: Callable[[Any], None] | None) -> Callable[[Any], None]:
+        """The callback of ``topic``: note the arrival (for its rate), then ``on_msg``."""
+        arrivals = self.arrivals[topic]
+
         def cb(msg: Any) -> None:
-            self.arrivals[topic].append(time.monotonic())
-            getattr(self, '_on_' + topic, lambda m: None)(msg)
+            arrivals.append(time.monotonic())
+            if on_msg is not None:
+                on_msg(msg)
         return cb
 
     def _on_true_state(self, m: JointState) -> None:

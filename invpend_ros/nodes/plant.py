@@ -58,7 +58,8 @@ class PlantNode(ManagedNode):
         self._wait_timer = self.create_timer(0.05, self._wait_for_peers, clock=steady_clock())
 
     def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        was, self.clock.u_good = self.sim.failure, 0.0
+        was = self.sim.failure
+        self.clock.drop_force()
         self.sim.reset()
         resp.success, resp.message = True, "plant state restored to initial_state"
         cleared = f" (cleared: {was})" if was else ""
@@ -92,12 +93,13 @@ class PlantNode(ManagedNode):
             failure = self.sim.advance() or failure
             self.pushes.publish_applied()
         self.stats.stepped(failure)
-        self.clock.k += 1
+        self.clock.advance()
         self._publish_sample()
 
     def _swap(self, new: PlantConfig) -> None:
         old, self.cfg = self.cfg, new
-        self.sim.cfg, self.clock.watchdog_timeout = new, new.watchdog_timeout
+        self.sim.reconfigure(new)
+        self.clock.reconfigure(new.watchdog_timeout)
         if self.lockstep and new.lockstep_timeout != old.lockstep_timeout and self._timeout:
             self._timeout.destroy()
             self._timeout = self.create_timer(new.lockstep_timeout, self._on_timeout,
@@ -117,14 +119,14 @@ class PlantNode(ManagedNode):
         ns = stamp_ns(msg.header.stamp)
         awaited = self.clock.awaited(ns)
         if reason is not None:
-            self.stats.n["rejected_force"] += 1
+            self.stats.count("rejected_force")
             self.get_logger().warning(f"force refused ({reason}); holding the last good force",
                                       throttle_duration_sec=5.0)
             if awaited:   # the last good force stays scheduled
                 self._advance()
             return
         if self.clock.stale(ns):
-            self.stats.n["stale_force"] += 1
+            self.stats.count("stale_force")
             return
         self.clock.accept(u, ns)
         self.stats.force_received(ns)
@@ -142,13 +144,13 @@ class PlantNode(ManagedNode):
         if not periods:
             return
         if not self.clock.loop_up:   # publish x0 until the first valid force arrives
-            self.clock.k += 1
+            self.clock.advance()
             self._publish_sample()
-            self.sim.t_ns = self.clock.t_ns
+            self.sim.skip_to(self.clock.t_ns)
             return
-        self.stats.n["no_fresh"] += not self.clock.fresh()
+        self.stats.count("no_fresh", not self.clock.fresh())
         _, event = self.clock.hold(periods, time.perf_counter())
-        self.stats.n["watchdog"] += self.clock.watchdog_active
+        self.stats.count("watchdog", self.clock.watchdog_active)
         if self.clock.watchdog_active:
             self.sim.command(0.0, self.sim.t_ns)
         if event is not None:
@@ -161,8 +163,8 @@ class PlantNode(ManagedNode):
             self.get_logger().warning("lockstep: waiting for the first force (is the "
                                       "controller running?)", throttle_duration_sec=5.0)
             return
-        self.stats.n["timeouts"] += 1
-        self.stats.n["no_fresh"] += 1
+        self.stats.count("timeouts")
+        self.stats.count("no_fresh")
         self.get_logger().warning("lockstep: no force in time; stepping with the last force",
                                   throttle_duration_sec=5.0)
         self._advance()

@@ -1,1 +1,4 @@
-"""params."""
+"""Parameters.
+
+the schema (every row and default), params files, value checks, validated settings.
+"""

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from invpend_ros.params.checks import ConfigError, non_negative
+from invpend_ros.params.schema import default
 from invpend_ros.design.delay import ACTUATIONS
 
 ACTUATION_MODES = ACTUATIONS
@@ -60,7 +61,7 @@ class Actuator:
 
 
 def actuator_from_params(params: Mapping[str, Any]) -> Actuator:
-    """Read ``actuator_gain`` (default 1.0) and ``actuation_delay`` (default 0.0 s).
+    """Read ``actuator_gain`` and ``actuation_delay`` (unset: the schema defaults, 1 and 0 s).
 
     Parameters
     ----------
@@ -72,7 +73,8 @@ def actuator_from_params(params: Mapping[str, Any]) -> Actuator:
     Actuator
         The validated actuator of eq A1.
     """
-    return Actuator(params.get("actuator_gain", 1.0), params.get("actuation_delay", 0.0))
+    return Actuator(params.get("actuator_gain", default("actuator_gain")),
+                    params.get("actuation_delay", default("actuation_delay")))
 
 
 def delay_steps(delay: float, h: float) -> int:

@@ -116,6 +116,17 @@ class LoopClock:
         self.started = True
         self._slot0 = (monotonic_ns, clock_ns)
 
+    def reconfigure(self, watchdog_timeout: float) -> None:
+        """Take a new ``watchdog_timeout`` (a live parameter change, at a step boundary).
+
+        Parameters
+        ----------
+        watchdog_timeout : float
+            Age (s) of the newest force beyond which zero force is held; it applies from the
+            next :meth:`stale` and :meth:`hold`.
+        """
+        self.watchdog_timeout = watchdog_timeout
+
     def pause(self, monotonic_ns: int) -> None:
         """Stop the loop now (the plant deactivates); :meth:`resume` continues it.
 
@@ -146,6 +157,10 @@ class LoopClock:
     def loop_up(self) -> bool:
         """Whether a valid force has arrived (before that, realtime publishes x0 only)."""
         return self.u_stamp >= 0
+
+    def advance(self) -> None:
+        """Move on to the next sample: ``k`` becomes k + 1 (:meth:`next_sample` stamps it)."""
+        self.k += 1
 
     def next_sample(self) -> int:
         """Stamp of the sample about to be published (index ``k``); it becomes ``t_ns``.
@@ -275,6 +290,14 @@ class LoopClock:
             Its stamp (ns).
         """
         self.u_good, self.u_stamp = u, ns
+
+    def drop_force(self) -> None:
+        """Hold zero force from now on (the plant was reset) until the next :meth:`accept`.
+
+        The stamp of the last accepted force stays: the loop stays up, and :meth:`stale`,
+        :meth:`fresh` and the watchdog still count from it.
+        """
+        self.u_good = 0.0
 
     def fresh(self) -> bool:
         """Whether the held force answers the last sample.

@@ -158,6 +158,35 @@ class Simulation:
         """
         self.t_ns = self.origin_ns = int(origin_ns)
 
+    def skip_to(self, t_ns: int) -> None:
+        """Realtime, before the first force: the next period starts at ``t_ns``, none integrated.
+
+        The state stays (x0 is published meanwhile), and so do the random stream, the pushes
+        and their time origin.
+
+        Parameters
+        ----------
+        t_ns : int
+            Plant time (ns) of the start of the next period: the stamp of the last sample.
+        """
+        self.t_ns = t_ns
+
+    def reconfigure(self, cfg: PlantConfig) -> None:
+        """Run on ``cfg`` from now on (a live parameter change, at a step boundary).
+
+        The state, random stream, scheduled forces, pushes and failure stay: the new noise,
+        limits and fall policy act from the next :meth:`advance` (the force limit from the
+        next :meth:`command`), a new initial state at the next :meth:`reset`.  The measured
+        channels stay those of construction (C is a read-only parameter).
+
+        Parameters
+        ----------
+        cfg : PlantConfig
+            The new validated configuration (:func:`build_plant`), of the same model, timing
+            and measured channels.
+        """
+        self.cfg = cfg
+
     def reset(self) -> None:
         """Restore the initial state, re-seed, clear the failure, the forces and the pushes."""
         s = self.cfg.settings

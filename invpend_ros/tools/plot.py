@@ -120,8 +120,7 @@ def _latency_axis(ax: plt.Axes, table: Mapping[str, np.ndarray]) -> None:
 def plot_table(table: Mapping[str, np.ndarray], path: str | Path,
                force_limit: float | None = None, title: str | None = None) -> Path:
     """
-    Draw a run's per-step table (see :func:`invpend_ros.tools.harness_parts.table.write_csv`) to a
-    PNG.
+    Draw a run's per-step table to a PNG (:func:`~.harness_parts.table.write_csv` writes it).
 
     One row per joint (position or angle on the left, velocity on the right), then the force
     and the latency histogram.

@@ -31,6 +31,7 @@ from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from invpend_ros.params import files as paramfile  # noqa: E402
+from invpend_ros.params.schema import default  # noqa: E402
 from invpend_ros.params.settings import (controller_from_params,  # noqa: E402
                                          estimator_from_params, timing_from_params)
 from invpend_ros.params.settings import model_from_params  # noqa: E402
@@ -61,13 +62,13 @@ def build_loop(args: argparse.Namespace) -> tuple[ClosedLoop, Criteria, dict[str
         estimator = BatchKalman(model, est_settings, timing.period, args.noise_seed)
         channels = list(est_settings.channels)
     track = args.track_limit if args.track_limit is not None else \
-        float(plant.get("track_limit", 0.0) or 0.0)
+        float(plant.get("track_limit") or default("track_limit"))
     fall = args.fall_angle if args.fall_angle is not None else \
-        float(plant.get("fall_angle", 0.0) or 0.0) or 0.5 * math.pi
+        float(plant.get("fall_angle") or default("fall_angle")) or 0.5 * math.pi
     loop = ClosedLoop(model, design, settings.force_limit, settings.setpoint, timing.substeps,
                       estimator)
     criteria = Criteria(args.horizon, args.settle_angle, fall, track)
-    info = {"model": ctl.get("model", "single"), "n_links": model.n_links,
+    info = {"model": ctl.get("model", default("model")), "n_links": model.n_links,
             "integral": settings.integral, "force_limit": settings.force_limit,
             "period": timing.period, "substeps": timing.substeps, "horizon": args.horizon,
             "settle_angle": args.settle_angle, "fall_angle": fall, "track_limit": track,

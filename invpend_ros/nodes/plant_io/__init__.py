@@ -1,1 +1,4 @@
-"""plant_io."""
+"""What the plant node publishes and hears besides the loop.
+
+outputs, pushes, counters, viewer topics.
+"""

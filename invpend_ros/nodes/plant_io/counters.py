@@ -26,6 +26,10 @@ class PlantStats:
         self._pub_log: dict[int, float] = {}
         self._last_steps, self._last_faults = 0, 0
 
+    def count(self, counter: str, times: int = 1) -> None:
+        """Add ``times`` (a bool counts 0 or 1) to ``counter``, a key of :attr:`n`."""
+        self.n[counter] += times
+
     def stepped(self, failure: str) -> None:
         """Count one control step (and a new ``failure``, logged), after the simulation ran."""
         p, n = self._plant, self.n

@@ -46,15 +46,14 @@ class PlantPushes:
         node, sim, clock = self.node, self.node.sim, self.node.clock
         now = sim.t_ns if node.lockstep else clock.arrival_ns(time.monotonic_ns())
         start = stamp_ns(msg.header.stamp) or now
-        n = node.stats.n
         try:
             if not (node.lockstep or clock.started):
                 raise ConfigError("disturbance: before the loop started")
             d = sim.push(msg.wrench.force.x, ifc.TORQUE_Z_SIGN * msg.wrench.torque.z, start, now)
         except ConfigError as exc:
-            n["rejected_disturbance"] += 1
+            node.stats.count("rejected_disturbance")
             node.get_logger().warning(f"disturbance refused ({exc})", throttle_duration_sec=5.0)
             return
-        n["disturbances"] += 1
+        node.stats.count("disturbances")
         node.get_logger().info(f"push {d.force:g} N, {d.torque:g} N m from {start * 1e-9:.3f} s "
                                f"for {d.duration:g} s")

@@ -1,1 +1,4 @@
-"""ros."""
+"""ROS plumbing shared by the nodes.
+
+lifecycle, parameters, diagnostics, messages, QoS, process main.
+"""

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 from rclpy.node import Node
 
 from invpend_ros.assembly.design_margins import (diagnostics_values, MarginsWorker,
-                                                  summary_line, warnings)
+                                                 summary_line, warnings)
 from invpend_ros.design.lqr import Design
 from invpend_ros.nodes.ros.diagnostics import RecentStats
 from invpend_ros.nodes.ros.peer_params import PeerParameters

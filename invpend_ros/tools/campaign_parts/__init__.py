@@ -1,1 +1,1 @@
-"""campaign_parts."""
+"""The campaign's outputs: the summary, ``campaign.json``, ``cases.csv`` and ``success.png``."""

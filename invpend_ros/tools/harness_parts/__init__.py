@@ -1,1 +1,4 @@
-"""harness_parts."""
+"""The harness's parts.
+
+the scenario, node processes, the recorder, the table, MCAP, verdicts, files.
+"""

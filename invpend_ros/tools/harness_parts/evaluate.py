@@ -15,6 +15,7 @@ import numpy as np
 
 from invpend_ros import interface as ifc
 from invpend_ros.params.files import node_fqn
+from invpend_ros.params.schema import default
 from invpend_ros.plant.truth import differing
 from invpend_ros.analysis import run_metrics as metrics
 from invpend_ros.tools.harness_parts.recorder import Sample
@@ -89,9 +90,9 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
         dict, dict]:
     """Per-step table and summary dict of a recording (:mod:`invpend_ros.analysis.run_metrics`)."""
     ctrl, plant = params["controller"], params["plant"]
-    setpoint = float(ctrl.get("setpoint", 0.0) or 0.0)
+    setpoint = float(ctrl.get("setpoint") or default("setpoint"))
     table = trim(build_table(rec.samples, setpoint=setpoint), sc.duration)
-    fall = float(plant.get("fall_angle", 0.0) or 0.0)
+    fall = float(plant.get("fall_angle") or default("fall_angle"))
     swingup = ctrl.get("mode") == "swingup"
     thresholds = metrics.Thresholds(fall_angle=math.inf if swingup else
                                     fall if fall > 0 else math.pi / 2)
@@ -114,8 +115,9 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
     else:
         out["latency_ms"]["source"] = ("recorder (force arrival at the recorder − measurement "
                                        "publish time, DDS source timestamp)")
-    rate = float(plant.get("control_rate", 100.0) or 100.0)
-    force_limit = float(ctrl.get("force_limit", 0.0) or plant.get("force_limit", 0.0) or 0.0)
+    rate = float(plant.get("control_rate") or default("control_rate"))
+    force_limit = float(ctrl.get("force_limit") or plant.get("force_limit")
+                        or default("force_limit"))
     out.update({
         "completed": rec.failure is None,
         "error": rec.failure,

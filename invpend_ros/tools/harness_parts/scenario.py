@@ -17,6 +17,7 @@ import yaml
 
 from invpend_ros import interface as ifc
 from invpend_ros.params import files as paramfile
+from invpend_ros.params.schema import default
 
 NODES = ("plant", "estimator", "controller")
 
@@ -108,11 +109,11 @@ class Scenario:
         return {n: paramfile.node_params(docs, n, self.namespace) for n in NODES}
 
     def resolved_time_mode(self) -> str:
-        """``--time-mode``, else the plant's ``time_mode`` from the file, else ``realtime``."""
+        """``--time-mode``, else the plant's ``time_mode`` from the file, else the schema's."""
         mode = self.time_mode
         if mode is None:
             plant = paramfile.node_params(load_params(self.params_file), "plant", self.namespace)
-            mode = plant.get("time_mode", ifc.REALTIME)
+            mode = plant.get("time_mode", default("time_mode"))
         if mode not in ifc.TIME_MODES:
             raise HarnessError(f"time_mode: must be {' or '.join(ifc.TIME_MODES)}, got {mode!r}")
         return mode
