@@ -88,7 +88,7 @@ class Monitor(ThrottledLogging, Node):
 
     def _counted(self, topic: str,
                  on_msg: Callable[[Any], None] | None) -> Callable[[Any], None]:
-        """The callback of ``topic``: note the arrival (for its rate), then ``on_msg``."""
+        """Return the callback of ``topic``: note the arrival (its rate), then ``on_msg``."""
         arrivals = self.arrivals[topic]
 
         def cb(msg: Any) -> None:

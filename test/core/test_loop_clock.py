@@ -101,3 +101,48 @@ def test_realtime_effect_times_on_arrival_and_next_tick():
     assert c.effect_ns(arrival, "next_tick", 0.0) == t2 + T
     assert c.effect_ns(arrival, "on_arrival", 0.0125) == t2 + 3_300_000 + 12_500_000
     assert c.effect_ns(5_000 + 3 * T, "next_tick", 0.0) == t2 + 2 * T   # at a slot's start
+
+
+def test_advance_moves_to_the_next_sample():
+    """advance: k + 1, stamped k·T (lockstep) or by the slot (realtime) at next_sample."""
+    c = LoopClock(T, lockstep=True, watchdog_timeout=0.2)
+    c.start()
+    assert c.next_sample() == 0
+    c.advance()
+    c.advance()
+    assert c.k == 2 and c.t_ns == 0            # the stamp waits for next_sample
+    assert c.next_sample() == 2 * T
+    r = _realtime()
+    r.advance()
+    assert r.k == 1 and r.next_sample() == 1_000_000_000_000   # still slot 0
+
+
+def test_drop_force_holds_zero_and_keeps_the_stamp():
+    """After a plant reset: zero is held, the loop stays up and stale/fresh use the stamp."""
+    c = _realtime()
+    t0 = c.next_sample()
+    c.accept(2.0, t0)
+    c.drop_force()
+    assert c.u_good == 0.0 and c.u_stamp == t0 and c.loop_up and c.fresh()
+    assert c.hold(1, now=0.0) == (0.0, None)
+    assert c.stale(t0)                          # not newer than the last accepted
+    c.take_slots(5_000 + T)
+    c.next_sample()
+    c.accept(1.0, c.t_ns)
+    assert c.hold(1, now=0.0) == (1.0, None)
+
+
+def test_reconfigure_changes_the_watchdog_timeout():
+    """A new watchdog_timeout applies to the next stale() and hold()."""
+    c = _realtime(watchdog=0.2)
+    t0 = c.next_sample()
+    c.accept(2.0, t0)
+    c.take_slots(5_000 + 3 * T)
+    c.next_sample()
+    assert c.hold(1, now=0.0) == (2.0, None)   # age 0.03 s < 0.2 s
+    assert not c.stale(t0 + T)                  # 0.02 s before the last sample
+    c.reconfigure(0.015)
+    assert c.watchdog_timeout == 0.015
+    u, event = c.hold(1, now=1.0)
+    assert u == 0.0 and event.kind == "tripped"
+    assert c.stale(t0 + T)                      # 0.02 s > 0.015 s: a backlog now

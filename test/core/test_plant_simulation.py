@@ -18,7 +18,7 @@ MODELS = ('single', 'double', 'triple')
 T = 0.01
 
 
-def plant(model, physics_rate=400.0, Vd=None, seed=3):
+def plant(model, physics_rate=400.0, Vd=None, seed=3, **extra):
     """Return a validated plant config: no fall or track checks, no limit, noise-free."""
     n = {'single': 4, 'double': 6, 'triple': 8}[model]
     values = {'model': model, 'control_rate': 100.0, 'physics_rate': physics_rate,
@@ -26,7 +26,7 @@ def plant(model, physics_rate=400.0, Vd=None, seed=3):
               'Vd': [0.0] * n if Vd is None else Vd, 'Vn': [0.0], 'measured': ['cart_position'],
               'seed': seed, 'fall_angle': 0.0, 'track_limit': 0.0, 'force_limit': 0.0,
               'fall_policy': 'continue', 'watchdog_timeout': 0.2, 'lockstep_timeout': 1.0}
-    return build(values)
+    return build({**values, **extra})
 
 
 @pytest.mark.parametrize('name', MODELS)
@@ -106,3 +106,37 @@ def test_process_noise_covariance_per_period_is_vd_times_period(substeps):
     z = norm.ppf(1 - alpha / 2)
     off = S[~np.eye(n, dtype=bool)]
     assert np.abs(off).max() < z * np.sqrt(N), (np.abs(off).max() / N, z / np.sqrt(N))
+
+
+def test_reconfigure_keeps_state_and_random_stream():
+    """reconfigure(cfg): the run goes on (state, noise draws) on the new limits and noise."""
+    cfg = plant('single', Vd=[0.0, 0.0, 1e-3, 1e-3])
+    a, b = Simulation(cfg), Simulation(cfg)
+    for _ in range(5):
+        a.step(1.0)
+        b.step(1.0)
+    b.reconfigure(plant('single', Vd=[0.0, 0.0, 1e-3, 1e-3]))   # equal values: same run
+    for _ in range(5):
+        a.step(1.0)
+        b.step(1.0)
+    np.testing.assert_array_equal(a.x, b.x)
+    limited = plant('single', Vd=[0.0, 0.0, 1e-3, 1e-3], force_limit=0.5)
+    b.reconfigure(limited)
+    assert b.cfg is limited and b.t_ns == a.t_ns
+    assert b.command(1.0, b.effect_ns(b.t_ns)) == 0.5 and b.saturated
+
+
+def test_skip_to_moves_the_next_period_without_integrating():
+    """Realtime before the first force: time moves on, the state and the stream stay."""
+    cfg = plant('single', Vd=[0.0, 0.0, 1e-3, 1e-3])
+    sim, ref = Simulation(cfg), Simulation(cfg)
+    t0 = 1_700_000_000_000_000_000
+    sim.start(t0)
+    ref.start(t0 + 3 * 10_000_000)
+    sim.skip_to(t0 + 3 * 10_000_000)
+    assert sim.t_ns == ref.t_ns and sim.origin_ns == t0
+    np.testing.assert_array_equal(sim.x, cfg.settings.initial_state)
+    sim.advance()
+    ref.advance()
+    np.testing.assert_array_equal(sim.x, ref.x)
+    assert sim.t_ns == t0 + 4 * 10_000_000
