@@ -19,6 +19,11 @@ Field names follow the ROS messages (``header.stamp.sec/nanosec``, JointState's 
 WrenchStamped's ``wrench.force.x``), so one Foxglove layout plots either this view or the ROS
 topics through a bridge.  The WebSocket subprotocol is the SDK's (``foxglove.sdk.v1``).
 Nothing is encoded for a channel that no client has subscribed to.
+
+The server is read-only: it advertises no capabilities (no ``clientPublish``, ``parameters``
+or ``services``), so a client can subscribe and nothing else.  The SDK checks neither the
+``Host`` nor the ``Origin`` of a connection, which is why: any page a local browser opens can
+read these channels (docs/dashboard.md, "Security").  Add a capability only behind such a check.
 """
 
 from __future__ import annotations
