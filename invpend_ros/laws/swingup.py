@@ -218,9 +218,8 @@ def swingup_from_params(params: Mapping[str, Any]) -> SwingUpSettings:
     SwingUpSettings
         The validated settings.
     """
-    base = SwingUpSettings()
-    values = {name: float(params.get(f"swingup_{name}", getattr(base, name)))
-              for name in base.__dataclass_fields__}
+    values = {name: float(params.get(f"swingup_{name}", default(f"swingup_{name}")))
+              for name in SwingUpSettings.__dataclass_fields__}
     return SwingUpSettings(**values)
 
 

@@ -15,7 +15,7 @@ from invpend_ros.params.files import loop_params
 
 
 def loop_of(path, time_mode='lockstep'):
-    """The configured loop of a params file, as ``robustness`` builds it."""
+    """Build the configured loop of a params file, as ``robustness`` does."""
     return configured_loop(**loop_params(path, time_mode))
 
 

@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 
 
 def loop_of(path, time_mode='lockstep'):
-    """The configured loop of a params file, as ``robustness`` builds it."""
+    """Build the configured loop of a params file, as ``robustness`` does."""
     return configured_loop(**loop_params(path, time_mode))
 
 

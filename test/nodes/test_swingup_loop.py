@@ -106,7 +106,7 @@ def test_bad_mode_and_prior_are_config_errors(tmp_path):
     code, err, _ = run_config_error('controller',
                                     [SWINGUP, layer(tmp_path, 'controller', 'mode: spin')])
     assert code == 2 and node_lines(err, 'controller') == [
-        "[controller] mode: must be one of swingup, balance; got 'spin'"], err
+        "[controller] mode: must be one of balance, swingup; got 'spin'"], err
     code, err, _ = run_config_error(
         'estimator', [SWINGUP, layer(tmp_path, 'estimator', 'initial_estimate: [0.0, 3.1]')])
     assert code == 2 and node_lines(err, 'estimator') == [

@@ -59,7 +59,7 @@ def node_command(exe: str) -> tuple[list[str], bool]:
             return [str(path)], True
     except (LookupError, OSError, ValueError):
         pass
-    return [sys.executable, "-m", f"{PACKAGE}.nodes.entry", exe], False
+    return [sys.executable, "-m", f"{PACKAGE}.nodes.start", exe], False
 
 
 def last_error_line(text: str) -> str:
