@@ -60,7 +60,7 @@ class Configured:
 
 
 def configured(path: str, time_mode: str | None = None) -> Configured:
-    """Build the loop of a params file (:func:`~.assembly.designed_loop.configured_loop`).
+    """Build the loop of a params file (:func:`configured_loop` of the assembly).
 
     A ConfigError for an invalid configuration, a UsageError for an unreadable file.
     """
