@@ -122,6 +122,8 @@ FAILURE = "failure"
 WATCHDOG_ACTIVE = "watchdog_active"
 LATENCY_P50_US = "latency_p50_us"
 LATENCY_P99_US = "latency_p99_us"
+#: The controller's delay margin of the designed loop, s (inf: none; NaN: not analysed yet).
+DELAY_MARGIN_S = "delay_margin_s"
 LATENCY_RUN_P50_US = "latency_run_p50_us"
 LATENCY_RUN_P99_US = "latency_run_p99_us"
 LATENCY_MAX_US = "latency_max_us"
@@ -161,7 +163,7 @@ CONTROLLER_COUNTERS = ("steps", "rejected_estimate", "out_of_order", "saturated"
 CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_abs_eig",
                    "design", "setpoint", FORCE_LIMIT, "integrator_z", "mode",
                    "mode_switches", SATURATION_SHARE) + CONTROLLER_COUNTERS + (
-                       CONFIG_CHANGES, "K_u", "design_delay_s", "delay_margin_s",
+                       CONFIG_CHANGES, "K_u", "design_delay_s", DELAY_MARGIN_S,
                        "gain_margin_lower", "gain_margin_upper", "sensitivity_peak",
                        "margins_noise", "control_latency_p99_us")
 #: Lifecycle keys of every loop node (``nodes/managed.py``): the state label (unconfigured,

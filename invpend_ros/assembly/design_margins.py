@@ -147,6 +147,40 @@ def diagnostics_values(m: Margins | None, error: str | None = None) -> dict[str,
             "sensitivity_peak": r.sensitivity_peak, "margins_noise": m.noise}
 
 
+def delay_warning(delay_margin: float | None, latency_p99: float,
+                  unknown_delay: float = 0.0) -> str | None:
+    """Return the warning when the delay the design does not know exceeds its delay margin.
+
+    The delay the loop has but the design does not compensate is the measured
+    sensor-to-actuation latency (realtime ``on_arrival``: a force acts when it arrives) plus
+    any ``actuation_delay`` only the plant has.  Beyond the delay margin the loop is unstable
+    (docs/robustness.md), so the line says what to do.
+
+    Parameters
+    ----------
+    delay_margin : float or None
+        Delay margin of the designed loop, s (None: infinite).
+    latency_p99 : float
+        Measured sensor-to-actuation latency p99, s (NaN: not measured, or not a delay here).
+    unknown_delay : float, optional
+        Further input delay the design does not know, s (a plant-only ``actuation_delay``).
+
+    Returns
+    -------
+    str or None
+        One line, or None when the margin covers the delay.
+    """
+    latency = latency_p99 if math.isfinite(latency_p99) else 0.0
+    total = latency + unknown_delay
+    if delay_margin is None or not total > delay_margin:
+        return None
+    parts = ([f"measured sensor-to-actuation latency p99 {_ms(latency)}"] if latency else []) + \
+        ([f"actuation delay the design does not know {_ms(unknown_delay)}"]
+         if unknown_delay else [])
+    return (f"delay margin {_ms(delay_margin)} < {' + '.join(parts)}: this loop cannot balance "
+            f"here; use lockstep, or measure an angle (docs/limits.md)")
+
+
 def warnings(m: Margins | None, latency_p99: float) -> list[str]:
     """Reasons to warn: delay margin below the latency p99 (s; NaN: not measured), Ms > 6.
 
@@ -160,15 +194,13 @@ def warnings(m: Margins | None, latency_p99: float) -> list[str]:
     Returns
     -------
     list[str]
-        One message per reason, empty when none applies.
+        One message per reason (:func:`delay_warning`; Ms), empty when none applies.
     """
     if m is None:
         return []
-    r, out = m.robustness, []
-    dm = r.delay_margin_s
-    if dm is not None and math.isfinite(latency_p99) and dm < latency_p99:
-        out.append(f"delay margin {_ms(dm)} < measured sensor-to-actuation latency p99 "
-                   f"{_ms(latency_p99)}")
+    r = m.robustness
+    delay = delay_warning(r.delay_margin_s, latency_p99)
+    out = [] if delay is None else [delay]
     if r.sensitivity_peak > MS_LIMIT:
         out.append(f"Ms {r.sensitivity_peak:.3g} > {MS_LIMIT:g} (fragile: a small model or "
                    f"gain error destabilises)")

@@ -29,6 +29,7 @@ from invpend_ros import interface as ifc
 from invpend_ros.analysis import monte_carlo, variation
 from invpend_ros.assembly.designed_loop import build_belief
 from invpend_ros.params.checks import ConfigError
+from invpend_ros.params.files import config_file
 from invpend_ros.params.schema import with_defaults
 from invpend_ros.tools import harness
 from invpend_ros.tools.campaign_parts.campaign_files import format_report, write_outputs
@@ -228,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``campaign`` CLI; returns the exit status (see the module docstring)."""
     args = build_parser().parse_args(argv)
-    args.params_file = args.params_file or harness.default_params_file()
+    args.params_file = args.params_file or str(config_file("single"))
     client = cluster = None
     try:
         plan = make_plan(args)

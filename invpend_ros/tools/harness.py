@@ -52,8 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="harness", description=__doc__.strip().split("\n\n")[0],
         epilog="example: harness --duration 5 --time-mode lockstep --set controller.R=[0.1]")
     ap.add_argument("--params-file", type=Path, default=None,
-                    help="node parameters (default: config/single.yaml of the source checkout, "
-                         "else the installed share/invpend_ros/config/single.yaml)")
+                    help="node parameters (default: config/single_full_state.yaml of the "
+                         "source checkout, else the installed share/invpend_ros/config/ one)")
     ap.add_argument("--duration", type=float, default=10.0,
                     help="simulated seconds to record (lockstep: by the true_state stamps; "
                          "realtime: wall time); default 10")

@@ -15,7 +15,8 @@ import numpy as np
 
 from invpend_ros import interface as ifc
 from invpend_ros.params.files import node_fqn
-from invpend_ros.params.schema import default
+from invpend_ros.assembly.design_margins import delay_warning
+from invpend_ros.params.schema import default, with_defaults
 from invpend_ros.plant.truth import differing
 from invpend_ros.analysis import run_metrics as metrics
 from invpend_ros.tools.harness_parts.recorder import Sample
@@ -141,4 +142,29 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
         "stop_signals": {n: e["stop_signal"] for n, e in rec.exits.items()},
         "messages": {k: len(v) for k, v in rec.samples.items()},
     })
+    out["delay_warning"] = delay_warning_of(out, mode, params)
     return table, out
+
+
+def delay_warning_of(summary: Mapping[str, Any], mode: str,
+                     params: Mapping[str, dict]) -> str | None:
+    """The controller's delay margin against the delay its design does not know, or None.
+
+    That delay is the measured latency p99 in realtime ``on_arrival`` (less one period for
+    ``next_tick``, which the design knows; none in lockstep, where a force acts at its
+    sample's time) plus the plant's ``actuation_delay`` beyond the controller's
+    (:func:`invpend_ros.assembly.design_margins.delay_warning`, the rule the controller warns by).
+    """
+    margin = to_ms(ifc.DELAY_MARGIN_S, summary["last_diagnostics"]["controller"].get(
+        ifc.DELAY_MARGIN_S, "nan"))
+    if margin is None:      # not analysed yet, or infinite
+        return None
+    plant = with_defaults("plant", params["plant"])
+    ctrl = with_defaults("controller", params["controller"])
+    latency = 0.0
+    p99 = summary.get("latency_ms", {}).get("p99")
+    if mode == ifc.REALTIME and p99 is not None:
+        latency = 1e-3 * p99 - (1.0 / plant["control_rate"]
+                                if plant["actuation"] == "next_tick" else 0.0)
+    unknown = max(0.0, plant["actuation_delay"] - ctrl["actuation_delay"])
+    return delay_warning(1e-3 * margin, max(0.0, latency), unknown)

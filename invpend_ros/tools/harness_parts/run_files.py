@@ -71,6 +71,7 @@ def format_report(s: Mapping[str, Any], out: Path) -> str:
         f"real-time factor: {_fmt(s['real_time_factor'], '.3g')} (sim s / wall s)",
         *([f"truth differs from the belief: {describe(s['truth_differs'])}"]
           if s.get("truth_differs") else []),
+        *([f"WARNING: {s['delay_warning']}"] if s.get("delay_warning") else []),
         f"exit codes: {codes}",
     ]
     return "\n".join(lines)

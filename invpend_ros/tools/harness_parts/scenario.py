@@ -27,8 +27,13 @@ class HarnessError(RuntimeError):
 
 
 def default_params_file() -> Path:
-    """Return ``config/single.yaml`` (:func:`invpend_ros.params.files.config_file`)."""
-    return paramfile.config_file("single")
+    """Return ``config/single_full_state.yaml``, the demo's (:func:`~.params.files.config_file`).
+
+    The first run must balance on a busy 2-core machine in realtime: the seed's cart-only
+    ``single.yaml`` stands only 7.8 ms of latency (docs/robustness.md), the full-state loop
+    172 ms.
+    """
+    return paramfile.config_file("single_full_state")
 
 
 def load_params(path: str | Path) -> dict:
