@@ -4,6 +4,9 @@ Domain: ``INVPEND_TEST_DOMAIN_ID`` when set (parallel sessions on one machine mu
 their own), otherwise one drawn from the pid and the clock, so that two sessions started
 without it rarely meet; the nodes and probes of one session share it through the environment.
 
+Test helpers live in ``test/support`` (this directory is on ``sys.path``: pytest inserts a
+rootdir conftest's directory), its fixtures are imported here.
+
 ``INVPEND_NO_SKIP=1`` (set by ``.ci/run``) turns the environment skips of :func:`require`
 (root/iproute2, colcon, ament_index, rclpy) into failures: in CI a missing tool is an error.
 """
@@ -13,6 +16,8 @@ import time
 import warnings
 
 import pytest
+# The fixtures every test may use (factories whose teardown stops what they started).
+from support.fixtures import open_probe, start_loop, start_node  # noqa: F401
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 if os.environ.get('INVPEND_TEST_DOMAIN_ID'):

@@ -1,4 +1,7 @@
-"""LQR/LQI design and the runtime controller: stability, integral action, anti-windup."""
+"""LQR/LQI design: closed-loop stability, discretisation, uncontrollable and unobservable named.
+
+The runtime law (integral action, anti-windup, retune): test/laws/test_feedback.py.
+"""
 
 import control
 import numpy as np
@@ -9,8 +12,6 @@ from invpend_ros.params.settings import controller_from_params
 from invpend_ros.params.checks import ConfigError
 from invpend_ros.design.lqr import (check_controllable, check_observable, design_controller,
                                     discretize)
-from invpend_ros.laws.feedback import Controller
-from invpend_ros.physics.integrate import zoh_step
 from invpend_ros.physics.model import default_double, default_single, default_triple
 
 MODELS = {"single": default_single, "double": default_double, "triple": default_triple}
@@ -110,77 +111,6 @@ def test_uncontrollable_and_unobservable_are_named():
         check_observable(A, C, ["pole1_angle"])
     check_observable(A, np.array([[1.0, 0.0, 0.0, 0.0]]), ["cart_position"])  # seed 002 eq 17
     assert np.linalg.matrix_rank(control.ctrb(*default_triple().linearize())) == 8
-
-
-def run_with_bias(model, integral, bias=1.0, seconds=60.0, setpoint=0.5):
-    d = design_controller(model, controller_from_params(model, {"integral": integral}), T)
-    ctl = Controller(d, setpoint=setpoint)
-    x = np.zeros(model.n_x)
-    x[1] = 0.05
-    for _ in range(int(seconds / T)):
-        x = zoh_step(model.dynamics, x, ctl.step(x) + bias, T, 2)
-    return x
-
-
-@pytest.mark.parametrize("name", ["single", "double"])
-def test_integral_action_removes_steady_cart_error_under_force_bias(name):
-    model = MODELS[name]()
-    plain = run_with_bias(model, "none")
-    lqi = run_with_bias(model, "lqi")
-    assert abs(plain[0] - 0.5) > 0.2          # plain LQR settles off the setpoint
-    assert abs(lqi[0] - 0.5) < 1e-3           # LQI removes it
-    assert np.abs(lqi[1:model.n_q]).max() < 1e-4
-
-
-def test_seed_integral_form_removes_cart_error_for_double():
-    x = run_with_bias(default_double(), "seed", seconds=120.0)
-    assert abs(x[0] - 0.5) < 0.05
-
-
-def test_saturation_and_anti_windup():
-    model = default_single()
-    d = design_controller(model, controller_from_params(model, {"integral": "lqi"}), T)
-    ctl = Controller(d, setpoint=5.0, force_limit=2.0)
-    x = np.zeros(4)
-    for _ in range(200):
-        u = ctl.step(x)
-        assert abs(u) <= 2.0
-    assert ctl.saturated
-    assert ctl.z == 0.0                       # the integrator did not wind up while saturated
-    free = Controller(d, setpoint=5.0, force_limit=0.0)
-    for _ in range(200):
-        free.step(x)
-    assert abs(free.z) > 1.0
-
-
-def test_large_step_with_saturation_recovers():
-    model = default_single()
-    d = design_controller(model, controller_from_params(model, {"integral": "lqi"}), T)
-    ctl = Controller(d, setpoint=1.0, force_limit=20.0)
-    x = np.zeros(4)
-    x[1] = 0.2
-    peak = 0.0
-    for _ in range(3000):
-        u = ctl.step(x)
-        peak = max(peak, abs(u))
-        x = zoh_step(model.dynamics, x, u, T, 2)
-    assert peak == pytest.approx(20.0)
-    assert abs(x[0] - 1.0) < 1e-3 and abs(x[1]) < 1e-4
-
-
-def test_retune_and_reset():
-    model = default_single()
-    d1 = design_controller(model, controller_from_params(model, {"integral": "lqi"}), T)
-    d2 = design_controller(model, controller_from_params(
-        model, {"integral": "lqi", "Q": [10.0, 10.0, 10.0, 100.0]}), T)
-    ctl = Controller(d1, setpoint=1.0)
-    for _ in range(10):
-        ctl.step(np.zeros(4))
-    z = ctl.z
-    ctl.retune(d2, setpoint=1.0, force_limit=0.0)
-    assert ctl.z == z and ctl.design is d2
-    ctl.reset()
-    assert ctl.z == 0.0
 
 
 def test_gravity_zero_is_named_as_the_uncontrollable_cause():

@@ -28,14 +28,6 @@ def pic():
     return model, design_controller(model, controller_from_params(model, BALANCE), T)
 
 
-def test_wrap_angle():
-    th = np.array([0.0, math.pi, -math.pi, 2 * math.pi + 0.1, -3 * math.pi / 2, 7.0])
-    w = wrap_angle(th)
-    assert np.all(w > -math.pi) and np.all(w <= math.pi)
-    np.testing.assert_allclose(w, [0.0, math.pi, math.pi, 0.1, math.pi / 2, 7.0 - 2 * math.pi],
-                               atol=1e-12)
-
-
 @pytest.mark.parametrize("make", [default_single, default_double])
 def test_pivot_energy_rate_is_eq_s1(make):
     """dE_p/dt = −ẍ Σ h_i θ̇_i cos θ_i − θ̇ᵀF_θθθ̇; the total energy's rate is not that."""

@@ -27,9 +27,9 @@ import signal
 from invpend_ros import interface as ifc
 from invpend_ros.nodes.viewers.monitor_view import WATCH_KEYS
 from invpend_ros.params.schema import PARAMETERS
-from loop_util import LoopRun
-from nodes_util import CONFIG, lockstep_layer
 import pytest
+
+from support.nodes import CONFIG, lockstep_layer
 
 ROOT = Path(__file__).resolve().parents[2] / 'invpend_ros'
 #: Modules that write the statuses (their counters are plain dicts keyed by the names).
@@ -198,14 +198,12 @@ def test_named_keys_are_written():
 
 
 @pytest.mark.ros
-def test_every_node_publishes_exactly_its_keys(tmp_path):
-    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path)], tmp_path, 'lockstep')
-    try:
-        run.wait_started()
-        for node in ifc.DIAGNOSTICS_KEYS:
-            assert run.wait_diag(node, lambda *e: True, timeout=15.0, after=0.0), node
-    finally:
-        codes = run.stop(signal.SIGINT)
+def test_every_node_publishes_exactly_its_keys(tmp_path, start_loop):
+    run = start_loop([CONFIG / 'single.yaml', lockstep_layer(tmp_path)], 'lockstep')
+    run.wait_started()
+    for node in ifc.DIAGNOSTICS_KEYS:
+        assert run.wait_diag(node, lambda *e: True, timeout=15.0, after=0.0), node
+    codes = run.stop(signal.SIGINT)
     for node, keys in ifc.DIAGNOSTICS_KEYS.items():
         assert list(run.diag[node][2]) == list(keys), node
     assert all(code == 0 for code, _ in codes.values()), codes

@@ -13,6 +13,7 @@ from conftest import require_import
 import pytest
 
 from invpend_ros.nodes.viewers.monitor_view import at_limit, HOME_CLEAR, render, Snapshot, Status
+from invpend_ros.tools.harness_parts.processes import with_package_path
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -83,7 +84,7 @@ def test_at_limit_sources():
 def fake_loop():
     """Publish fake loop topics in a fresh namespace, yielded (true_state RELIABLE, others not)."""
     rclpy = require_import('rclpy')
-    from nodes_util import fresh_namespace
+    from support.nodes import fresh_namespace
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -151,8 +152,7 @@ def fake_loop():
 def _monitor(ns, *extra, ros=()):
     cmd = [sys.executable, '-m', 'invpend_ros.nodes.start', 'monitor', *extra,
            '--ros-args', '-r', f'__ns:={ns}', *ros]
-    env = dict(os.environ, PYTHONPATH=f'{ROOT}{os.pathsep}{os.environ.get("PYTHONPATH", "")}',
-               PYTHONUNBUFFERED='1')
+    env = with_package_path(os.environ)
     return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 

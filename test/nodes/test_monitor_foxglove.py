@@ -14,11 +14,11 @@ import struct
 import time
 
 from invpend_ros.nodes.viewers.foxglove_view import TOPICS
-from loop_util import LoopRun
-from nodes_util import CONFIG, lockstep_layer, NodeProcess
 import pytest
 from test_foxglove_view import _decoder, SUBPROTOCOLS, TIMEOUT
 import websockets
+
+from support.nodes import CONFIG, lockstep_layer
 
 pytestmark = pytest.mark.ros
 
@@ -61,17 +61,15 @@ async def _session(port, wanted):
         return channels, data
 
 
-def test_monitor_serves_the_running_loop(tmp_path):
+def test_monitor_serves_the_running_loop(tmp_path, start_loop, start_node):
     port = _free_port()
-    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path)], tmp_path, 'lockstep')
-    monitor = NodeProcess('monitor', run.ns, [CONFIG / 'single.yaml'], tmp_path,
-                          args=('--plain', '--foxglove', str(port)))
-    try:
-        run.wait_started()
-        channels, data = asyncio.run(_session(port, 3))
-    finally:
-        code, err = monitor.stop()
-        codes = run.stop()
+    run = start_loop([CONFIG / 'single.yaml', lockstep_layer(tmp_path)], 'lockstep')
+    monitor = start_node('monitor', run.ns, [CONFIG / 'single.yaml'],
+                         args=('--plain', '--foxglove', str(port)))
+    run.wait_started()
+    channels, data = asyncio.run(_session(port, 3))
+    code, err = monitor.stop()
+    codes = run.stop()
     assert code == 0 and 'Traceback' not in err, err
     assert f'ws://127.0.0.1:{port}' in err
     assert all(c == 0 for c, _ in codes.values()), codes

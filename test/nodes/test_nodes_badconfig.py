@@ -9,8 +9,9 @@ exit code 2 (a few seconds unloaded; printed), no traceback, exactly one
 
 from concurrent.futures import ThreadPoolExecutor
 
-from nodes_util import CONFIG, node_lines, run_config_error
 import pytest
+
+from support.nodes import CONFIG, node_lines, run_config_error
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 # (node, YAML line under /**/<node>, parameter the line must name, words of the reason)

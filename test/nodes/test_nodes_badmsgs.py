@@ -18,11 +18,12 @@ from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.ros.messages import set_stamp, stamp_ns
 from invpend_ros.nodes.ros.qos import loop_qos
 from invpend_ros.params.schema import default
-from loop_util import assert_clean_exit, LoopRun, record_qos
-from nodes_util import CONFIG
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
+
+from support.loops import assert_clean_exit, LoopRun, record_qos
+from support.nodes import CONFIG
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 SECOND = 1_000_000_000

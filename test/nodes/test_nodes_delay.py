@@ -16,11 +16,12 @@ from invpend_ros.params.settings import model_from_params
 from invpend_ros.assembly.designed_loop import build_belief, build_controller
 from invpend_ros.params.schema import for_node
 from invpend_ros.params.files import loop_params
-from loop_util import assert_clean_exit, LoopRun
-from nodes_util import CONFIG, lockstep_layer
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+
+from support.loops import assert_clean_exit, LoopRun
+from support.nodes import CONFIG, lockstep_layer
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -67,17 +68,15 @@ def _floats(text):
 
 @pytest.mark.parametrize('config, periods', [('single_full_state.yaml', 2),
                                              ('double.yaml', 1)])
-def test_a_known_delay_is_designed_for_by_the_nodes(tmp_path, config, periods):
+def test_a_known_delay_is_designed_for_by_the_nodes(tmp_path, start_loop, config, periods):
     """/** actuation_delay = d periods: K, K_u, k_z = the hand-built augmented dlqr."""
     delay = 0.01 * periods
     shared = _layer(tmp_path, {'actuation_delay': delay})
     params = [CONFIG / config, lockstep_layer(tmp_path), shared]
-    run = LoopRun(params, tmp_path, 'lockstep')
-    try:
-        run.wait_started()
-        entry = run.wait_diag('controller', _from_estimator, timeout=30.0, after=0.0)
-    finally:
-        codes = run.stop()
+    run = start_loop(params, 'lockstep')
+    run.wait_started()
+    entry = run.wait_diag('controller', _from_estimator, timeout=30.0, after=0.0)
+    codes = run.stop()
     assert_clean_exit(codes)
     assert entry is not None, 'no margins from the estimator in the controller diagnostics'
     v = entry[2]
@@ -98,32 +97,30 @@ def _peak_is(want):
     return match
 
 
-def test_live_estimator_noise_updates_the_controller_margins(tmp_path):
+def test_live_estimator_noise_updates_the_controller_margins(tmp_path, start_loop):
     """A live Vd change on the estimator, then a live Q: the controller's Ms follows both."""
     params = [CONFIG / 'single.yaml', lockstep_layer(tmp_path)]
-    run = LoopRun(params, tmp_path, 'lockstep')
+    run = start_loop(params, 'lockstep')
     new_vd = [1e-4, 1e-2, 1e-4, 1e-2]
-    try:
-        run.wait_started()
-        first = run.wait_diag('controller', _from_estimator, timeout=30.0, after=0.0)
-        (res,) = run.probe.set(f'{run.ns}/estimator', [Parameter('Vd', value=new_vd)])
-        assert res.successful, res.reason
-        values = {**{p.name: p.default for p in for_node('controller')},
-                  **loop_params(str(CONFIG / 'single.yaml'))['controller'],
-                  'time_mode': 'lockstep'}
-        est = loop_params(str(CONFIG / 'single.yaml'))['estimator']
-        want = dm.design_margins(values, build_controller(values).design,
-                                 {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
-        later = run.wait_diag('controller', _peak_is(want), timeout=20.0)
-        new_q = [10.0, 100.0, 10.0, 100.0]
-        (res,) = run.probe.set(f'{run.ns}/controller', [Parameter('Q', value=new_q)])
-        assert res.successful, res.reason
-        values['Q'] = new_q
-        want_q = dm.design_margins(values, build_controller(values).design,
-                                   {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
-        redesigned = run.wait_diag('controller', _peak_is(want_q), timeout=20.0)
-    finally:
-        codes = run.stop()
+    run.wait_started()
+    first = run.wait_diag('controller', _from_estimator, timeout=30.0, after=0.0)
+    (res,) = run.probe.set(f'{run.ns}/estimator', [Parameter('Vd', value=new_vd)])
+    assert res.successful, res.reason
+    values = {**{p.name: p.default for p in for_node('controller')},
+              **loop_params(str(CONFIG / 'single.yaml'))['controller'],
+              'time_mode': 'lockstep'}
+    est = loop_params(str(CONFIG / 'single.yaml'))['estimator']
+    want = dm.design_margins(values, build_controller(values).design,
+                             {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
+    later = run.wait_diag('controller', _peak_is(want), timeout=20.0)
+    new_q = [10.0, 100.0, 10.0, 100.0]
+    (res,) = run.probe.set(f'{run.ns}/controller', [Parameter('Q', value=new_q)])
+    assert res.successful, res.reason
+    values['Q'] = new_q
+    want_q = dm.design_margins(values, build_controller(values).design,
+                               {'Vd': new_vd, 'Vn': est['Vn']}).robustness.sensitivity_peak
+    redesigned = run.wait_diag('controller', _peak_is(want_q), timeout=20.0)
+    codes = run.stop()
     assert_clean_exit(codes)
     assert first is not None and later is not None and redesigned is not None
     assert not math.isclose(want, want_q, rel_tol=1e-3)
@@ -143,12 +140,10 @@ def known_delay_run(request, tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp(config.split('.')[0])
     params = [CONFIG / config, lockstep_layer(tmp_path),
               _layer(tmp_path, {'actuation_delay': 0.01 * periods})]
-    run = LoopRun(params, tmp_path, 'lockstep')
-    try:
+    with LoopRun(params, tmp_path, 'lockstep') as run:
         run.wait_started()
         assert run.spin_until(lambda: run.x()[-1, 0] >= 10.0, 120.0)
         x, u = run.x(), np.array(run.forces)
-    finally:
         codes = run.stop()
     return config, params, x, u, codes
 
@@ -163,7 +158,7 @@ def test_known_delay_balances_through_the_nodes(known_delay_run):
 
 
 def test_known_delay_through_the_nodes_equals_the_batch(known_delay_run):
-    """Nodes = campaign_sim on the same layers (delay-aware filter and gain): |Δ| < 1e-9.
+    """Nodes = analysis.monte_carlo on the same layers (delay-aware filter and gain): |Δ| < 1e-9.
 
     True states and forces matched by stamp over the whole 10 s; the batch reads the same
     parameter files with :mod:`invpend_ros.params.files`, not through ROS.
@@ -185,21 +180,18 @@ def test_known_delay_through_the_nodes_equals_the_batch(known_delay_run):
     assert np.abs(u[sent, 1] - batch.u[ku[sent], 0]).max() < 1e-9
 
 
-def test_unknown_delay_fails_single_through_the_nodes(tmp_path):
+def test_unknown_delay_fails_single_through_the_nodes(tmp_path, start_loop):
     """Plant-only actuation_delay 2T on single.yaml (delay margin 7.8 ms): it falls."""
     plant = tmp_path / 'plant.yaml'
     plant.write_text('/**/plant:\n  ros__parameters:\n    actuation_delay: 0.02\n')
-    run = LoopRun([CONFIG / 'single.yaml', lockstep_layer(tmp_path), plant], tmp_path,
-                  'lockstep')
-    try:
-        run.wait_started()
+    run = start_loop([CONFIG / 'single.yaml', lockstep_layer(tmp_path), plant], 'lockstep')
+    run.wait_started()
 
-        def done():
-            failure = run.value('plant', 'failure', str)
-            return run.x()[-1, 0] >= 10.0 or failure not in (None, '', 'none')
-        run.spin_until(done, 120.0)
-        x = run.x()
-    finally:
-        codes = run.stop()
+    def done():
+        failure = run.value('plant', 'failure', str)
+        return run.x()[-1, 0] >= 10.0 or failure not in (None, '', 'none')
+    run.spin_until(done, 120.0)
+    x = run.x()
+    codes = run.stop()
     assert_clean_exit(codes)
     assert np.abs(x[:, 2]).max() > 0.5, 'single.yaml stayed up with 2T of unknown delay'   # θ1

@@ -13,12 +13,13 @@ import signal
 import time
 
 from invpend_ros.nodes.ros.messages import stamp_ns
-from loop_util import assert_clean_exit, LoopRun, record_qos
-from nodes_util import CONFIG, lockstep_layer, NODES
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+
+from support.loops import assert_clean_exit, LoopRun, record_qos
+from support.nodes import CONFIG, lockstep_layer, NODES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 FULL = CONFIG / 'single_full_state.yaml'

@@ -10,12 +10,13 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from invpend_ros.nodes.ros.messages import stamp_ns
 from invpend_ros.nodes.ros.qos import loop_qos
-from nodes_util import (CONFIG, fresh_namespace, lockstep_layer, observer_layer, Probe, start,
-                        stop_all)
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+
+from support.nodes import (CONFIG, fresh_namespace, lockstep_layer, observer_layer, Probe, start,
+                           stop_all)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -17,13 +17,14 @@ from types import SimpleNamespace
 import control
 from invpend_ros.params.settings import model_from_params
 from invpend_ros.nodes.ros.parameters import plain
-from loop_util import assert_clean_exit, LoopRun
-from nodes_util import CONFIG, lockstep_layer
 import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rclpy.parameter import Parameter
 import scipy.linalg
+
+from support.loops import assert_clean_exit, LoopRun
+from support.nodes import CONFIG, lockstep_layer
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 NAN, INF = math.nan, math.inf

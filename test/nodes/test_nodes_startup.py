@@ -12,13 +12,14 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.ros.qos import loop_qos
-from nodes_util import (CONFIG, DISCOVERY, fresh_namespace, node_lines, NODES, NodeProcess, Probe,
-                        run_config_error, start, stop_all)
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
+
+from support.nodes import (CONFIG, DISCOVERY, fresh_namespace, node_lines, NODES, Probe,
+                           run_config_error, start, stop_all)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 SINGLE = CONFIG / 'single.yaml'
@@ -39,9 +40,11 @@ def running(tmp_path_factory):
         DiagnosticArray, '/diagnostics',
         lambda m: [diag.setdefault(s.hardware_id, s) for s in m.status], 10)
     procs = start(ns, [SINGLE], tmp_path_factory.mktemp('startup'))
-    yield {'ns': ns, 'probe': probe, 'got': got, 'diag': diag, 'procs': procs}
-    stop_all(procs)
-    probe.close()
+    try:
+        yield {'ns': ns, 'probe': probe, 'got': got, 'diag': diag, 'procs': procs}
+    finally:
+        stop_all(procs)
+        probe.close()
 
 
 def test_each_node_answers_on_its_topics(running):
@@ -131,30 +134,22 @@ def test_bad_configs_exit_2_with_one_line_naming_the_parameter(tmp_path):
         assert len(lines) == 1 and lines[0].startswith(f'[{node}] {param}: '), err
 
 
-def test_sigint_and_sigterm_exit_0_without_traceback(tmp_path):
+def test_sigint_and_sigterm_exit_0_without_traceback(open_probe, start_node):
     cases = [(n, s) for n in NODES for s in (signal.SIGINT, signal.SIGTERM)]
     ns = {c: fresh_namespace() for c in cases}
-    probe = Probe('/')
-    procs = {}
-    try:
-        procs = {c: NodeProcess(c[0], ns[c], [SINGLE], tmp_path) for c in cases}
-        # up = its node-private reset service is visible in the graph
-        names = {c: f'{ns[c]}/{c[0]}/reset' for c in cases}
+    probe = open_probe('/')
+    procs = {c: start_node(c[0], ns[c], [SINGLE]) for c in cases}
+    # up = its node-private reset service is visible in the graph
+    names = {c: f'{ns[c]}/{c[0]}/reset' for c in cases}
 
-        def all_up():
-            services = {n for n, _ in probe.node.get_service_names_and_types()}
-            return all(v in services for v in names.values())
-        assert probe.spin_until(all_up, 2 * DISCOVERY)   # six processes start at once
-        for c, p in procs.items():
-            code, err = p.stop(c[1])
-            assert code == 0, (c, code, err)
-            assert 'Traceback' not in err, (c, err)
-    finally:
-        for p in procs.values():
-            if p.proc.poll() is None:
-                p.proc.kill()
-                p.proc.wait()
-        probe.close()
+    def all_up():
+        services = {n for n, _ in probe.node.get_service_names_and_types()}
+        return all(v in services for v in names.values())
+    assert probe.spin_until(all_up, 2 * DISCOVERY)   # six processes start at once
+    for c, p in procs.items():
+        code, err = p.stop(c[1])
+        assert code == 0, (c, code, err)
+        assert 'Traceback' not in err, (c, err)
 
 
 def _watcher_installed(pid, timeout=20.0):
@@ -174,7 +169,7 @@ def _watcher_installed(pid, timeout=20.0):
 
 
 @pytest.mark.parametrize('node,sig', [('estimator', signal.SIGINT), ('plant', signal.SIGTERM)])
-def test_signal_during_start_up_exits_0_without_traceback(tmp_path, node, sig):
+def test_signal_during_start_up_exits_0_without_traceback(start_node, node, sig):
     """A signal at any moment of the start-up (imports, rclpy.init, node build) is a clean exit.
 
     "Any moment" counts from the console script's first line, which installs the signal
@@ -185,19 +180,15 @@ def test_signal_during_start_up_exits_0_without_traceback(tmp_path, node, sig):
     procs, timers = [], []
     try:
         for k, delay in enumerate((0.0, 0.3, 0.7, 1.1, 1.6, 2.4)):
-            p = NodeProcess(node, fresh_namespace(), [SINGLE], tmp_path, tag=f'_{k}')
+            p = start_node(node, fresh_namespace(), [SINGLE], tag=f'_{k}')
             procs.append((delay, p))
             assert _watcher_installed(p.proc.pid)
             timers.append(threading.Timer(delay, p.send, (sig,)))
             timers[-1].start()
+    finally:
         for t in timers:
             t.join()
-        for delay, p in procs:
-            code, err = p.stop(sig)
-            assert code == 0, (delay, code, err)
-            assert 'Traceback' not in err, (delay, err)
-    finally:
-        for _, p in procs:
-            if p.proc.poll() is None:
-                p.proc.kill()
-                p.proc.wait()
+    for delay, p in procs:
+        code, err = p.stop(sig)
+        assert code == 0, (delay, code, err)
+        assert 'Traceback' not in err, (delay, err)

@@ -21,11 +21,12 @@ from invpend_ros.params.files import loop_params
 from invpend_ros.tools.harness_parts.scenario import Scenario
 from invpend_ros.tools.harness_parts.session import run
 from invpend_ros.tools.harness_parts.table import read_csv, state_block
-from loop_util import LoopRun, record_qos
-from nodes_util import CONFIG, DISCOVERY, fresh_namespace, lockstep_layer
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
+
+from support.loops import LoopRun, record_qos
+from support.nodes import CONFIG, DISCOVERY, fresh_namespace, lockstep_layer
 
 
 def loop_of(path, time_mode='lockstep'):
@@ -124,8 +125,7 @@ def _pushed_run(tmp_path):
     layer = tmp_path / 'push.yaml'
     layer.write_text('/**/plant:\n  ros__parameters:\n    observers: 2\n'
                      f'    disturbance_duration: {PUSH_S}\n')
-    loop = LoopRun([FULL, lockstep_layer(tmp_path), layer], tmp_path, 'lockstep')
-    try:
+    with LoopRun([FULL, lockstep_layer(tmp_path), layer], tmp_path, 'lockstep') as loop:
         pub = loop.node.create_publisher(WrenchStamped, 'disturbance', DEFAULT_QOS)
         assert loop.spin_until(lambda: pub.get_subscription_count() > 0, DISCOVERY)
         _push(pub, float('nan'))
@@ -137,8 +137,6 @@ def _pushed_run(tmp_path):
         assert loop.spin_until(lambda: len(loop.states) > 300, 60.0)
         diag = loop.wait_diag('plant', lambda _l, _m, v: int(v['step']) > 300, 20.0)
         assert diag is not None
-    finally:
-        loop.stop()
     return np.array([r[:-1] for r in loop.states[:301]]), diag[2]
 
 

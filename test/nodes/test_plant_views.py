@@ -15,35 +15,33 @@ from invpend_ros import interface as ifc
 from invpend_ros.nodes.ros.messages import stamp_ns
 from invpend_ros.nodes.ros.qos import profile
 from invpend_ros.tools import urdf as urdf_tool
-from loop_util import LoopRun
-from nodes_util import CONFIG, lockstep_layer
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 import yourdfpy
 
+from support.nodes import CONFIG, lockstep_layer
+
 pytestmark = pytest.mark.ros
 PERIOD_NS = 10_000_000  # single.yaml: 100 Hz
 RATE = 30.0
 
 
-def test_urdf_and_markers_in_lockstep(tmp_path):
+def test_urdf_and_markers_in_lockstep(tmp_path, start_loop):
     rate = tmp_path / 'rate.yaml'
     rate.write_text(f'/**/plant:\n  ros__parameters:\n    visualization_rate: {RATE}\n')
     params = [CONFIG / 'single.yaml', lockstep_layer(tmp_path), rate]
-    run = LoopRun(params, tmp_path, 'lockstep')
+    run = start_loop(params, 'lockstep')
     markers, descriptions = [], []
     run.node.create_subscription(MarkerArray, ifc.VISUALIZATION, markers.append,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
-    try:
-        run.wait_started()
-        run.node.create_subscription(String, ifc.ROBOT_DESCRIPTION, descriptions.append,
-                                     profile(ifc.DESCRIPTION_QOS))
-        assert run.spin_until(lambda: descriptions and run.states
-                              and run.states[-1][0] > 3.2, 60.0)
-    finally:
-        codes = run.stop()
+    run.wait_started()
+    run.node.create_subscription(String, ifc.ROBOT_DESCRIPTION, descriptions.append,
+                                 profile(ifc.DESCRIPTION_QOS))
+    assert run.spin_until(lambda: descriptions and run.states
+                          and run.states[-1][0] > 3.2, 60.0)
+    codes = run.stop()
     assert all(code == 0 for code, _ in codes.values()), codes
     out = io.StringIO()
     with redirect_stdout(out):

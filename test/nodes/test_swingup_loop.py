@@ -18,9 +18,11 @@ import sys
 
 from invpend_ros.tools.harness_parts import mcap_io
 from invpend_ros.tools.harness_parts import table as run_table
-from nodes_util import CONFIG, node_lines, run_config_error
+from invpend_ros.tools.harness_parts.processes import with_package_path
 import numpy as np
 import pytest
+
+from support.nodes import CONFIG, node_lines, run_config_error
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -36,9 +38,7 @@ def wrap(a):
 def run(tmp_path_factory):
     """One 20 s lockstep harness run of single_swingup.yaml: (summary, table, diagnostics)."""
     out = tmp_path_factory.mktemp('swingup') / 'run'
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(ROOT)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    env = with_package_path(os.environ)
     p = subprocess.run([sys.executable, '-m', 'invpend_ros.tools.harness',
                         '--params-file', str(SWINGUP), '--duration', '20',
                         '--time-mode', 'lockstep', '--out', str(out), '--no-plot', '--json'],

@@ -33,6 +33,7 @@ from invpend_ros.physics.integrate import rk4_step
 from invpend_ros.physics.model import CartPendulum, default_triple
 from invpend_ros.tools.harness_parts import mcap_io
 from invpend_ros.tools.harness_parts import table as run_table
+from invpend_ros.tools.harness_parts.processes import with_package_path
 import numpy as np
 import pytest
 
@@ -143,9 +144,7 @@ def test_energy_conserved_through_chaotic_large_motion():
 def test_lockstep_triple_balances_in_the_nodes(tmp_path):
     """config/triple.yaml in lockstep: KF from cart and three angles, 0.05 rad start."""
     out = tmp_path / 'run'
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(ROOT)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    env = with_package_path(os.environ)
     p = subprocess.run([sys.executable, '-m', 'invpend_ros.tools.harness', '--params-file',
                         str(ROOT / 'config' / 'triple.yaml'), '--duration', '8',
                         '--time-mode', 'lockstep', '--out', str(out), '--no-plot', '--json'],

@@ -12,9 +12,10 @@ import sys
 import time
 
 from invpend_ros.params.schema import unknown_parameters
-from nodes_util import CONFIG, DISCOVERY, fresh_namespace, node_env, node_lines, ROOT, \
-    run_config_error
 import pytest
+
+from support.nodes import CONFIG, DISCOVERY, fresh_namespace, node_env, node_lines, ROOT, \
+    run_config_error
 
 
 def test_schema_names_the_reason_and_the_closest_name():

@@ -11,7 +11,7 @@ from invpend_ros.params import schema as params
 from invpend_ros.laws import swingup
 from invpend_ros.params.schema import LOOP_NODES, PARAMETERS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _schema_rows():

@@ -1,17 +1,12 @@
 """Every validation path of the configuration builders: one line naming parameter and reason."""
 
-from pathlib import Path
-import pkgutil
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
 from invpend_ros.params.settings import (controller_from_params, estimator_from_params,
                                          initial_estimate_from_params, plant_from_params, Timing,
                                          timing_from_params)
-from invpend_ros.params.checks import as_matrix, ConfigError, gap_threshold
+from invpend_ros.params.checks import ConfigError
 from invpend_ros.params.settings import channel_index, measurement_matrix, model_from_params
 from invpend_ros.physics.model import default_double, default_single
 
@@ -24,12 +19,6 @@ def rejects(match, builder, *args):
     message = str(info.value)
     assert "\n" not in message
     return message
-
-
-def test_matrix_diagonal_or_full():
-    np.testing.assert_array_equal(as_matrix("Q", [1.0, 2.0], 2), np.diag([1.0, 2.0]))
-    np.testing.assert_array_equal(as_matrix("Q", [1.0, 2.0, 3.0, 4.0], 2),
-                                  [[1.0, 2.0], [3.0, 4.0]])
 
 
 @pytest.mark.parametrize("Q, match", [
@@ -96,19 +85,6 @@ def test_measured_unset_is_the_seed_cart_position():
         assert s.channels == ("cart_position",)
         np.testing.assert_array_equal(s.C, [[1.0, 0.0, 0.0, 0.0]])
     assert initial_estimate_from_params(SINGLE, {}) is None
-
-
-@pytest.mark.parametrize("values, match", [
-    ([[1.0, 2.0], [3.0, 4.0]], None),                   # 2-D is read row-major
-    ([[[1.0]], [[2.0]]], r"^Q: expected a list of numbers$"),
-    ([[1.0, 2.0], [3.0]], r"^Q: expected a list of numbers$"),
-    (["big", 1.0], r"^Q: expected a list of numbers$"),
-])
-def test_as_matrix_shapes(values, match):
-    if match is None:
-        np.testing.assert_array_equal(as_matrix("Q", values, 2), [[1.0, 2.0], [3.0, 4.0]])
-    else:
-        rejects(match, as_matrix, "Q", values, 2)
 
 
 @pytest.mark.parametrize("params, match", [
@@ -194,66 +170,3 @@ def test_channels():
     C = measurement_matrix(["cart_position", "pole1_angle", "pole2_angle"], 2)
     np.testing.assert_array_equal(C, np.eye(6)[:3])
     rejects(r"^measured: at least one channel", measurement_matrix, [], 1)
-
-
-ROS_PREFIXES = ("rclpy", "rcl_", "sensor_msgs", "std_msgs", "geometry_msgs", "diagnostic_msgs",
-                "rosgraph_msgs", "builtin_interfaces")
-REPO = Path(__file__).resolve().parents[2]
-#: The subpackages of invpend_ros that run with ROS; all the others are ROS-free (.importlinter).
-ROS_PACKAGES = ("nodes", "tools", "dashboard", "bench")
-
-
-def _ros_free_modules():
-    """Dotted names of every ROS-free module of invpend_ros, discovered with pkgutil."""
-    names = []
-    for info in pkgutil.iter_modules([str(REPO / "invpend_ros")], "invpend_ros."):
-        if info.name.split(".")[1] in ROS_PACKAGES:
-            continue
-        names.append(info.name)
-        if info.ispkg:
-            path = REPO.joinpath(*info.name.split("."))
-            names += [m.name for m in pkgutil.walk_packages([str(path)], info.name + ".")]
-    return sorted(names)
-
-
-CORE = _ros_free_modules()
-
-
-def test_core_imports_no_rclpy():
-    """Every ROS-free module imports without ROS (checked after each import and at the end)."""
-    code = ("import importlib, sys\n"
-            f"for name in {CORE!r}:\n"
-            "    module = importlib.import_module(name)\n"
-            f"    if not module.__file__.startswith({str(REPO / 'invpend_ros')!r}):\n"
-            "        sys.exit(f'{name} imported from {module.__file__}, not the source tree')\n"
-            f"    bad = [m for m in sys.modules if m.startswith({ROS_PREFIXES!r})]\n"
-            "    if bad:\n"
-            "        sys.exit(f'{name} imports {bad}')\n"
-            "assert 'rclpy' not in sys.modules\n")
-    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
-                            text=True, timeout=120)
-    assert result.returncode == 0, result.stdout + result.stderr
-
-
-def test_core_list_is_complete():
-    """The walk finds every module of the ROS-free packages, and none of the ROS ones."""
-    files = {".".join(p.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__")
-             for p in (REPO / "invpend_ros").rglob("*.py")
-             if p.relative_to(REPO / "invpend_ros").parts[0] not in ROS_PACKAGES}
-    files.discard("invpend_ros")
-    assert set(CORE) == files, sorted(set(CORE) ^ files)
-    assert {"invpend_ros.interface", "invpend_ros.blas", "invpend_ros.physics.model",
-            "invpend_ros.params.settings", "invpend_ros.params.files", "invpend_ros.design.lqr",
-            "invpend_ros.laws.swingup", "invpend_ros.estimation.filters",
-            "invpend_ros.plant.clock", "invpend_ros.plant.simulation",
-            "invpend_ros.analysis.run_metrics", "invpend_ros.assembly.designed_loop"} <= set(CORE)
-    assert all((REPO / "invpend_ros" / p / "__init__.py").is_file() for p in ROS_PACKAGES)
-
-
-def test_gap_threshold_needs_two_periods():
-    assert gap_threshold("reinit_gap", 0.1, 0.01) == 0.1
-    assert gap_threshold("reset_gap", 0.002, 0.001) == 0.002
-    rejects(r"^reinit_gap: 0\.015 s is shorter than two control periods \(0\.02 s\)$",
-            gap_threshold, "reinit_gap", 0.015, 0.01)
-    rejects(r"^reset_gap: must be positive", gap_threshold, "reset_gap", 0.0, 0.01)
-    rejects(r"^reset_gap: must be finite", gap_threshold, "reset_gap", float("nan"), 0.01)

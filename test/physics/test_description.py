@@ -2,19 +2,13 @@
 
 import math
 from pathlib import Path
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import yourdfpy
 
 from invpend_ros.physics.model import default_model, point_masses
-from invpend_ros.tools.urdf import main as urdf_main
 from invpend_ros.physics.description import model_from_urdf, urdf_xml
-
-ROOT = Path(__file__).resolve().parents[2]
-CONFIGS = {1: 'single.yaml', 2: 'double.yaml', 3: 'triple.yaml'}
 
 
 def _load(xml: str, tmp_path: Path) -> yourdfpy.URDF:
@@ -103,58 +97,6 @@ def test_point_masses_have_zero_inertia(tmp_path):
     robot = _load(urdf_xml(model), tmp_path)
     assert robot.link_map['pole2'].inertial.inertia[1, 1] == 0.0
     assert robot.link_map['pole2'].inertial.origin[2, 3] == pytest.approx(0.4)
-
-
-@pytest.mark.parametrize('n', [1, 2, 3])
-def test_executable_prints_the_config_model(n, tmp_path, capsys):
-    """`urdf --params-file config/<model>.yaml` prints the URDF of that file's model."""
-    assert urdf_main(['--params-file', str(ROOT / 'config' / CONFIGS[n])]) == 0
-    robot = _load(capsys.readouterr().out, tmp_path)
-    assert robot.actuated_joint_names == default_model(n).joint_names()
-
-
-def test_executable_reads_plant_section(tmp_path, capsys):
-    """Model from `/**`, physical parameters and track limit from `/**/plant`."""
-    params = tmp_path / 'p.yaml'
-    params.write_text('/**:\n  ros__parameters:\n    model: double\n'
-                      '/**/plant:\n  ros__parameters:\n    cart_mass: 2.5\n'
-                      '    link_lengths: [0.4, 0.6]\n    track_limit: 1.5\n'
-                      '/**/controller:\n  ros__parameters:\n    cart_mass: 9.0\n')
-    assert urdf_main(['--params-file', str(params)]) == 0
-    robot = _load(capsys.readouterr().out, tmp_path)
-    assert robot.link_map['cart'].inertial.mass == pytest.approx(2.5)
-    assert robot.joint_map['pole2_tip'].origin[2, 3] == pytest.approx(0.6)
-    assert robot.joint_map['cart'].limit.upper == pytest.approx(1.5)
-
-
-@pytest.mark.parametrize('content, words', [
-    (None, 'No such file'),
-    ('/**:\n  ros__parameters:\n    model: quad\n', 'model: must be one of'),
-    ('/**/plant:\n  ros__parameters:\n    track_limit: -1.0\n', 'track_limit'),
-    ('a: [\n', 'expected'),
-])
-def test_executable_bad_input_one_line_exit_2(content, words, tmp_path):
-    """Missing file, bad parameter, malformed YAML: one line naming it on stderr, exit 2."""
-    path = tmp_path / 'bad.yaml'
-    if content is not None:
-        path.write_text(content)
-    proc = subprocess.run([sys.executable, '-m', 'invpend_ros.tools.urdf', '--params-file',
-                           str(path)], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2
-    assert proc.stdout == ''
-    assert len(proc.stderr.strip().splitlines()) == 1 and words in proc.stderr, proc.stderr
-
-
-def test_new_core_and_view_modules_import_no_rclpy():
-    """geometry, urdf, the urdf tool and the Foxglove view load no rclpy / ROS messages."""
-    code = ('import sys; import invpend_ros.physics.geometry, invpend_ros.physics.description, '
-            'invpend_ros.tools.urdf, '
-            'invpend_ros.nodes.viewers.foxglove_view, invpend_ros.nodes.viewers.foxglove_layout; '
-            "bad = [m for m in sys.modules if m.startswith(('rclpy', 'rcl_', 'sensor_msgs', "
-            "'visualization_msgs'))]; print(bad); sys.exit(1 if bad else 0)")
-    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                            timeout=60)
-    assert result.returncode == 0, result.stdout + result.stderr
 
 
 @pytest.mark.parametrize('n', [1, 2, 3])

@@ -8,7 +8,7 @@ get`` calls ``<node>/get_state``; ``ros2 lifecycle nodes`` lists the nodes that 
 
 from lifecycle_msgs.msg import TransitionEvent
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
-from nodes_util import DISCOVERY
+from support.nodes import DISCOVERY
 
 SERVICES = {'get_state': 'lifecycle_msgs/srv/GetState',
             'change_state': 'lifecycle_msgs/srv/ChangeState',

@@ -6,11 +6,12 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.ros.messages import stamp_ns
-from nodes_util import DISCOVERY, fresh_namespace, NodeProcess, NODES, observer_layer, Probe
 import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from support.nodes import (DISCOVERY, fresh_namespace, NodeProcess, NODES, observer_layer, Probe,
+                           stop_all)
 
 
 def record_qos(mode):
@@ -30,23 +31,32 @@ class LoopRun:
     """Nodes as OS processes in a fresh namespace; the probe records true_state, force, diag.
 
     ``states`` rows: (stamp s, x…, effort, wall); ``forces`` rows: (stamp s, u, wall);
-    ``diag[node]`` = the latest (level, message, values) of ``<node>: loop``.
+    ``diag[node]`` = the latest (level, message, values) of ``<node>: loop``.  Stopped by
+    :meth:`stop` (once; later calls return the same codes), by leaving a ``with`` block, or
+    by the teardown of the ``start_loop`` fixture (support/fixtures.py) that started it.
     """
 
     def __init__(self, params, log_dir, mode, names=NODES, ros_args=None, args=None):
+        """Start the named nodes with the params files, the probe and its recordings."""
         self.ns = fresh_namespace()
         # the plant waits for the probe's true_state reader (a later layer may say otherwise)
         self.mode, self.log_dir = mode, log_dir
         self.params = [observer_layer(log_dir), *params]
         self.ros_args, self.args = dict(ros_args or {}), dict(args or {})
+        self.procs, self.old, self.codes = {}, [], None
         self.probe = Probe(self.ns)
+        try:
+            self._start(names, mode)
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start(self, names, mode):
         self.node = self.probe.node
         self.states, self.forces, self.diag, self.diag_log = [], [], {}, []
         force = self.node.create_subscription(WrenchStamped, 'force', self._on_force,
                                               record_qos(mode))
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
-        self.procs = {}
-        self.old = []
         for n in names:
             self.start(n)
         # The plant waits for the probe's true_state reader (observers), not for its force
@@ -166,14 +176,25 @@ class LoopRun:
         return response
 
     def stop(self, sig=signal.SIGINT):
-        """Signal every node, wait, close the probe; return {name: (exit code, stderr)}."""
-        for p in self.procs.values():
-            p.send(sig)
-        codes = {n: p.stop(sig) for n, p in self.procs.items()}
-        for p in self.old:
-            p.stop()
-        self.probe.close()
-        return codes
+        """Signal every node, wait, close the probe; return {name: (exit code, stderr)}.
+
+        Only the first call stops; a later one returns the same codes.
+        """
+        if self.codes is None:
+            try:
+                self.codes = stop_all(self.procs, sig)
+                stop_all(dict(enumerate(self.old)))
+            finally:
+                self.probe.close()
+        return self.codes
+
+    def __enter__(self):
+        """Return the running loop; leaving the block stops it."""
+        return self
+
+    def __exit__(self, *exc):
+        """Stop the loop (if not stopped yet)."""
+        self.stop()
 
 
 def assert_clean_exit(codes):

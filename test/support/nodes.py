@@ -1,28 +1,61 @@
-"""Helpers for the node tests: node processes, a test-side rclpy node, parameter calls."""
+"""Node processes, a test-side rclpy node (the probe), parameter layers, parameter calls.
+
+A node process is the harness's :class:`~invpend_ros.tools.harness_parts.processes.NodeProcess`
+(its own session, logs in files, the harness's environment) with what the tests add: it runs
+the code the tests import, with arguments before ``--ros-args``, as a warm standby if asked,
+and stops with a timeout that dumps the stacks of a hung node.
+"""
 
 import itertools
 import os
 from pathlib import Path
-import signal
 import shutil
+import signal
 import subprocess
 import sys
 import time
 
+from invpend_ros.tools.harness_parts import processes
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / 'config'
 NODES = ('plant', 'estimator', 'controller')
 #: How long a test waits for DDS discovery (a service, a matched reader): only a bound on a
 #: wait for something that must happen, generous because a node's start-up (imports, DDS
 #: participant) takes 10-30 s on the loaded 2-core machine; a passing test never waits it out.
 DISCOVERY = 60.0
+#: How long a node may take to exit after its stop signal before it counts as hung.
+STOP_TIMEOUT = 20.0
 _counter = itertools.count(1)
+#: Ends the launcher's own arguments; what follows is the harness's node command.
+_COMMAND = '--invpend-test-command'
+#: The prefix of the harness's command line ``[*prefix, *node_command(name), '--ros-args', …]``.
+#: It drops ``node_command`` (the installed executable, which may be an older colcon build than
+#: the code under test, or the module) and runs ``python -m invpend_ros.nodes.start <name>
+#: [args] --ros-args …`` of the code the tests import (``node_env``: it is first on
+#: PYTHONPATH).  A standby one imports the node's module first, then waits for SIGUSR1.
+_LAUNCH = f"""\
+import importlib, runpy, signal, sys
+name, standby = sys.argv[1], sys.argv[2] == 'standby'
+cut = sys.argv.index({_COMMAND!r})
+args, ros = sys.argv[3:cut], sys.argv[sys.argv.index('--ros-args', cut):]
+if standby:
+    signal.pthread_sigmask(signal.SIG_BLOCK, {{signal.SIGUSR1}})
+    from invpend_ros.nodes.start import prepare
+    prepare()
+    module = importlib.import_module('invpend_ros.nodes.' + name)
+    signal.sigwait({{signal.SIGUSR1}})
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {{signal.SIGUSR1}})
+    sys.argv = [name, *args, *ros]
+    sys.exit(module.main())
+sys.argv = ['invpend_ros.nodes.start', name, *args, *ros]
+runpy.run_module('invpend_ros.nodes.start', run_name='__main__', alter_sys=True)
+"""
 
 
 def fresh_namespace():
@@ -31,11 +64,8 @@ def fresh_namespace():
 
 
 def node_env():
-    """Child environment: the session's DDS settings, and the repository on PYTHONPATH."""
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(ROOT), env.get('PYTHONPATH')) if p)
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
+    """Child environment: the session's DDS settings, the tested package first on PYTHONPATH."""
+    return processes.with_package_path(os.environ)
 
 
 def observer_layer(tmp_path, observers=1):
@@ -58,8 +88,11 @@ def lockstep_layer(tmp_path):
     return path
 
 
-class NodeProcess:
-    """One node as a separate OS process (stdout/stderr to files)."""
+class NodeProcess(processes.NodeProcess):
+    """One node as a separate OS process: the harness's, running the code under test.
+
+    Its stdout and stderr go to ``<log_dir>/<namespace>_<name><tag>/<name>.std{out,err}.log``.
+    """
 
     def __init__(self, name, namespace, params, log_dir, args=(), ros_args=(), tag='',
                  standby=False):
@@ -70,46 +103,45 @@ class NodeProcess:
         imports the node's module, then waits for :meth:`release` before it runs ``main``
         (a warm spare, as a supervisor would keep one: a restart without Python's start-up).
         """
-        self.name = name
-        self.log = Path(log_dir) / f'{namespace.strip("/")}_{name}{tag}.err'
-        module = f'invpend_ros.nodes.{name}'
-        run = (['-c', 'import sys; from invpend_ros.nodes.start import prepare; prepare(); '
-                f'import {module} as m; sys.stdin.readline(); m.main()']
-               if standby else ['-m', 'invpend_ros.nodes.start', name])
-        cmd = [sys.executable, *run, *args, '--ros-args', '-r', f'__ns:={namespace}']
+        ros = ['-r', f'__ns:={namespace}']
         for p in params:
-            cmd += ['--params-file', str(p)]
-        cmd += list(ros_args)
-        self._err = open(self.log, 'w')
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self._err,
-                                     stdin=subprocess.PIPE if standby else subprocess.DEVNULL,
-                                     env=node_env(), cwd=ROOT)
-        self.signalled = False
+            ros += ['--params-file', str(p)]
+        logs = Path(log_dir) / f'{namespace.strip("/")}_{name}{tag}'
+        logs.mkdir(parents=True, exist_ok=True)
+        launch = [sys.executable, '-c', _LAUNCH, name, 'standby' if standby else 'run', *args,
+                  _COMMAND]
+        super().__init__(name, [*ros, *ros_args], node_env(), logs, prefix=launch)
+        self.installed = False      # the launcher runs the module, whatever node_command found
+        self.log = self.stderr_path
+
+    def __enter__(self):
+        """Return the process; leaving the block stops it."""
+        return self
+
+    def __exit__(self, *exc):
+        """Stop the process (if it still runs)."""
+        self.stop()
 
     def release(self):
         """Let a standby process run its node."""
-        self.proc.stdin.write(b'go\n')
-        self.proc.stdin.close()
+        self.send_signal(signal.SIGUSR1)
 
     def send(self, sig):
-        """Send sig once (a second SIGINT during shutdown would kill the process)."""
-        if self.proc.poll() is None and not self.signalled:
-            self.proc.send_signal(sig)
-            self.signalled = True
+        """Send sig once (a second SIGINT during shutdown would end the process at once)."""
+        if self.poll() is None and self.stop_signal is None:
+            self.stop_signal = signal.Signals(sig).name
+            self.send_signal(sig)
 
-    def stop(self, sig=signal.SIGINT, timeout=20.0):
-        """Send sig, wait for the exit; return (exit code, stderr)."""
-        self.send(sig)
+    def stderr(self):
+        """Return what the node wrote to stderr."""
         try:
-            code = self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            _dump_stacks(self.proc.pid, self.log)
-            self.proc.kill()
-            self.proc.wait()
-            code = None
-        if not self._err.closed:
-            self._err.close()
-        return code, self.log.read_text()
+            return self.stderr_path.read_text(errors='replace')
+        except OSError:
+            return ''
+
+    def stop(self, sig=signal.SIGINT, timeout=STOP_TIMEOUT):
+        """Send sig, wait for the exit; return (exit code, stderr), code None if it hung."""
+        return stop_all({self.name: self}, sig, timeout)[self.name]
 
 
 def _dump_stacks(pid, log):
@@ -128,11 +160,24 @@ def start(namespace, params, log_dir, names=NODES):
     return {n: NodeProcess(n, namespace, params, log_dir) for n in names}
 
 
-def stop_all(procs, sig=signal.SIGINT):
-    """Stop every process (signal them all first, then wait); return {name: (code, err)}."""
+def stop_all(procs, sig=signal.SIGINT, timeout=STOP_TIMEOUT):
+    """Stop every process (signal them all first, then wait); return {name: (code, stderr)}.
+
+    One still running ``timeout`` s after its signal gets its stacks appended to its log and
+    is ended by the harness's :func:`~invpend_ros.tools.harness_parts.processes.stop_all`
+    (SIGINT, SIGTERM, SIGKILL), which also closes every log; its code is then None.
+    """
     for p in procs.values():
         p.send(sig)
-    return {n: p.stop(sig) for n, p in procs.items()}
+    hung = set()
+    for name, p in procs.items():
+        try:
+            p.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            _dump_stacks(p.proc.pid, p.stderr_path)
+            hung.add(name)
+    processes.stop_all(list(procs.values()), grace=0.0)
+    return {n: (None if n in hung else p.poll(), p.stderr()) for n, p in procs.items()}
 
 
 def run_config_error(node, params, extra_args=(), timeout=60.0, env=None):
@@ -173,11 +218,21 @@ class Probe:
     """A test-side rclpy node in its own context, spun on demand."""
 
     def __init__(self, namespace):
+        """Create node ``probe`` in namespace, in a context of its own."""
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = Node('probe', namespace=namespace, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.closed = False
+
+    def __enter__(self):
+        """Return the probe; leaving the block closes it."""
+        return self
+
+    def __exit__(self, *exc):
+        """Close the probe."""
+        self.close()
 
     def spin_until(self, condition, timeout):
         """Spin until condition() is true or timeout (s) passes; return condition()."""
@@ -214,7 +269,10 @@ class Probe:
         return self.call(client.set_parameters(parameters)).results
 
     def close(self):
-        """Destroy the node and shut the context down."""
+        """Destroy the node and shut the context down (once)."""
+        if self.closed:
+            return
+        self.closed = True
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)

@@ -15,6 +15,7 @@ from invpend_ros.analysis.monte_carlo import truth_from_params
 from invpend_ros.assembly.designed_loop import build_belief
 from invpend_ros.tools import campaign
 from invpend_ros.tools.harness_parts import table as table_io
+from invpend_ros.tools.harness_parts.processes import with_package_path
 from invpend_ros.tools.harness import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,9 +28,7 @@ SMALL = ["--params-file", str(SINGLE), "--time-mode", "lockstep", "--duration", 
 
 
 def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
-    return env
+    return with_package_path(os.environ)
 
 
 def _campaign(*args, timeout=120):
@@ -161,7 +160,7 @@ def test_replay_through_the_nodes_agrees(tmp_path, params, vary):
 
     The actuator (plant-only gain and delay, spanning the margins 0.49 and 172 ms) too.
     """
-    from nodes_util import fresh_namespace
+    from support.nodes import fresh_namespace
     args = campaign.build_parser().parse_args(
         ["--params-file", str(params), "--time-mode", "lockstep", "--duration", "4",
          *[a for v in vary for a in ("--vary", v)], "--samples", "3", "--seed", "5",

@@ -19,11 +19,12 @@ from urllib.parse import urlsplit
 
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros.nodes.ros.messages import stamp_ns
-from loop_util import LoopRun
-from nodes_util import CONFIG, DISCOVERY, lockstep_layer, node_env, ROOT
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from support.loops import LoopRun
+from support.nodes import CONFIG, DISCOVERY, lockstep_layer, node_env, ROOT
 
 playwright = pytest.importorskip('playwright.sync_api', reason='playwright is not installed '
                                  '(requirements-py.txt: run scripts/setup.sh)')

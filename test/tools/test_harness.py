@@ -141,10 +141,7 @@ def test_format_report_and_plant_diagnostics():
 
 
 def _harness(*args, timeout=120):
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in
-                                                       env.get("PYTHONPATH", "").split(os.pathsep)
-                                                       if p])
+    env = processes.with_package_path(os.environ)
     return subprocess.run([sys.executable, "-m", "invpend_ros.tools.harness", *args],
                           capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT)
 

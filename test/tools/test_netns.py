@@ -13,9 +13,10 @@ from conftest import require
 from invpend_ros.tools.netns_parts import link as netns_link
 from invpend_ros.tools.netns_parts import sweep
 from invpend_ros.tools.harness_parts import table as run_table
-from nodes_util import CONFIG
 import numpy as np
 import pytest
+
+from support.nodes import CONFIG
 
 DELAY_MS = 2.0
 

@@ -163,7 +163,7 @@ def test_mcap_round_trip(tmp_path):
 @pytest.mark.ros
 def test_recorder_node_receives_in_process(monkeypatch):
     """The recorder subscribes with the contract's QoS and keeps DDS timestamps."""
-    from nodes_util import fresh_namespace
+    from support.nodes import fresh_namespace
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor

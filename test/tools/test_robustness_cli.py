@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from invpend_ros.tools.robustness import main
+from invpend_ros.tools.harness_parts.processes import with_package_path
 
 KEYS = {"model", "measured", "time_mode", "design_delay_s", "spectral_radius", "gain_margin",
         "phase_margin_deg", "delay_margin_s", "sensitivity_peak",
@@ -78,7 +79,7 @@ def test_bad_config_one_line_exit_2_without_traceback(tmp_path):
     text = open(SINGLE, encoding="utf-8").read()
     cfg.write_text(text.replace("    Q: [1.0, 10.0, 10.0, 100.0]",
                                 "    Q: [1.0, -10.0, 10.0, 100.0]"))
-    env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = with_package_path(os.environ)
     proc = subprocess.run([sys.executable, "-m", "invpend_ros.tools.robustness",
                            "--params-file", str(cfg)], capture_output=True, text=True,
                           env=env, cwd=ROOT, timeout=120)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 from invpend_ros.tools import entry
+from invpend_ros.tools.harness_parts.processes import with_package_path
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -13,7 +14,7 @@ CONFIG = os.path.join(ROOT, 'config')
 
 
 def _env():
-    return {**os.environ, 'PYTHONPATH': ROOT + os.pathsep + os.environ.get('PYTHONPATH', '')}
+    return with_package_path(os.environ)
 
 
 @pytest.mark.parametrize('argv', [
