@@ -46,7 +46,7 @@ More links.  Everything above is written for N links (E_p, eq S1 and S2 hold as 
 stand), but for the double pendulum it is a partial result: E_p reaches about E_up within
 seconds and stays near it, yet the motion on that energy surface is not the single
 link's homoclinic orbit, so the state only rarely passes through a catch set of the DPIC
-LQR (1 of 20 sixty-second runs was caught, see ``test/core/test_swingup.py``).  There is no
+LQR (1 of 20 sixty-second runs was caught, see ``test/laws/test_swingup.py``).  There is no
 automatic catch set for N > 1: give ``catch_angle`` and ``catch_rate``.
 """
 

@@ -3,9 +3,8 @@
 Each :class:`Param` row names a parameter, its type, its default, its unit, whether it can be
 changed live, the node(s) that declare it and a one-line description.  The nodes declare
 their parameters from these rows (``invpend_ros.nodes.ros.parameters``), the validation in
-:mod:`invpend_ros.params.settings` reads its defaults here, and the parameter tables of README.md
-and docs/interface.md are checked against it (test/test_params_schema.py; the interface table is
-:func:`markdown_table`).
+:mod:`invpend_ros.params.settings` reads its defaults here, and the one parameter table, in
+docs/interface.md, is generated from it (:func:`markdown_table`; test/params/test_schema.py).
 
 ``default=None`` means *unset: the core default*, which depends on the model or on another
 parameter (``cart_mass``, ``Q``, ``physics_rate``…).  A new parameter is one new row here, a

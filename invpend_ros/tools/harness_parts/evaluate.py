@@ -148,7 +148,7 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
 
 def delay_warning_of(summary: Mapping[str, Any], mode: str,
                      params: Mapping[str, dict]) -> str | None:
-    """The controller's delay margin against the delay its design does not know, or None.
+    """Return the warning when the delay the design does not know exceeds its margin, or None.
 
     That delay is the measured latency p99 in realtime ``on_arrival`` (less one period for
     ``next_tick``, which the design knows; none in lockstep, where a force acts at its

@@ -29,11 +29,6 @@ class Sample:
     msg: Any
 
 
-def stamp_ns(stamp: Any) -> int:
-    """Convert a ``builtin_interfaces/Time`` to integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def loop_qos(time_mode: str, depth: int = 10_000) -> Any:
     """
     Return the recorder's QoS for the loop topics: the contract's, with its own depth.

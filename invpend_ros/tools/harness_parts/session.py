@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from invpend_ros import interface as ifc
+from invpend_ros.nodes.ros.messages import stamp_ns
 from invpend_ros.tools.harness_parts import recorder as record
 from invpend_ros.tools.harness_parts.evaluate import analyse
 from invpend_ros.tools.harness_parts.processes import (NodeProcess, child_env, cpu_percent,
@@ -84,7 +85,7 @@ class Watch:
         if len(trues) > self.seen:
             if self.first is None:
                 self.first = now
-                self.origin = _origin(record.stamp_ns(trues[0].msg.header.stamp))
+                self.origin = _origin(stamp_ns(trues[0].msg.header.stamp))
             self.seen, self.last_arrival = len(trues), now
         if self.first is None:
             if now - self.start > self.sc.startup_timeout:
@@ -92,7 +93,7 @@ class Watch:
                               "of starting the nodes")
             return False, None
         if self.mode == ifc.LOCKSTEP:
-            latest = max(record.stamp_ns(s.msg.header.stamp) for s in trues[-20:])
+            latest = max(stamp_ns(s.msg.header.stamp) for s in trues[-20:])
             if (latest - self.origin) / 1e9 >= self.sc.duration - 1e-9:
                 return True, None
         elif now - self.first >= self.sc.duration:

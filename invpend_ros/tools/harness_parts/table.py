@@ -16,7 +16,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from invpend_ros.tools.harness_parts.recorder import Sample, stamp_ns
+from invpend_ros.nodes.ros.messages import stamp_ns
+from invpend_ros.tools.harness_parts.recorder import Sample
 
 
 def state_names(joints: Sequence[str]) -> list[str]:
