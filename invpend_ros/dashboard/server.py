@@ -7,11 +7,12 @@ the package) at ``/`` and a WebSocket at ``/ws``: the node's snapshot goes out `
 a second, the page's requests come in, are validated by :mod:`invpend_ros.dashboard.commands`,
 and are answered with ``{"type": "result", "op": …, "ok": …, "reason": …}``.
 
-Every request passes :class:`Guard` first (DNS rebinding): bound to loopback (the default), its
-``Host`` must be ``127.0.0.1``, ``localhost``, ``[::1]`` or an ``--allow-host`` name, with the
-port; bound beyond loopback (``--host``), it must carry the token printed at start in the URL
-(``?token=…``, then a cookie), unless ``--no-token`` (only with ``--allow-host``) puts the Host
-allow-list back in its place.  See docs/dashboard.md, "Safety".
+Every request passes :class:`~invpend_ros.dashboard.guard.Guard` first (DNS rebinding):
+bound to loopback (the default), its ``Host`` must be ``127.0.0.1``, ``localhost``, ``[::1]``
+or an ``--allow-host`` name, with the port; bound beyond loopback (``--host``), it must carry
+the token printed at start in the URL (``?token=…``, then a cookie), unless ``--no-token``
+(only with ``--allow-host``) puts the Host allow-list back in its place.  See
+docs/dashboard.md, "Security".
 """
 
 from __future__ import annotations
@@ -19,33 +20,23 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import ipaddress
 import json
-import re
-import secrets
 import signal
-import socket
 import sys
-from typing import Any, Awaitable, Callable, Iterable, Sequence
+from typing import Any, Awaitable, Callable, Sequence
 from urllib.parse import urlsplit
 
 from aiohttp import web, WSMsgType
 
 from invpend_ros.dashboard.commands import Command, CommandError, PARAMS, parse
+from invpend_ros.dashboard.guard import (Guard, guard_for, is_loopback, printable, split_host,
+                                         url_line)
 from invpend_ros.dashboard.page import page_html
 
 CALL_TIMEOUT = 5.0   # s, for a node's service to answer
 #: Pause: the plant first (the simulation stops, nothing is in flight), then the others;
 #: resume in the reverse order, so the plant's next sample finds its peers active.
 PAUSE_ORDER = ("plant", "controller", "estimator")
-#: Host names a browser on this machine uses for a loopback-bound dashboard.
-LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]")
-#: The token's cookie (the port is appended: cookies are not kept apart by port).
-COOKIE = "invpend_dashboard_token"
-#: ``--allow-host`` values: a DNS name or an IPv4 address, or an IPv6 one in brackets, and
-#: optionally ``:PORT``.
-_HOST_RE = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)"
-                      r"(:\d{1,5})?$")
 
 
 def _ros_future(future: Any) -> asyncio.Future:
@@ -74,120 +65,6 @@ async def _answer(future: Any, what: str) -> Any:
         return await asyncio.wait_for(_ros_future(future), CALL_TIMEOUT)
     except asyncio.TimeoutError:
         raise CommandError(f"{what}: no answer within {CALL_TIMEOUT:g} s") from None
-
-
-def _bracket(host: str) -> str:
-    """Return ``host`` as it appears in a Host header (an IPv6 address in brackets)."""
-    host = host.lower()
-    return f"[{host}]" if ":" in host and not host.startswith("[") else host
-
-
-def _split_host(value: str) -> tuple[str, str]:
-    """Split an ``--allow-host`` value into (name, port or ''); ValueError when it is not one."""
-    match = _HOST_RE.match(value)
-    if match is None:
-        raise ValueError(f"expected NAME or NAME:PORT (a DNS name, an IPv4 address or "
-                         f"[an IPv6 one]), got {_printable(value)!r}")
-    return match.group(1).lower(), (match.group(2) or "")[1:]
-
-
-def _is_wildcard(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(host).is_unspecified
-    except ValueError:
-        return False
-
-
-def _printable(text: str) -> str:
-    """Return ``text`` cut to 80 characters of printable ASCII (it goes back in a reply)."""
-    return "".join(c if " " <= c <= "~" else "?" for c in text[:80])
-
-
-class Guard:
-    """Who may use the dashboard: the Host allow-list, or the token when bound beyond loopback.
-
-    Parameters
-    ----------
-    host : str
-        The address bound.  Its own name joins the allow-list (unless it is a wildcard such as
-        ``0.0.0.0``, which no browser names).
-    allow_hosts : iterable of str
-        More Host values let in: ``NAME`` (with the dashboard's port) or ``NAME:PORT`` (as it
-        is, e.g. behind a proxy or a tunnel on another port).
-    token : str or None
-        Required on every request when set: ``?token=`` in the URL (the page's first load
-        turns it into an HttpOnly SameSite=Strict cookie and redirects to the URL without it)
-        or that cookie.  A request with the token is let in whatever its Host: another site's
-        page knows no token and the browser sends it no cookie of this host, which is what
-        the Host check guards against.
-    """
-
-    def __init__(self, host: str = "127.0.0.1", allow_hosts: Iterable[str] = (),
-                 token: str | None = None) -> None:
-        """Let in the loopback names, ``host`` and ``allow_hosts``; or require ``token``."""
-        names = list(LOOPBACK_NAMES) + ([] if _is_wildcard(host) else [_bracket(host)])
-        self.names = list(dict.fromkeys(names))
-        self.with_port: list[str] = []
-        for value in allow_hosts:
-            name, port = _split_host(value)
-            if port:
-                self.with_port.append(f"{name}:{port}")
-            else:
-                self.names.append(name)
-        self.token = token
-
-    def allowed_hosts(self, port: int) -> set[str]:
-        """Return the Host values let in on ``port`` (without one too when it is 80)."""
-        out = {f"{name}:{port}" for name in self.names} | set(self.with_port)
-        if port == 80:
-            out |= set(self.names)
-        return out
-
-    def cookie(self, port: int) -> str:
-        """Return the name of the token's cookie for the dashboard on ``port``."""
-        return f"{COOKIE}_{port}"
-
-    def refusal(self, request: web.Request) -> str | None:
-        """Return why ``request`` is refused (one line), or None when it may go on."""
-        port = _local_port(request)
-        if self.token is not None:
-            given = request.query.get("token") or request.cookies.get(self.cookie(port)) or ""
-            if secrets.compare_digest(given.encode(), self.token.encode()):
-                return None
-            return ("dashboard: token required: open the URL the dashboard printed at start "
-                    "(http://HOST:PORT/?token=...)")
-        host = request.headers.get("Host", "")
-        if host.lower() in self.allowed_hosts(port):
-            return None
-        return (f"dashboard: Host {_printable(host)!r} is not this dashboard's address "
-                f"({', '.join([f'{name}:{port}' for name in self.names] + self.with_port)}): "
-                "refused; start it "
-                "with --allow-host NAME to let that name in")
-
-    @web.middleware
-    async def middleware(self, request: web.Request,
-                         handler: Callable[[web.Request], Awaitable[web.StreamResponse]]
-                         ) -> web.StreamResponse:
-        """Refuse with 403 what :meth:`refusal` refuses; turn a URL token into a cookie."""
-        reason = self.refusal(request)
-        if reason is not None:
-            raise web.HTTPForbidden(text=reason + "\n",
-                                    headers={"X-Content-Type-Options": "nosniff"})
-        if (self.token is not None and "token" in request.query and request.method == "GET"
-                and request.path == "/"):
-            query = {k: v for k, v in request.query.items() if k != "token"}
-            back = web.HTTPSeeOther(location=str(request.rel_url.with_query(query)),
-                                    headers={"Cache-Control": "no-store"})
-            back.set_cookie(self.cookie(_local_port(request)), self.token, path="/",
-                            httponly=True, samesite="Strict")
-            raise back
-        return await handler(request)
-
-
-def _local_port(request: web.Request) -> int:
-    """Return the port the request came in on (the socket's, not the Host header's)."""
-    sockname = request.transport.get_extra_info("sockname") if request.transport else None
-    return int(sockname[1]) if sockname else 0
 
 
 class Dashboard:
@@ -328,15 +205,6 @@ def _result(op: str, error: str | None, detail: str = "") -> dict[str, Any]:
     return {"type": "result", "op": op, "ok": error is None, "reason": error or detail}
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     """Parse the dashboard's options (the ``--ros-args`` part is rclpy's)."""
     ap = argparse.ArgumentParser(prog="dashboard", description=__doc__.strip().splitlines()[0])
@@ -363,29 +231,13 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
         ap.exit(2, f"dashboard: --push-force: must be in (0, 1000] N, got {args.push_force:g}\n")
     for value in args.allow_host:
         try:
-            _split_host(value)
+            split_host(value)
         except ValueError as exc:
             ap.exit(2, f"dashboard: --allow-host: {exc}\n")
-    if args.no_token and not _is_loopback(args.host) and not args.allow_host:
-        ap.exit(2, f"dashboard: --no-token: binding {_printable(args.host)} without a token "
+    if args.no_token and not is_loopback(args.host) and not args.allow_host:
+        ap.exit(2, f"dashboard: --no-token: binding {printable(args.host)} without a token "
                 "needs --allow-host NAME (the names its users open it by)\n")
     return args
-
-
-def guard_for(args: argparse.Namespace) -> Guard:
-    """Return the guard the options ask for: a fresh token when bound beyond loopback."""
-    token = None if _is_loopback(args.host) or args.no_token else secrets.token_urlsafe(32)
-    return Guard(args.host, args.allow_host, token)
-
-
-def url_line(guard: Guard, host: str, port: int) -> str:
-    """Return the line printed at start: the URL to open (with the token, when one is needed).
-
-    A wildcard bind (``0.0.0.0``, ``::``) names the machine (``socket.gethostname()``).
-    """
-    name = socket.gethostname() if _is_wildcard(host) else _bracket(host)
-    query = f"?token={guard.token}" if guard.token is not None else ""
-    return f"dashboard: http://{name}:{port}/{query}"
 
 
 async def serve(dashboard: Dashboard, host: str, port: int,
@@ -419,7 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(remove_ros_args(argv)[1:])
     guard = guard_for(args)
-    if not _is_loopback(args.host):
+    if not is_loopback(args.host):
         how = ("and has the token (in the URL below)" if guard.token is not None else
                "by the names " + ", ".join(guard.names + guard.with_port) + " (no token)")
         print(f"dashboard: warning: binding {args.host}: anyone who reaches it {how} can move "

@@ -18,8 +18,8 @@ import pytest
 from invpend_ros.dashboard import commands
 from invpend_ros.dashboard.commands import CommandError, parse
 from invpend_ros.dashboard.page import page_html
-from invpend_ros.dashboard.server import (_is_loopback, Dashboard, Guard, guard_for,
-                                          parse_args, serve)
+from invpend_ros.dashboard.guard import Guard, guard_for, is_loopback
+from invpend_ros.dashboard.server import Dashboard, parse_args, serve
 
 
 @pytest.mark.parametrize('raw, reason', [
@@ -189,7 +189,7 @@ def test_installed_package_ships_the_page():
                                             ('localhost', True), ('0.0.0.0', False),
                                             ('192.168.1.4', False), ('example.org', False)])
 def test_only_loopback_hosts_bind_without_a_warning(host, loopback):
-    assert _is_loopback(host) is loopback
+    assert is_loopback(host) is loopback
 
 
 WS_KEY = 'dGhlIHNhbXBsZSBub25jZQ=='
