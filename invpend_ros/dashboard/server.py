@@ -104,10 +104,13 @@ class Dashboard:
                     await ws.send_str(json.dumps(await self.handle(msg.data)))
                 elif msg.type == WSMsgType.BINARY:
                     await ws.send_str(json.dumps(_result("?", "message: expected text")))
+        except ConnectionError:   # the page went away while we answered it: nothing to tell
+            pass
         finally:
             for task in (sender, params):
                 task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
+                # a page closed mid-send ends its sender with a ConnectionResetError: expected
+                with contextlib.suppress(asyncio.CancelledError, ConnectionError):
                     await task
         return ws
 
