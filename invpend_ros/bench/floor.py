@@ -83,7 +83,7 @@ EXECUTOR = os.environ.get('INVPEND_FLOOR_EXECUTOR', 'rclpy')
 def make_executor(node):
     """Return the executor spinning ``node`` (see :data:`EXECUTOR`)."""
     from invpend_ros.nodes.ros.executor import make_executor as make
-    return make(node, EXECUTOR)
+    return make(node, kind=EXECUTOR)
 
 
 def percentiles(values_us: Sequence[float]) -> Dict[str, Optional[float]]:

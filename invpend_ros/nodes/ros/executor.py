@@ -1,36 +1,50 @@
-"""A lean single-threaded spin loop for one node (the loop nodes' executor).
+"""A lean single-threaded spin loop for one or more nodes (the loop nodes' executor).
 
 Why: with rclpy 7 each callback dispatched by ``SingleThreadedExecutor`` costs about 90 µs on
 the benchmark machine for our nodes (see ``docs/benchmarks.md``): every wait rebuilds the wait
 set in Python (entities filtered, context managers entered, a new ``WaitSet``), every callback
 becomes a ``Task`` around a coroutine, and the executor's guard condition is triggered twice
 per callback, which wakes the next wait at once for another full rebuild that finds nothing.
+And a loop node carries far more entities than its loop needs: a lifecycle node has ~13
+services (parameters, lifecycle, reset) and ~15 QoS event handlers; re-adding them to every
+wait cost 1.3 ms of a 3.3 ms lockstep step with the three nodes in one process (issue 17).
 
-:class:`LeanExecutor` keeps rclpy's semantics for everything but the hot path:
+:class:`LeanExecutor` spins any number of nodes of one context in the calling thread, in two
+kinds of wait:
 
-* the wait set holds *every* entity of the node (subscriptions, timers, services, clients,
-  guard conditions, waitables such as QoS event handlers) plus a guard condition of its own
-  that :meth:`LeanExecutor.request_stop` (from the signal watcher,
-  :mod:`invpend_ros.nodes.ros.shutdown`) and the context's on-shutdown callback trigger, so
-  nothing is starved and a stop request from another thread wakes it;
-* ready **subscriptions** and **timers** are taken and their callbacks called directly (as
-  rclpy's ``_take_subscription`` / ``_take_timer`` do, without the Task);
-* anything else that is ready (a service request such as a parameter change or a reset, a
-  QoS event, a client response, a guard condition) is handed to a regular
-  ``SingleThreadedExecutor`` that holds the same node, for one ``spin_once(0)``;
-* the entity lists are compared each iteration (a few list comparisons) and the wait set is
-  rebuilt only when the node created or destroyed something.
+* the **hot wait**, nearly every time: only the *subscriptions* and *timers* of its nodes and a
+  guard condition of its own, which :meth:`LeanExecutor.request_stop` (from the signal
+  watcher, :mod:`invpend_ros.nodes.ros.shutdown`) and the context's on-shutdown callback
+  trigger, so that a stop request from another thread wakes it;
+* the **full wait**, at least every :data:`SERVICE_PERIOD` (20 ms): everything, as before —
+  subscriptions, timers, services (parameters, lifecycle, reset), clients, guard conditions of
+  the nodes and waitables such as QoS event handlers — with a zero timeout.  The hot wait's
+  timeout is capped at the next full wait, so an idle loop still serves a ``ros2 param set``,
+  a ``ros2 lifecycle set`` or the dashboard's reset within :data:`SERVICE_PERIOD` (plus the
+  callback that may be running: the nodes' callbacks are short).
+
+In both, ready **subscriptions** and **timers** are taken and their callbacks called directly
+(as rclpy's ``_take_subscription`` / ``_take_timer`` do, without the Task); anything else that
+is ready (a service request, a QoS event, a client response, a guard condition) is handed to a
+regular ``SingleThreadedExecutor`` holding the same nodes, one ``spin_once(0)`` per ready
+entity.  Each wait set is cached and rebuilt only when a node created or destroyed something
+(a few list comparisons per wait).  The two wait sets are never waited on at the same time
+(one thread), as rmw requires of an entity in two wait sets.
 
 Single-threaded only; callback groups are irrelevant there.  :func:`make_executor` is how the
 nodes, the harness's recorder and the benchmark floor get theirs; ``INVPEND_EXECUTOR=rclpy`` in
-the environment gives them rclpy's ``SingleThreadedExecutor`` instead (for comparisons).
+the environment gives them rclpy's ``SingleThreadedExecutor`` instead (for comparisons),
+``INVPEND_SERVICE_PERIOD=S`` another service period (0: a full wait every time, the behaviour
+before issue 17), and ``INVPEND_EXECUTOR_PROFILE=DIR`` the instrumented executor of
+:mod:`invpend_ros.nodes.ros.executor_profile`.
 """
 
 from __future__ import annotations
 
 import os
 import threading
-from typing import Any
+import time
+from typing import Any, Iterable
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.guard_condition import GuardCondition
@@ -40,33 +54,57 @@ from rclpy.subscription import Subscription
 
 _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
 
+#: Seconds between two full waits at most: how long a service request (``ros2 param set``,
+#: ``ros2 lifecycle set``, a reset), a client's response or a QoS event may wait while the hot
+#: path runs.  Measured on the benchmark machine: a parameter set answered in ~12 ms p50 with
+#: it (docs/benchmarks.md); each full wait costs ~0.3 ms per node, so 20 ms keeps that under
+#: 1.5 % of a core for three nodes.
+SERVICE_PERIOD = 0.020
 
-class LeanExecutor:
-    """Spin one node with a cached wait set; see the module docstring."""
 
-    def __init__(self, node: Node) -> None:
-        """Prepare to spin ``node`` (in its context)."""
-        self.node = node
-        self.context = node.context
-        self.fallback = SingleThreadedExecutor(context=self.context)
-        self.fallback.add_node(node)
-        self._wake_gc: GuardCondition | None = GuardCondition(None, None, self.context)
-        self._wake_lock = threading.Lock()   # _wake runs in the signal watcher's thread
-        self._stop = False
-        self.context.on_shutdown(self._wake)
-        self._key: tuple | None = None
-        self._ws: Any = None
+def service_period() -> float:
+    """Return :data:`SERVICE_PERIOD`, or ``INVPEND_SERVICE_PERIOD`` (s) when that is set."""
+    text = os.environ.get("INVPEND_SERVICE_PERIOD", "")
+    try:
+        return max(float(text), 0.0) if text else SERVICE_PERIOD
+    except ValueError:
+        return SERVICE_PERIOD
 
-    # ---------------------------------------------------------------- wait set
-    def _entities(self) -> tuple:
-        n = self.node
-        return (list(n.subscriptions), list(n.timers), list(n.services), list(n.clients),
-                list(n.guards), list(n.waitables))
 
-    def _build(self, key: tuple) -> None:
-        subs, timers, services, clients, guards, waitables = key
-        events = sum(w.get_num_entities().num_events for w in waitables)
-        counts = [len(subs), len(guards) + 1, len(timers), len(clients), len(services), events]
+class _WaitSet:
+    """A cached rcl wait set over some entities of some nodes; rebuilt when they change."""
+
+    def __init__(self, full: bool) -> None:
+        self.full = full
+        self.key: tuple | None = None
+        self.ws: Any = None
+        self.subs: list = []
+        self.timers: list = []
+        self.services: list = []
+        self.clients: list = []
+        self.guards: list = []
+        self.guard_pointers: set = set()
+        self.waitables: list = []
+
+    def entities(self, nodes: Iterable[Node]) -> tuple:
+        subs, timers = [], []
+        for n in nodes:
+            subs.extend(n.subscriptions)
+            timers.extend(n.timers)
+        if not self.full:
+            return subs, timers
+        services, clients, guards, waitables = [], [], [], []
+        for n in nodes:
+            services.extend(n.services)
+            clients.extend(n.clients)
+            guards.extend(n.guards)
+            waitables.extend(n.waitables)
+        return subs, timers, services, clients, guards, waitables
+
+    def build(self, key: tuple, context: Any) -> None:
+        subs, timers = key[:2]
+        services, clients, guards, waitables = key[2:] if self.full else ([], [], [], [])
+        counts = [len(subs), len(guards) + 1, len(timers), len(clients), len(services), 0]
         for w in waitables:
             e = w.get_num_entities()
             counts[0] += e.num_subscriptions
@@ -74,77 +112,181 @@ class LeanExecutor:
             counts[2] += e.num_timers
             counts[3] += e.num_clients
             counts[4] += e.num_services
-        self._release_wait_set()
-        self._ws = _rclpy.WaitSet(*counts, self.context.handle)
-        self._key = key
-        self._subs = [(s.handle, s) for s in subs]
-        self._timers = [(t.handle, t) for t in timers]
-        self._other = ([s.handle for s in services], [c.handle for c in clients],
-                       [g.handle for g in guards])
-        self._waitables = waitables
+            counts[5] += e.num_events
+        self.release()
+        self.ws = _rclpy.WaitSet(*counts, context.handle)
+        self.key = key
+        self.subs = [(s.handle, s) for s in subs]
+        self.timers = [(t.handle, t) for t in timers]
+        self.services = [s.handle for s in services]
+        self.clients = [c.handle for c in clients]
+        self.guards = [g.handle for g in guards]
+        self.guard_pointers = {h.pointer for h in self.guards}
+        self.waitables = waitables
 
-    def _release_wait_set(self) -> None:
-        """Destroy the cached wait set now, while the context and the entities still exist.
+    def fill(self, wake: Any) -> Any:
+        ws = self.ws
+        ws.clear_entities()
+        for handle, _ in self.subs:
+            ws.add_subscription(handle)
+        for handle, _ in self.timers:
+            ws.add_timer(handle)
+        for handle in self.services:
+            ws.add_service(handle)
+        for handle in self.clients:
+            ws.add_client(handle)
+        for handle in self.guards:
+            ws.add_guard_condition(handle)
+        ws.add_guard_condition(wake)
+        for w in self.waitables:
+            w.add_to_wait_set(ws)
+        return ws
+
+    def others_ready(self, ws: Any) -> int:
+        """How many non-hot entities are ready (full wait only)."""
+        n = len(ws.get_ready_entities("service")) + len(ws.get_ready_entities("client"))
+        if self.guards:
+            mine = self.guard_pointers
+            n += sum(1 for p in ws.get_ready_entities("guard_condition") if p in mine)
+        return n + sum(1 for w in self.waitables if w.is_ready(ws))
+
+    def release(self) -> None:
+        """Destroy the rcl wait set now, while the context and the entities still exist.
 
         (rclpy's executor builds one per wait inside ``with`` blocks; a cached one left to the
         garbage collector may outlive the context at exit and crash in its destructor.)
         """
-        ws, self._ws = self._ws, None
+        ws, self.ws = self.ws, None
+        self.key = None
         if ws is not None:
             ws.clear_entities()
             ws.destroy_when_not_in_use()
 
-    def _fill(self) -> None:
-        ws = self._ws
-        ws.clear_entities()
-        for handle, _ in self._subs:
-            ws.add_subscription(handle)
-        for handle, _ in self._timers:
-            ws.add_timer(handle)
-        services, clients, guards = self._other
-        for handle in services:
-            ws.add_service(handle)
-        for handle in clients:
-            ws.add_client(handle)
-        for handle in guards:
-            ws.add_guard_condition(handle)
-        ws.add_guard_condition(self._wake_gc.handle)
-        for w in self._waitables:
-            w.add_to_wait_set(ws)
+
+class LeanExecutor:
+    """Spin nodes with cached hot and full wait sets; see the module docstring."""
+
+    _wait_set_type = _WaitSet
+
+    def __init__(self, *nodes: Node, context: Any = None,
+                 period: float | None = None) -> None:
+        """Prepare to spin ``nodes`` (all in one context: ``context``, else the first's).
+
+        ``period``: seconds between full waits (default :func:`service_period`).
+        """
+        self.nodes: list[Node] = []
+        self.context = context if context is not None else nodes[0].context
+        self.fallback = SingleThreadedExecutor(context=self.context)
+        self._wake_gc: GuardCondition | None = GuardCondition(None, None, self.context)
+        self._wake_lock = threading.Lock()   # _wake runs in the signal watcher's thread
+        self._stop = False
+        self.context.on_shutdown(self._wake)
+        self.period_ns = int(1e9 * (service_period() if period is None else period))
+        self._next_full = 0   # the first wait is a full one
+        self._hot, self._full = self._wait_set_type(False), self._wait_set_type(True)
+        for node in nodes:
+            self.add_node(node)
+
+    # ------------------------------------------------------------------ nodes
+    def add_node(self, node: Node) -> bool:
+        """Spin ``node`` too (same context); True if it was added."""
+        if node in self.nodes:
+            return False
+        self.nodes.append(node)
+        self.fallback.add_node(node)
+        self._next_full = 0
+        return True
+
+    def get_nodes(self) -> list[Node]:
+        """Return the nodes spun."""
+        return list(self.nodes)
+
+    def remove_node(self, node: Node) -> None:
+        """Stop spinning ``node``; with none left, spins only wait for their timeout."""
+        if node in self.nodes:
+            self.nodes.remove(node)
+            self.fallback.remove_node(node)
+            self._hot.release()
+            self._full.release()
 
     # ------------------------------------------------------------------- spin
     def spin_once(self, timeout_sec: float | None = None) -> None:
-        """Wait (at most ``timeout_sec``; None: forever) and run what is ready."""
-        key = self._entities()
-        if key != self._key:
-            self._build(key)
-        self._fill()
-        ws = self._ws
-        ws.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
+        """Wait (at most ``timeout_sec``; None: until something) and run what is ready.
+
+        Returns after the first wait that ran something, was woken by :meth:`request_stop`,
+        or when the timeout is over.
+        """
+        if not self.period_ns:   # every wait a full one, blocking (the behaviour before)
+            self._wait(self._full, -1 if timeout_sec is None else int(timeout_sec * 1e9))
+            return
+        now = time.monotonic_ns()
+        deadline = None if timeout_sec is None else now + max(int(timeout_sec * 1e9), 0)
+        while True:
+            if now >= self._next_full:
+                self._next_full = now + self.period_ns
+                if self._wait(self._full, 0):
+                    return
+                now = time.monotonic_ns()
+            wait_ns = self._next_full - now
+            if deadline is not None:
+                wait_ns = min(wait_ns, deadline - now)
+            if self._wait(self._hot, max(wait_ns, 0)) or self._stop:
+                return
+            now = time.monotonic_ns()
+            if deadline is not None and now >= deadline:
+                return
+
+    def _wait(self, cache: _WaitSet, timeout_ns: int) -> bool:
+        """One wait on ``cache``'s entities; run what is ready; True if anything ran."""
+        key = cache.entities(self.nodes)
+        if key != cache.key:
+            cache.build(key, self.context)
+        ws = cache.fill(self._wake_gc.handle)
+        self._rcl_wait(ws, timeout_ns, cache.full)
         if not self.context.ok():
             raise ExternalShutdownException()
+        ran = False
         ready_timers = ws.get_ready_entities("timer")
-        ready_subs = ws.get_ready_entities("subscription")
-        other = (ws.get_ready_entities("service") or ws.get_ready_entities("client")
-                 or (self._other[2] and ws.get_ready_entities("guard_condition"))
-                 or any(w.is_ready(ws) for w in self._waitables))
         if ready_timers:
-            for handle, tmr in self._timers:
+            for handle, tmr in cache.timers:
                 if handle.pointer in ready_timers and handle.is_timer_ready():
-                    handle.call_timer()
-                    tmr.callback()
+                    self._run_timer(handle, tmr)
+                    ran = True
+        ready_subs = ws.get_ready_entities("subscription")
         if ready_subs:
-            for handle, sub in self._subs:
+            for handle, sub in cache.subs:
                 if handle.pointer in ready_subs:
-                    taken = handle.take_message(sub.msg_type, sub.raw)
-                    if taken is not None:
-                        if sub._callback_type is _MESSAGE_ONLY:
-                            sub.callback(taken[0])
-                        else:
-                            sub.callback(*taken)
-        if other:
+                    self._run_subscription(handle, sub)
+                    ran = True
+        if cache.full:
+            others = cache.others_ready(ws)
+            if others:
+                self._serve(others)
+                ran = True
+        return ran
+
+    # ------------------------------------------- what the profiler times
+    def _rcl_wait(self, ws: Any, timeout_ns: int, full: bool) -> None:
+        ws.wait(timeout_ns)
+
+    def _run_timer(self, handle: Any, tmr: Any) -> None:
+        handle.call_timer()
+        tmr.callback()
+
+    def _run_subscription(self, handle: Any, sub: Any) -> None:
+        taken = handle.take_message(sub.msg_type, sub.raw)
+        if taken is not None:
+            if sub._callback_type is _MESSAGE_ONLY:
+                sub.callback(taken[0])
+            else:
+                sub.callback(*taken)
+
+    def _serve(self, count: int) -> None:
+        """Hand ``count`` ready non-hot entities to the fallback executor."""
+        for _ in range(count):
             self.fallback.spin_once(timeout_sec=0)
 
+    # ------------------------------------------------------------------- stop
     def _wake(self) -> None:
         """Wake the wait (from :meth:`request_stop` or the context's on-shutdown callback)."""
         with self._wake_lock:
@@ -163,33 +305,20 @@ class LeanExecutor:
                 raise ExternalShutdownException()
             self.spin_once()
 
-    def remove_node(self, node: Node) -> None:
-        """Stop spinning ``node`` (the only one): later spins only wait for their timeout."""
-        if node is self.node:
-            self.fallback.remove_node(node)
-            self.node = _NoEntities()
-            self._key = None
-            self._release_wait_set()
-
     def shutdown(self, timeout_sec: float | None = None) -> bool:
-        """Release the guard condition and the fallback executor (idempotent)."""
+        """Release the guard condition, the wait sets and the fallback executor (idempotent)."""
         with self._wake_lock:
             gc, self._wake_gc = self._wake_gc, None
-        self._key = None
-        self._subs, self._timers, self._waitables = [], [], []
         try:
-            self._release_wait_set()
+            self._hot.release()
+            self._full.release()
+            self._hot = self._wait_set_type(False)
+            self._full = self._wait_set_type(True)
             if gc is not None:
                 gc.destroy()
         finally:
             done = self.fallback.shutdown(timeout_sec)
         return done
-
-
-class _NoEntities:
-    """What a removed node leaves: nothing to wait on."""
-
-    subscriptions = timers = services = clients = guards = waitables = ()
 
 
 class RclpyExecutor(SingleThreadedExecutor):
@@ -214,16 +343,22 @@ class RclpyExecutor(SingleThreadedExecutor):
             self.spin_once(timeout_sec=0.1)
 
 
-def make_executor(node: Node, kind: str | None = None) -> LeanExecutor | RclpyExecutor:
-    """Return the executor spinning ``node``: ``lean`` (default) or ``rclpy``.
+def make_executor(*nodes: Node, kind: str | None = None) -> LeanExecutor | RclpyExecutor:
+    """Return the executor spinning ``nodes`` (one context): ``lean`` (default) or ``rclpy``.
 
-    ``kind`` None reads ``INVPEND_EXECUTOR`` from the environment.
+    ``kind`` None reads ``INVPEND_EXECUTOR`` from the environment; with
+    ``INVPEND_EXECUTOR_PROFILE`` set the lean one is the instrumented
+    :class:`~invpend_ros.nodes.ros.executor_profile.ProfiledExecutor`.
     """
     if (kind or os.environ.get("INVPEND_EXECUTOR", "lean")) == "rclpy":
-        executor = RclpyExecutor(node.context)
-        executor.add_node(node)
+        executor = RclpyExecutor(nodes[0].context)
+        for node in nodes:
+            executor.add_node(node)
         return executor
-    return LeanExecutor(node)
+    if os.environ.get("INVPEND_EXECUTOR_PROFILE"):
+        from invpend_ros.nodes.ros.executor_profile import ProfiledExecutor
+        return ProfiledExecutor(*nodes, out_dir=os.environ["INVPEND_EXECUTOR_PROFILE"])
+    return LeanExecutor(*nodes)
 
 
 def tighten_timer_slack(ns: int = 1) -> bool:
