@@ -31,6 +31,7 @@ setup(
             'estimator = invpend_ros.nodes.start:estimator',
             'controller = invpend_ros.nodes.start:controller',
             'monitor = invpend_ros.nodes.start:monitor',
+            'loop = invpend_ros.nodes.start:loop',
             'harness = invpend_ros.tools.entry:harness',
             'plot = invpend_ros.tools.entry:plot',
             'roa = invpend_ros.tools.entry:roa',

@@ -17,7 +17,7 @@ import sys
 from invpend_ros.blas import BLAS_THREAD_VARIABLES, single_thread_blas  # noqa: F401
 from invpend_ros.nodes.ros.shutdown import install
 
-NODES = ("plant", "estimator", "controller", "monitor")
+NODES = ("plant", "estimator", "controller", "monitor", "loop")
 
 
 def prepare() -> None:
@@ -50,6 +50,11 @@ def controller() -> None:
 def monitor() -> None:
     """Console entry point ``monitor``."""
     _run("monitor")
+
+
+def loop() -> None:
+    """Console entry point ``loop``: plant, estimator and controller in one process."""
+    _run("loop")
 
 
 if __name__ == "__main__":

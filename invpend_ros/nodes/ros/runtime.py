@@ -1,10 +1,10 @@
-"""A node process's main: init rclpy, build the node, spin until a signal, tear down."""
+"""A node process's main: init rclpy, build the node(s), spin until a signal, tear down."""
 
 from __future__ import annotations
 
 import os
 import sys
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -34,10 +34,26 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     return, then this thread shuts the context down and destroys the executor and the node,
     and the node exits with 0.  Meant as a process's main (it keeps the watcher's signal handlers).
     """
+    return run_nodes([node_factory], args)
+
+
+def _name(factory: Callable[[], Node]) -> str:
+    return getattr(factory, "NODE_NAME", getattr(factory, "__name__", "node"))
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
+              name: str | None = None) -> int:
+    """:func:`run` for several nodes in one process, one context, one executor (composition).
+
+    The nodes are built in order, each from its own section of the parameter files (they
+    have their own names); a ConfigError of one prints ``[<that node>] <param>: <reason>``
+    and returns 2 (the ones already built are torn down).  ``name`` is what an rcl error at
+    start-up is printed under (default: the first node's).
+    """
     if os.environ.get("INVPEND_TIMER_SLACK", "1") != "default":
         from invpend_ros.nodes.ros.executor import tighten_timer_slack
         tighten_timer_slack()   # before rclpy.init: the DDS threads inherit it
-    name = getattr(node_factory, "NODE_NAME", getattr(node_factory, "__name__", "node"))
+    name = name or _name(factories[0])
     watcher = install_signal_watcher()  # normally done already by the console script
     watcher.arm()
     context = rclpy.get_default_context()
@@ -46,18 +62,21 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except RCLError as exc:  # malformed --ros-args, security enabled without a keystore…
         print(f"[{name}] cannot start: {_first_line(exc)}", file=sys.stderr, flush=True)
         return 2
-    node = None
+    nodes: list[Node] = []
     executor: Any = None
     code = 0
     try:
-        if watcher.received is None:
+        for factory in factories:
+            if watcher.received is not None:
+                break
+            name = _name(factory)
             try:
-                node = node_factory()
+                nodes.append(factory())
             except RCLError as exc:  # e.g. ROS_SECURITY_ENABLE with a DDS without security
                 raise ConfigError(f"cannot start: {_first_line(exc)}") from None
         if watcher.received is None:
             from invpend_ros.nodes.ros.executor import make_executor
-            executor = make_executor(node)   # rclpy's semantics, less overhead (benchmarks.md)
+            executor = make_executor(*nodes)   # rclpy's semantics, less overhead (benchmarks.md)
             watcher.attach(executor.request_stop)
             executor.spin()
     except ConfigError as exc:
@@ -66,13 +85,13 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except ExternalShutdownException:
         pass
     finally:
-        # This thread alone tears down, context first: destroying the node on a live context
+        # This thread alone tears down, context first: destroying a node on a live context
         # makes rmw update the graph, which can spin for tens of seconds after a peer was
         # SIGKILLed; after rcl_shutdown the node is finalised locally, at once.
         rclpy.try_shutdown(context=context)
-        if executor is not None:  # its guard conditions go before the node
+        if executor is not None:  # its guard conditions go before the nodes
             _quiet_shutdown(executor)
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
     return code
 
