@@ -4,7 +4,9 @@ Run one simulation: start the nodes, record, stop them, write and print the resu
 The ``plant``, ``estimator`` and ``controller`` nodes run as separate OS processes — the
 executables ``ros2 run invpend_ros <exe>`` starts when the package is installed, else
 ``python -m invpend_ros.nodes.start <exe>`` — each with ``--ros-args --params-file <yaml>`` and a
-generated override file.  An in-process recorder node
+generated override file; with ``--compose`` the three nodes run in one process instead, the
+``loop`` executable (:mod:`invpend_ros.nodes.loop`), with the same arguments.  An in-process
+recorder node
 (:mod:`invpend_ros.tools.harness_parts.recorder`) records the loop topics; the run's artefacts go
 to ``--out`` (default ``runs/<timestamp>/``): ``run.csv``, ``run.mcap``, ``run.png``,
 ``summary.json`` and ``logs/<node>.{stdout,stderr}``.
@@ -71,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--launch-prefix", action="append", default=[], metavar="NODE=COMMAND",
                     help="run NODE (or all) under COMMAND, e.g. estimator='ip netns exec b' "
                          "(see invpend_ros.tools.netns); repeatable")
+    ap.add_argument("--compose", action="store_true",
+                    help="run plant, estimator and controller in one process (the loop "
+                         "executable: three nodes on one executor) instead of three")
     ap.add_argument("--out", type=Path, help="output directory (default runs/<timestamp>/)")
     ap.add_argument("--timeout", type=float,
                     help="wall-clock limit in s (default 50 + 10 × duration)")
@@ -90,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   duration=args.duration, time_mode=args.time_mode, seed=args.seed,
                   initial_state=args.initial_state, sets=args.sets, namespace=args.namespace,
                   domain_id=args.domain_id, out=args.out, timeout=args.timeout,
-                  verbose=args.verbose, plot=args.plot)
+                  verbose=args.verbose, plot=args.plot, compose=args.compose)
     try:
         sc.launch_prefix = parse_launch_prefix(args.launch_prefix)
         with stdout_to_stderr():

@@ -137,6 +137,7 @@ def analyse(rec: Recording, sc: Scenario, mode: str, params: Mapping[str, dict])
         "params_file": str(sc.params_file),
         "overrides": sc.overrides(),
         "executables": "installed" if rec.installed else "python -m",
+        "composed": sc.compose,
         "exit_codes": {n: e["code"] for n, e in rec.exits.items()},
         "stop_signals": {n: e["stop_signal"] for n, e in rec.exits.items()},
         "messages": {k: len(v) for k, v in rec.samples.items()},

@@ -3,7 +3,8 @@ The node processes of a run: their command, environment, logs, CPU use and a cle
 
 Each node runs as the executable ``ros2 run invpend_ros <exe>`` starts when the package is
 installed, else as ``python -m invpend_ros.nodes.start <exe>``, in its own session so that a
-stop signal reaches it and any child.  :func:`stdout_to_stderr` keeps this process's own
+stop signal reaches it and any child (composed: one such process, ``loop``, for the
+three).  :func:`stdout_to_stderr` keeps this process's own
 stdout for results while DDS prints.  No rclpy.
 """
 
@@ -21,7 +22,7 @@ from typing import Any, Iterator, Mapping, Sequence
 
 PACKAGE = "invpend_ros"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
-_NODE_LINE = re.compile(r"^\[(plant|estimator|controller)\] ")  # common.run: ConfigError
+_NODE_LINE = re.compile(r"^\[(plant|estimator|controller|loop)\] ")  # runtime.run: ConfigError
 _EXC_LINE = re.compile(r"^[A-Za-z_][\w.]*(Error|Exception|Interrupt)\b:?")
 
 

@@ -20,6 +20,8 @@ from invpend_ros.params import files as paramfile
 from invpend_ros.params.schema import default
 
 NODES = ("plant", "estimator", "controller")
+#: The executable holding the three nodes in one process (``--compose``).
+COMPOSED = "loop"
 
 
 class HarnessError(RuntimeError):
@@ -102,6 +104,21 @@ class Scenario:
     plot: bool = True
     #: per node, a command the node runs under (``ip netns exec <ns>``, ``taskset -c 1``…)
     launch_prefix: dict[str, list[str]] = field(default_factory=dict)
+    #: run the three nodes in one process (the ``loop`` executable) instead of three
+    compose: bool = False
+
+    def processes(self) -> dict[str, list[str]]:
+        """Executable to start → its launch prefix: the three nodes, or ``loop`` composed.
+
+        Composed, the three nodes share one process, so they must share one prefix.
+        """
+        if not self.compose:
+            return {n: list(self.launch_prefix.get(n, ())) for n in NODES}
+        prefixes = {tuple(self.launch_prefix.get(n, ())) for n in NODES}
+        if len(prefixes) > 1:
+            raise HarnessError("--compose: the three nodes run in one process, so one "
+                               "--launch-prefix for all of them (all=COMMAND)")
+        return {COMPOSED: list(prefixes.pop())}
 
     def params(self) -> dict[str, dict]:
         """Parameters every node gets from the params file and then the override file."""

@@ -6,7 +6,10 @@ everything; :func:`run` adds the analysis and the files.
 
 The plant waits for the estimator, the controller and the recorder (its ``observers``
 override) before sample 0, so all three start at once; the in-process recorder waits until
-it has matched every writer, so no sample is lost to discovery.
+it has matched every writer, so no sample is lost to discovery.  With
+:attr:`Scenario.compose <invpend_ros.tools.harness_parts.scenario.Scenario.compose>` one
+process, the ``loop`` executable (:mod:`invpend_ros.nodes.loop`), holds the three nodes;
+the recording and the summary are the same (its exit code and CPU under ``loop``).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from invpend_ros.tools.harness_parts.evaluate import analyse
 from invpend_ros.tools.harness_parts.processes import (NodeProcess, child_env, cpu_percent,
                                                        cpu_snapshot, node_command, stop_all)
 from invpend_ros.tools.harness_parts.run_files import write_files
-from invpend_ros.tools.harness_parts.scenario import NODES, HarnessError, Scenario, override_yaml
+from invpend_ros.tools.harness_parts.scenario import HarnessError, Scenario, override_yaml
 
 
 @dataclass
@@ -142,12 +145,12 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
     failure, interrupted, wall_start = None, False, time.monotonic()
     cpu_start: tuple[float, dict] | None = None
     cpu: dict = {}
-    installed = node_command("plant")[1]
+    installed = node_command(next(iter(sc.processes())))[1]
     try:
         env = child_env(sc.domain_id, installed)
-        for name in NODES:  # all at once: see the module docstring
+        for name, prefix in sc.processes().items():  # all at once: see the module docstring
             procs.append(NodeProcess(name, ros_args, env, out / "logs", sc.verbose, 0,
-                                     sc.launch_prefix.get(name, ())))
+                                     prefix))
         failure = await_matched(executor, rec, procs, record.LOOP_TOPICS, sc.startup_timeout)
         if failure is None:
             log(f"harness: started {', '.join(f'{p.name} (pid {p.proc.pid})' for p in procs)} "
@@ -209,6 +212,7 @@ def run(sc: Scenario, log: Any = print) -> RunResult:
     if not sc.duration > 0:
         raise HarnessError(f"--duration: must be positive, got {sc.duration:g}")
     mode = sc.resolved_time_mode()
+    sc.processes()   # a --compose with per-node prefixes is refused before anything starts
     params = sc.params()
     out = out_dir(sc.out)
     rec = record_run(sc, mode, out, log)
