@@ -6,7 +6,8 @@ forces heard that are in effect over the period), then incorporated; the first o
 initialises the filter (measured channels from y, ``initial_estimate`` elsewhere, default
 zero; so does a re-initialisation).
 A non-finite measurement means predict only (counted).
-``state_estimate`` carries the measurement's stamp; ``state_covariance`` follows it.
+``state_estimate`` carries the measurement's stamp; ``state_covariance`` follows it (built and
+published only while a reader is matched: a bare loop pays nothing for it).
 
 In ``lockstep`` the force for the previous sample must be known before the next measurement
 is used (determinism): a measurement that overtakes it on the wire is held until that force
@@ -144,7 +145,8 @@ class EstimatorNode(ManagedNode):
         self.last_ns = ns
         self.n["estimates"] += 1
         self._est_pub.publish(self._est_out.fill(kf.x, ns))
-        self._cov_pub.publish(self._cov_out.fill(kf.P))
+        if self._cov_pub.get_subscription_count():
+            self._cov_pub.publish(self._cov_out.fill(kf.P))
 
     def _report(self, dt: float) -> tuple[int, str, dict[str, Any]]:
         count = self.n["estimates"] - self._diag_count

@@ -2,7 +2,10 @@
 
 The order is the critical path's: the measurement first (it starts the estimator), then the
 ground truth, the viewers' markers (:class:`~invpend_ros.nodes.plant_io.views.PlantViews`) and, in
-lockstep, ``/clock``.  Topic names and QoS from :mod:`invpend_ros.interface`.
+lockstep, ``/clock``.  Topic names and QoS from :mod:`invpend_ros.interface`.  The ground truth
+is built and published only while a reader is matched (``get_subscription_count``, ~1 µs):
+a bare loop pays nothing for it; the ``observers`` a run waits for are matched before sample
+0, and a reader that matches later gets the samples from then on (docs/interface.md).
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ class PlantOutputs:
     def publish(self, ns: int, y: np.ndarray, x: np.ndarray, u: float) -> None:
         """Publish sample ``ns``: measurement y, true state x with applied force u, /clock."""
         self.meas_pub.publish(self._meas_out.fill(y, ns))
-        self.true_pub.publish(self._state_out.fill(x, ns, u))
+        if self.true_pub.get_subscription_count():
+            self.true_pub.publish(self._state_out.fill(x, ns, u))
         self.views.sample(ns, x, u)
         if self._clock_pub is not None:
             set_stamp(self._clock_msg.clock, ns)

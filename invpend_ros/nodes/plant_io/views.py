@@ -5,8 +5,9 @@ robot_state_publisher publishes it) is the URDF of the plant's own model, the tr
 (:func:`invpend_ros.physics.description.urdf_xml`), sent on every activation.  ``visualization``
 (``visualization_msgs/MarkerArray``, BEST_EFFORT) is drawn from the true state and the
 applied force at ``visualization_rate`` Hz of sample stamps (simulated time in lockstep;
-:class:`~invpend_ros.nodes.viewers.markers.Throttle`); the setpoint marker is the last value heard
-on ``setpoint`` (0 until then).
+:class:`~invpend_ros.nodes.viewers.markers.Throttle`), and only while a viewer is matched (a
+due array with no reader is neither built nor published); the setpoint marker is the last
+value heard on ``setpoint`` (0 until then).
 """
 
 from __future__ import annotations
@@ -62,7 +63,8 @@ class PlantViews:
         self._description_pub.publish(self._description)
 
     def sample(self, ns: int, x: np.ndarray, u: float) -> None:
-        """Publish the markers of the sample stamped ``ns`` if it is due."""
-        if self._markers_pub is not None and self.throttle.due(ns):
+        """Publish the markers of the sample stamped ``ns`` if it is due and has a reader."""
+        if self._markers_pub is not None and self.throttle.due(ns) \
+                and self._markers_pub.get_subscription_count():
             self._markers_pub.publish(marker_array(self.model, x, u, self.track_limit,
                                                    self.setpoint, ns))
