@@ -182,7 +182,7 @@ class ProfiledExecutor(LeanExecutor):
         self.tallies["fallback"].add("spin_once(0)", perf_counter_ns() - t0)
 
     def _loop_callback(self, now: int) -> None:
-        """A loop message: open the window on the first, commit the waits before it."""
+        """Open the window on the first loop message; on later ones commit the waits before."""
         if self.first_ns is None:
             self._reset()
             self.first_ns = now
@@ -193,7 +193,7 @@ class ProfiledExecutor(LeanExecutor):
 
     # ----------------------------------------------------------------- report
     def report(self) -> dict[str, Any]:
-        """The profile so far: per-phase tallies and the window; see the module docstring.
+        """Return the profile so far: per-phase tallies and the window (see the module).
 
         ``overhead_ns`` is the window less every timed part (for the harness's recorder,
         whose thread also checks the run between spins, that includes the check).

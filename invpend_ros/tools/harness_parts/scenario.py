@@ -108,7 +108,7 @@ class Scenario:
     compose: bool = False
 
     def processes(self) -> dict[str, list[str]]:
-        """Executable to start → its launch prefix: the three nodes, or ``loop`` composed.
+        """Map each executable to start to its launch prefix: the three nodes, or ``loop``.
 
         Composed, the three nodes share one process, so they must share one prefix.
         """
