@@ -2,8 +2,10 @@
 The benchmark's harness sections: the realtime loop at each rate, and lockstep speed.
 
 Each row is one :func:`invpend_ros.tools.harness_parts.session.run` of ``config/single.yaml``
-(lockstep: ``single`` or ``double``) with ``control_rate`` and ``physics_rate`` overridden; what is
-taken from its summary and diagnostics is listed in :mod:`invpend_ros.bench.run`.
+(lockstep: ``single`` or ``double``) with ``control_rate`` and ``physics_rate`` overridden, the
+nodes as three processes (``three``) or composed in one (``composed``: the ``loop``
+executable, the harness's ``--compose``); what is taken from its summary and diagnostics is
+listed in :mod:`invpend_ros.bench.run`.
 """
 
 from __future__ import annotations
@@ -23,8 +25,11 @@ from invpend_ros.tools.harness_parts.table import read_csv
 LOCKSTEP_CONFIGS = {"single": "single.yaml", "double": "double.yaml"}
 #: The config files' physics step is 1/400 s; never coarser, and a multiple of the control rate.
 BASE_PHYSICS_RATE = 400.0
-#: Processes whose CPU is reported (the harness process holds the recorder).
-PROCS = ("plant", "estimator", "controller", "harness")
+#: Processes whose CPU is reported (the harness process holds the recorder; ``loop`` is the
+#: composed process).
+PROCS = ("plant", "estimator", "controller", "loop", "harness")
+#: How the nodes run: three processes, or one (the ``loop`` executable).
+MODES = ("three", "composed")
 
 
 def physics_rate(control_rate: float) -> float:
@@ -41,16 +46,17 @@ def number(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def _scenario(params: Path, mode: str, rate: float, duration: float, domain: int | None,
-              out: Path, rt_priority: int = 0) -> Scenario:
+def scenario(params: Path, mode: str, rate: float, duration: float, domain: int | None,
+             out: Path, rt_priority: int = 0, processes: str = "three") -> Scenario:
+    """The bench's harness scenario: ``params`` at ``rate`` Hz in time mode ``mode``."""
     sets = [f"all.control_rate={rate!r}", f"plant.physics_rate={physics_rate(rate)!r}"]
     prefix = {n: ["chrt", "-f", str(rt_priority)] for n in NODES} if rt_priority else {}
     return Scenario(params_file=params, duration=duration, time_mode=mode, sets=sets,
                     domain_id=domain, out=out, plot=False, stall_timeout=10.0,
-                    launch_prefix=prefix)
+                    launch_prefix=prefix, compose=processes == "composed")
 
 
-def _harness_run(sc: Scenario, log: Callable[[str], None]) -> dict[str, Any]:
+def harness_run(sc: Scenario, log: Callable[[str], None]) -> dict[str, Any]:
     """Run a scenario; the summary plus ``error`` (None when it completed)."""
     t0 = time.monotonic()
     try:
@@ -72,23 +78,25 @@ def _recorder_latency_us(out: Path | None) -> dict[str, float | None]:
 
 
 def run_realtime(rates: Sequence[float], seconds: float, domain: int | None, tmp: Path,
-                 log: Callable[[str], None], rt_priority: int = 0) -> list[dict[str, Any]]:
-    """One harness run per control rate; see the module docstring for what is taken.
+                 log: Callable[[str], None], rt_priority: int = 0,
+                 modes: Sequence[str] = ("three",)) -> list[dict[str, Any]]:
+    """One harness run per mode (:data:`MODES`) and control rate; see the module docstring.
 
-    ``rt_priority`` > 0 starts the three nodes under ``chrt -f <rt_priority>`` (SCHED_FIFO).
+    ``rt_priority`` > 0 starts the nodes under ``chrt -f <rt_priority>`` (SCHED_FIFO).
     """
     rows = []
     tag = f"_fifo{rt_priority}" if rt_priority else ""
-    for rate in rates:
-        log(f"bench: realtime {rate:g} Hz for {seconds:g} s"
+    for mode, rate in [(m, r) for m in modes for r in rates]:
+        log(f"bench: realtime {rate:g} Hz for {seconds:g} s, {mode}"
             + (f" (SCHED_FIFO {rt_priority})" if rt_priority else ""))
-        r = _harness_run(_scenario(config_file("single.yaml"), ifc.REALTIME, rate, seconds,
-                                   domain, tmp / f"realtime_{rate:g}{tag}", rt_priority), log)
+        r = harness_run(scenario(config_file("single.yaml"), ifc.REALTIME, rate, seconds,
+                                 domain, tmp / f"realtime_{mode}_{rate:g}{tag}", rt_priority,
+                                 mode), log)
         s = r["summary"]
         plant = s.get("last_diagnostics", {}).get("plant", {})
         cpu = s.get("cpu_percent", {})
         rows.append({
-            "control_rate_hz": rate, "physics_rate_hz": physics_rate(rate),
+            "processes": mode, "control_rate_hz": rate, "physics_rate_hz": physics_rate(rate),
             "duration_s": seconds, "error": r["error"],
             "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority else "default",
             "skipped_periods": number(plant.get(ifc.SKIPPED_PERIODS)),
@@ -116,21 +124,27 @@ def run_realtime(rates: Sequence[float], seconds: float, domain: int | None, tmp
 
 
 def run_lockstep(models: Sequence[str], rates: Sequence[float], steps: int,
-                 domain: int | None, tmp: Path, log: Callable[[str], None]) -> list[dict]:
-    """One lockstep harness run per model and rate, ``steps`` control steps each."""
+                 domain: int | None, tmp: Path, log: Callable[[str], None],
+                 modes: Sequence[str] = ("three",)) -> list[dict]:
+    """One lockstep harness run per model, rate and mode, ``steps`` control steps each.
+
+    The modes of one model and rate run one after the other, so that their ratio compares
+    runs a few seconds apart on the shared machine.
+    """
     rows = []
     for model in models:
-        for rate in rates:
+        for rate, mode in [(r, m) for r in rates for m in modes]:
             duration = steps / rate
-            log(f"bench: lockstep {model} {rate:g} Hz, {duration:g} s simulated")
-            r = _harness_run(_scenario(config_file(LOCKSTEP_CONFIGS[model]), ifc.LOCKSTEP, rate,
-                                       duration, domain, tmp / f"lockstep_{model}_{rate:g}"),
-                             log)
+            log(f"bench: lockstep {model} {rate:g} Hz, {duration:g} s simulated, {mode}")
+            r = harness_run(scenario(config_file(LOCKSTEP_CONFIGS[model]), ifc.LOCKSTEP, rate,
+                                     duration, domain, tmp / f"lockstep_{model}_{rate:g}_{mode}",
+                                     processes=mode), log)
             s = r["summary"]
             rtf = number(s.get("real_time_factor"))
             cpu = s.get("cpu_percent", {})
             rows.append({
-                "model": model, "control_rate_hz": rate, "physics_rate_hz": physics_rate(rate),
+                "model": model, "processes": mode, "control_rate_hz": rate,
+                "physics_rate_hz": physics_rate(rate),
                 "sim_s": duration, "error": r["error"], "real_time_factor": rtf,
                 "steps_per_s": None if rtf is None else rtf * rate,
                 "wall_us_per_step": None if not rtf else 1e6 / (rtf * rate),

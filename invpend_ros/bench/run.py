@@ -19,7 +19,14 @@ Sections, all measured in the same run so that the ratios compare like with like
   ``/proc/<pid>/stat`` over the recorded run, % of one core) and whether the pendulum stayed up.
   ``--rt-priority N`` repeats the section with the three nodes under ``chrt -f N``
   (SCHED_FIFO): what the loop does when the OS runs it on time, next to the default.
-* **lockstep** — real-time factor (simulated s per wall s) of the single and double pendulum.
+  Each realtime and lockstep row runs the nodes as three processes and again composed in one
+  (the ``loop`` executable, the harness's ``--compose``), one after the other.
+* **lockstep** — real-time factor (simulated s per wall s) of the single and double pendulum,
+  and the step time against three closed-loop floor hops.
+* **profile** — :mod:`invpend_ros.bench.step_profile`: where a lockstep step's time goes,
+  per process and phase, with the executor's behaviour before issue 17 and after.
+* **params** — :mod:`invpend_ros.bench.param_latency`: SetParameters latency on the
+  controller while the lockstep loop runs flat out, before and after.
 * **core** — :mod:`invpend_ros.bench.core` (µs per estimator+controller step, DPIC batch).
 * **robustness** — :mod:`invpend_ros.bench.robust`: ``robustness`` run time per shipped config
   and the campaign throughput with 1 vs 2 Dask workers (medians and ratios).
@@ -54,15 +61,21 @@ FULL = {"floor_rates": [200.0, 500.0, 1000.0], "floor_s": 10.0, "closed_loop_s":
         "ls_models": ["single", "double"], "ls_rates": [100.0, 500.0], "ls_steps": 2000,
         "core_steps": 5000, "core_sizes": [1, 10, 100, 1000, 10000, 100000],
         "core_links": [1, 2, 3], "core_repeats": 5, "core_work": 20000,
-        "rob_repeats": 5, "camp_samples": 1000, "camp_duration": 15.0, "camp_repeats": 3}
+        "rob_repeats": 5, "camp_samples": 1000, "camp_duration": 15.0, "camp_repeats": 3,
+        "modes": ["three", "composed"], "prof_steps": 2000,
+        "prof_variants": ["before", "after"], "param_calls": 100,
+        "param_variants": ["before", "after"]}
 QUICK = {"floor_s": 1.0, "closed_loop_s": 1.0, "rt_s": 3.0, "ls_steps": 200,
          "core_steps": 300, "core_sizes": [1, 100, 10000], "rob_repeats": 2,
-         "camp_samples": 200, "camp_repeats": 1}
-#: ``--smoke``: one row per section, as short as it goes (the test; numbers mean nothing).
+         "camp_samples": 200, "camp_repeats": 1, "prof_steps": 300, "param_calls": 20}
+SECTIONS = ("floor", "realtime", "lockstep", "profile", "params", "core", "robustness")
+#: ``--smoke``: one row per section and mode, as short as it goes (the test; numbers mean nothing).
 SMOKE = dict(QUICK, floor_rates=[500.0], floor_s=0.5, closed_loop_s=0.5, rt_rates=[500.0],
              rt_s=1.5, ls_models=["single"], ls_rates=[100.0], ls_steps=100, core_steps=100,
              core_sizes=[1, 100], core_links=[1], core_repeats=1, core_work=1000,
-             rob_repeats=1, camp_samples=8, camp_duration=1.0)
+             rob_repeats=1, camp_samples=8, camp_duration=1.0, prof_steps=100,
+             prof_modes=["composed"], prof_variants=["after"], param_calls=3,
+             param_modes=["composed"], param_variants=["after"])
 
 
 def machine() -> dict[str, Any]:
@@ -108,13 +121,24 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
             result["floor"] = floor.measure_in_child(opts["floor_rates"], opts["floor_s"],
                                                      opts["closed_loop_s"], env, log)
         rt = (opts["rt_rates"], opts["rt_s"], domain, tmp, log)
+        modes = opts["modes"]
         if "realtime" in sections:
-            result["realtime"] = loops.run_realtime(*rt)
+            result["realtime"] = loops.run_realtime(*rt, modes=modes)
             if opts.get("rt_priority"):
-                result["realtime_fifo"] = loops.run_realtime(*rt, opts["rt_priority"])
+                result["realtime_fifo"] = loops.run_realtime(*rt, opts["rt_priority"], modes)
         if "lockstep" in sections:
             result["lockstep"] = loops.run_lockstep(opts["ls_models"], opts["ls_rates"],
-                                                    opts["ls_steps"], domain, tmp, log)
+                                                    opts["ls_steps"], domain, tmp, log, modes)
+        if "profile" in sections:
+            from invpend_ros.bench import step_profile
+            result["profile"] = step_profile.run(opts["prof_steps"],
+                                                 opts.get("prof_modes", modes),
+                                                 opts["prof_variants"], domain, tmp, log)
+        if "params" in sections:
+            from invpend_ros.bench import param_latency
+            result["params"] = param_latency.run(opts["param_calls"],
+                                                 opts.get("param_modes", modes),
+                                                 opts["param_variants"], domain, tmp, log)
     if "core" in sections:
         from invpend_ros.bench import core
         log("bench: core")
@@ -143,9 +167,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="write the results here (default bench.json)")
     ap.add_argument("--domain-id", type=int,
                     help="ROS_DOMAIN_ID for every run (default: the environment's)")
-    ap.add_argument("--sections", nargs="+",
-                    default=["floor", "realtime", "lockstep", "core", "robustness"],
-                    choices=["floor", "realtime", "lockstep", "core", "robustness"])
+    ap.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=SECTIONS)
+    ap.add_argument("--modes", nargs="+", choices=loops.MODES,
+                    help="how the nodes run in the realtime, lockstep, profile and params "
+                         "sections: three processes and/or composed (default both)")
     ap.add_argument("--rates", type=float, nargs="+",
                     help="realtime (and floor) control rates in Hz (default 200 500 1000)")
     ap.add_argument("--lockstep-rates", type=float, nargs="+", help="default 100 500")
@@ -164,6 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts["ls_rates"] = list(args.lockstep_rates)
     if args.models:
         opts["ls_models"] = list(args.models)
+    if args.modes:
+        opts["modes"] = list(args.modes)
     if args.realtime_seconds:
         opts["rt_s"] = args.realtime_seconds
     opts["rt_priority"] = args.rt_priority

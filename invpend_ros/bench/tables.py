@@ -4,7 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from invpend_ros.bench.loops import PROCS, number
+from invpend_ros.bench.loops import number
+
+#: The processes whose CPU a row shows: the three nodes or the composed one, and the harness.
+CPU_COLUMNS = {"three": ("plant", "estimator", "controller", "harness"),
+               "composed": ("loop", "harness")}
+
+
+def _cpu(row: dict[str, Any]) -> str:
+    c = row["cpu_percent"]
+    return " / ".join(_f(c.get(k)) for k in CPU_COLUMNS[row.get("processes", "three")])
 
 
 def derive(result: dict[str, Any]) -> None:
@@ -21,6 +30,7 @@ def derive(result: dict[str, Any]) -> None:
         row["floor_closed_loop_hop_p50_us"] = hop50
         step = row["wall_us_per_step"]
         row["step_over_3_hops"] = (step / (3 * hop50)) if step and hop50 else None
+    _composed_over_three(result)
     goals = []
     for key, label in (("realtime", ""), ("realtime_fifo", " (SCHED_FIFO)")):
         rt = {row["control_rate_hz"]: row for row in result.get(key, [])}
@@ -38,12 +48,58 @@ def derive(result: dict[str, Any]) -> None:
             goals.append({"goal": f"1000 Hz realtime{label} sustained with the pendulum up",
                           "value": r["no_fresh_force_share"],
                           "met": not r["error"] and r["stayed_up"]})
+    goals += _issue17_goals(result)
     for row in result.get("lockstep", []):
         if row["control_rate_hz"] == 100.0:
-            goals.append({"goal": f"lockstep {row['model']} 100 Hz ≥ 5× real time",
-                          "value": row["real_time_factor"],
+            goals.append({"goal": f"lockstep {row['model']} 100 Hz ({_mode(row)}) ≥ 5× real "
+                                  "time", "value": row["real_time_factor"],
                           "met": (row["real_time_factor"] or 0.0) >= 5.0})
     result["goals"] = goals
+
+
+def _mode(row: dict[str, Any]) -> str:
+    return "composed" if row.get("processes") == "composed" else "three processes"
+
+
+def _composed_over_three(result: dict[str, Any]) -> None:
+    """Composed rows get their ratio to the three-process row of the same run."""
+    three = {(r.get("model"), r["control_rate_hz"]): r for r in result.get("lockstep", [])
+             if r.get("processes", "three") == "three"}
+    for row in result.get("lockstep", []):
+        base = three.get((row.get("model"), row["control_rate_hz"]))
+        if row.get("processes") == "composed" and base is not None:
+            a, b = row["real_time_factor"], base["real_time_factor"]
+            row["rtf_over_three_processes"] = a / b if a and b else None
+    for key in ("realtime", "realtime_fifo"):
+        three = {r["control_rate_hz"]: r for r in result.get(key, [])
+                 if r.get("processes", "three") == "three"}
+        for row in result.get(key, []):
+            base = three.get(row["control_rate_hz"])
+            if row.get("processes") == "composed" and base is not None:
+                a, b = row["latency_us"]["p99"], base["latency_us"]["p99"]
+                row["p99_over_three_processes"] = a / b if a and b else None
+
+
+def _issue17_goals(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """Issue 17's goals that one bench run can judge (lockstep single, realtime 100 Hz)."""
+    goals = []
+    for row in result.get("lockstep", []):
+        if row.get("model") == "single" and row["control_rate_hz"] == 100.0:
+            ratio = row.get("step_over_3_hops")
+            goals.append({"goal": f"lockstep single 100 Hz ({_mode(row)}): step ≤ 1.5 × three "
+                                  "closed-loop floor hops", "value": ratio,
+                          "met": ratio is not None and ratio <= 1.5})
+    for row in result.get("realtime", []):
+        if row["control_rate_hz"] == 100.0:
+            ratio = row.get("latency_p99_over_3_hops")
+            goals.append({"goal": f"realtime 100 Hz ({_mode(row)}): latency p99 ≤ 1.5 × three "
+                                  "bare hops", "value": ratio,
+                          "met": ratio is not None and ratio <= 1.5})
+            goals.append({"goal": f"realtime 100 Hz ({_mode(row)}): config/single.yaml stays up "
+                                  f"for {row['duration_s']:g} s",
+                          "value": row["latency_us"]["p99"],
+                          "met": not row["error"] and row["stayed_up"]})
+    return goals
 
 
 def _f(v: Any, spec: str = ".0f") -> str:
@@ -83,38 +139,50 @@ def tables(result: dict[str, Any]) -> str:
             continue
         out += [f"### Realtime loop, {title} (config/single.yaml; control_rate, physics_rate "
                 "overridden)", "",
-                "| control / physics Hz | latency p50 / p99 / max µs | p99 / (3 × hop p99) "
-                "| no fresh force | skipped periods / estimator re-inits "
-                "| CPU % plant / est / ctl / harness | up |",
-                "|---|---|---|---|---|---|---|"]
+                "| processes | control / physics Hz | latency p50 / p99 / max µs "
+                "| p99 / (3 × hop p99) | no fresh force | skipped periods / estimator re-inits "
+                "| CPU % (plant / est / ctl, or loop) / harness | up |",
+                "|---|---|---|---|---|---|---|---|"]
         for r in rt:
-            la, c = r["latency_us"], r["cpu_percent"]
+            la = r["latency_us"]
             share = r["no_fresh_force_share"]
             share = None if share is None else 100 * share
             up = "yes" if r["stayed_up"] else "NO"
             if r["error"]:
                 up += f" ({r['error']})"
             out.append(
-                f"| {r['control_rate_hz']:g} / {r['physics_rate_hz']:g} | {_f(la['p50'])} / "
+                f"| {r.get('processes', 'three')} | {r['control_rate_hz']:g} / "
+                f"{r['physics_rate_hz']:g} | {_f(la['p50'])} / "
                 f"{_f(la['p99'])} / {_f(la['max'])} | "
                 f"{_f(r.get('latency_p99_over_3_hops'), '.2f')} | {_f(share, '.2f')} % | "
                 f"{_f(r.get('skipped_periods'))} / {_f(r.get('estimator_reinit'))} | "
-                + " / ".join(_f(c.get(k)) for k in PROCS) + f" | {up} |")
+                f"{_cpu(r)} | {up} |")
         out.append("")
     ls = result.get("lockstep")
     if ls is not None:
         out += ["### Lockstep", "",
-                "| model | rate Hz | real-time factor | steps/s | wall µs/step "
-                "| step / (3 × closed-loop hop p50) | CPU % plant / est / ctl / harness |",
-                "|---|---|---|---|---|---|---|"]
+                "| model | rate Hz | processes | real-time factor | composed / three "
+                "| steps/s | wall µs/step | step / (3 × closed-loop hop p50) "
+                "| CPU % (plant / est / ctl, or loop) / harness |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for r in ls:
-            c = r["cpu_percent"]
             err = f" ({r['error']})" if r["error"] else ""
             out.append(f"| {r['model']} | {r['control_rate_hz']:g} | "
-                       f"{_f(r['real_time_factor'], '.2f')}{err} | {_f(r['steps_per_s'])} | "
+                       f"{r.get('processes', 'three')} | "
+                       f"{_f(r['real_time_factor'], '.2f')}{err} | "
+                       f"{_f(r.get('rtf_over_three_processes'), '.2f')} | "
+                       f"{_f(r['steps_per_s'])} | "
                        f"{_f(r['wall_us_per_step'])} | {_f(r.get('step_over_3_hops'), '.2f')} | "
-                       + " / ".join(_f(c.get(k)) for k in PROCS) + " |")
+                       f"{_cpu(r)} |")
         out.append("")
+    if result.get("profile"):
+        from invpend_ros.bench import step_profile
+        out += ["### Where a lockstep step goes (single, 100 Hz; µs per step)", "",
+                step_profile.markdown(result["profile"]), ""]
+    if result.get("params"):
+        from invpend_ros.bench import param_latency
+        out += ["### Parameter set latency (controller, lockstep loop running)", "",
+                param_latency.markdown(result["params"]), ""]
     if "core" in result:
         from invpend_ros.bench import core
         out += ["### Core", "", core.table(result["core"]), ""]

@@ -1,7 +1,7 @@
 """Smoke test of the one-command benchmark: every section is there with finite numbers.
 
-Runs ``bench --smoke`` (one short row per section, about 20 s); no thresholds: the machine is
-shared and the numbers of so short a run mean nothing.
+Runs ``bench --smoke`` (one short row per section and mode, a minute or two); no thresholds:
+the machine is shared and the numbers of so short a run mean nothing.
 """
 
 import json
@@ -34,22 +34,38 @@ def test_bench_smoke(tmp_path):
     out = tmp_path / 'bench.json'
     proc = subprocess.run([sys.executable, '-m', 'invpend_ros.bench.run', '--smoke',
                            '--json', str(out)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=300, stdin=subprocess.DEVNULL)
+                          timeout=480, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())
-    for section in ('machine', 'floor', 'realtime', 'lockstep', 'core', 'robustness', 'goals'):
+    for section in ('machine', 'floor', 'realtime', 'lockstep', 'profile', 'params', 'core',
+                    'robustness', 'goals'):
         assert section in result, section
     assert 'error' not in result['floor'], result['floor']
     hop = result['floor']['500']['one_hop_us']
     closed = result['floor']['closed_loop']
-    (rt,) = result['realtime']
-    (ls,) = result['lockstep']
-    assert rt['error'] is None and ls['error'] is None, (rt['error'], ls['error'])
-    required = [hop['p50'], hop['p99'], closed['round_trips_per_s'], rt['latency_us']['p50'],
-                rt['latency_us']['p99'], rt['latency_us']['max'], rt['no_fresh_force_share'],
-                ls['real_time_factor'], result['core']['step'][0]['ours']['p50_us'],
+    rts = {r['processes']: r for r in result['realtime']}
+    lss = {r['processes']: r for r in result['lockstep']}
+    assert len(result['realtime']) == len(result['lockstep']) == 2   # one row per mode
+    assert set(rts) == set(lss) == {'three', 'composed'}
+    required = [hop['p50'], hop['p99'], closed['round_trips_per_s'],
+                result['core']['step'][0]['ours']['p50_us'],
                 result['core']['batch'][0]['state_steps_per_s']]
-    required += [rt['cpu_percent'][k] for k in ('plant', 'estimator', 'controller')]
+    for mode, cpu_keys in (('three', ('plant', 'estimator', 'controller')), ('composed',
+                                                                             ('loop',))):
+        rt, ls = rts[mode], lss[mode]
+        assert rt['error'] is None and ls['error'] is None, (mode, rt['error'], ls['error'])
+        required += [rt['latency_us']['p50'], rt['latency_us']['p99'], rt['latency_us']['max'],
+                     rt['no_fresh_force_share'], ls['real_time_factor']]
+        required += [rt['cpu_percent'][k] for k in cpu_keys]
+    assert lss['composed']['rtf_over_three_processes'] is not None
+    (prof,) = result['profile']
+    assert prof['error'] is None, prof['error']
+    loop = [p for p in prof['profiles'] if p['process'] == 'loop']
+    assert loop and loop[0]['steps'] > 0, prof['profiles']
+    required += [loop[0]['window_us_per_step'], loop[0]['us_per_step']['publish']]
+    (params,) = result['params']
+    assert params['error'] is None and params['calls'] == 3, params
+    required += [params['latency_ms']['p50']]
     rob = result['robustness']
     required += [r['cli']['wall_s'] for r in rob['robustness']]
     required += [r['samples_per_s'] for r in rob['campaign']['rows']]
@@ -58,3 +74,5 @@ def test_bench_smoke(tmp_path):
         assert math.isfinite(v), path   # JSON has no NaN/inf: missing values are null
     assert '### Realtime loop' in proc.stdout and '### Lockstep' in proc.stdout
     assert '### Robustness and campaigns' in proc.stdout
+    assert '### Where a lockstep step goes' in proc.stdout
+    assert '### Parameter set latency' in proc.stdout
