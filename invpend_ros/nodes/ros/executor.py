@@ -26,10 +26,11 @@ kinds of wait:
 In both, ready **subscriptions** and **timers** are taken and their callbacks called directly
 (as rclpy's ``_take_subscription`` / ``_take_timer`` do, without the Task); anything else that
 is ready (a service request, a QoS event, a client response, a guard condition) is handed to a
-regular ``SingleThreadedExecutor`` holding the same nodes, one ``spin_once(0)`` per ready
-entity.  Each wait set is cached and rebuilt only when a node created or destroyed something
-(a few list comparisons per wait).  The two wait sets are never waited on at the same time
-(one thread), as rmw requires of an entity in two wait sets.
+regular ``SingleThreadedExecutor`` that sees only those entities of the nodes (not their
+subscriptions and timers), all that one zero-timeout wait of it finds.  Each wait set is cached and
+rebuilt only when a node created or destroyed something (a few list comparisons per wait).
+The two wait sets are never waited on at the same time (one thread), as rmw requires of an
+entity in two wait sets.
 
 Single-threaded only; callback groups are irrelevant there.  :func:`make_executor` is how the
 nodes, the harness's recorder and the benchmark floor get theirs; ``INVPEND_EXECUTOR=rclpy`` in
@@ -46,7 +47,8 @@ import threading
 import time
 from typing import Any, Iterable
 
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, ShutdownException
+from rclpy.executors import SingleThreadedExecutor, TimeoutException
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -163,6 +165,41 @@ class _WaitSet:
             ws.destroy_when_not_in_use()
 
 
+class _NonHot:
+    """What the fallback executor sees of a node: all but its subscriptions and timers.
+
+    (Else the fallback, which yields a node's ready timers and subscriptions before its
+    services, spends its ``spin_once(0)`` on a loop message while a request waits: with the
+    loop always busy, a parameter set then waited several service periods.)
+    """
+
+    subscriptions = timers = ()
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.executor: Any = None   # set by the fallback's add_node; the node keeps its own
+
+    @property
+    def services(self) -> Iterable[Any]:
+        return self.node.services
+
+    @property
+    def clients(self) -> Iterable[Any]:
+        return self.node.clients
+
+    @property
+    def guards(self) -> Iterable[Any]:
+        return self.node.guards
+
+    @property
+    def waitables(self) -> Iterable[Any]:
+        return self.node.waitables
+
+    @property
+    def context(self) -> Any:
+        return self.node.context
+
+
 class LeanExecutor:
     """Spin nodes with cached hot and full wait sets; see the module docstring."""
 
@@ -184,6 +221,7 @@ class LeanExecutor:
         self.period_ns = int(1e9 * (service_period() if period is None else period))
         self._next_full = 0   # the first wait is a full one
         self._hot, self._full = self._wait_set_type(False), self._wait_set_type(True)
+        self._proxies: dict[Node, _NonHot] = {}
         for node in nodes:
             self.add_node(node)
 
@@ -193,7 +231,9 @@ class LeanExecutor:
         if node in self.nodes:
             return False
         self.nodes.append(node)
-        self.fallback.add_node(node)
+        self._proxies[node] = proxy = _NonHot(node)
+        self.fallback.add_node(proxy)
+        node.executor = self   # so that node._wake_executor() wakes this one
         self._next_full = 0
         return True
 
@@ -205,9 +245,11 @@ class LeanExecutor:
         """Stop spinning ``node``; with none left, spins only wait for their timeout."""
         if node in self.nodes:
             self.nodes.remove(node)
-            self.fallback.remove_node(node)
+            self.fallback.remove_node(self._proxies.pop(node))
             self._hot.release()
             self._full.release()
+            if node.executor is self:
+                node.executor = None
 
     # ------------------------------------------------------------------- spin
     def spin_once(self, timeout_sec: float | None = None) -> None:
@@ -282,9 +324,21 @@ class LeanExecutor:
                 sub.callback(*taken)
 
     def _serve(self, count: int) -> None:
-        """Hand ``count`` ready non-hot entities to the fallback executor."""
-        for _ in range(count):
-            self.fallback.spin_once(timeout_sec=0)
+        """Run every ready non-hot entity (``count`` seen) through the fallback executor.
+
+        One fresh ``_wait_for_ready_callbacks(0)`` generator, run to its end: rclpy's own
+        handlers (Task, take, callback, response) for all that one zero-timeout wait found.
+        Not ``spin_once(0)``: it keeps its generator between calls, so a later call first
+        finishes the stale one and then times out, serving nothing — a request then waited
+        one more service period.
+        """
+        try:
+            for handler, _entity, _node in self.fallback._wait_for_ready_callbacks(0):
+                handler()
+                if handler.exception() is not None:
+                    raise handler.exception()
+        except (TimeoutException, ShutdownException):
+            pass
 
     # ------------------------------------------------------------------- stop
     def _wake(self) -> None:
@@ -292,6 +346,10 @@ class LeanExecutor:
         with self._wake_lock:
             if self._wake_gc is not None:
                 self._wake_gc.trigger()
+
+    def wake(self) -> None:
+        """Wake the current wait (rclpy's ``Node._wake_executor``: an entity came or went)."""
+        self._wake()
 
     def request_stop(self) -> None:
         """Make :meth:`spin` return after the current wait (thread-safe)."""

@@ -10,7 +10,7 @@ which times, per entity, what :class:`~invpend_ros.nodes.ros.executor.LeanExecut
 * ``callback``: each subscription's and timer's callback, **without** the publishes made
   inside it;
 * ``publish``: ``Publisher.publish`` per topic (every publisher of the nodes is wrapped);
-* ``fallback``: the ``SingleThreadedExecutor.spin_once(0)`` calls for services and events;
+* ``fallback``: the fallback ``SingleThreadedExecutor`` serving services, clients and events;
 * ``overhead``: the rest of the time inside ``spin_once`` (entity-list comparisons, ready
   lists, the loop itself).
 
@@ -179,7 +179,7 @@ class ProfiledExecutor(LeanExecutor):
     def _serve(self, count: int) -> None:
         t0 = perf_counter_ns()
         super()._serve(count)
-        self.tallies["fallback"].add("spin_once(0)", perf_counter_ns() - t0)
+        self.tallies["fallback"].add("serve", perf_counter_ns() - t0)
 
     def _loop_callback(self, now: int) -> None:
         """Open the window on the first loop message; on later ones commit the waits before."""
