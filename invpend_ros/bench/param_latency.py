@@ -2,9 +2,11 @@
 
 The loop (``config/single.yaml`` in lockstep, as fast as it goes: the busiest hot path) runs
 as three processes or composed; a client node in this process calls the controller's
-``set_parameters`` service (``setpoint`` 0.05, then 0 again, …) ``calls`` times, a random 20–
-50 ms apart so that the calls fall anywhere in the executor's service period, and times each
-call from the request to the response (``perf_counter``).  Variants as in
+``set_parameters`` service (``setpoint`` 0.05, then 0 again, …: each a redesign of the law,
+validated before it is accepted) and its ``get_parameters`` service (the service path alone)
+``calls`` times each, a random 20–50 ms apart so that the calls fall anywhere in the
+executor's service period, and times each call from the request to the response
+(``perf_counter``).  Variants as in
 :mod:`invpend_ros.bench.step_profile`: ``before`` (``INVPEND_SERVICE_PERIOD=0``: every wait a
 full one) and ``after`` (the hot wait; services in a full wait every ``SERVICE_PERIOD``).
 ``pythonpath`` runs the nodes from another tree (a checkout of an earlier commit).
@@ -69,7 +71,7 @@ def measure(mode: str, variant: str, calls: int, domain: int | None, tmp: Path,
     client = AsyncParameterClient(node, f"{NAMESPACE}/controller")
     procs = [NodeProcess(exe, args, env, out / "logs") for exe in
              ((COMPOSED,) if mode == "composed" else NODES)]
-    times: list[float] = []
+    times: dict[str, list[float]] = {"set": [], "get": []}
     error, rate = None, None
     try:
         if not _spin_until(executor, lambda: client.services_are_ready() and forces[0] > 50,
@@ -77,15 +79,17 @@ def measure(mode: str, variant: str, calls: int, domain: int | None, tmp: Path,
             raise RuntimeError("the loop did not start within 90 s")
         rng = random.Random(1)
         f0, t_start = forces[0], time.monotonic()
-        for i in range(calls):
+        for i in range(2 * calls):
             pause = time.monotonic() + rng.uniform(0.02, 0.05)
             _spin_until(executor, lambda: time.monotonic() >= pause, 1.0)
+            kind = "set" if i % 2 == 0 else "get"
             t0 = time.perf_counter()
-            future = client.set_parameters([Parameter("setpoint", value=0.05 * (i % 2 == 0))])
+            future = (client.set_parameters([Parameter("setpoint", value=0.05 * (i % 4 == 0))])
+                      if kind == "set" else client.get_parameters(["setpoint"]))
             if not _spin_until(executor, future.done, 10.0):
                 raise RuntimeError(f"call {i} not answered within 10 s")
-            times.append(1e3 * (time.perf_counter() - t0))
-            if not future.result().results[0].successful:
+            times[kind].append(1e3 * (time.perf_counter() - t0))
+            if kind == "set" and not future.result().results[0].successful:
                 raise RuntimeError(f"call {i} refused: {future.result().results[0].reason}")
         rate = (forces[0] - f0) / (time.monotonic() - t_start)
     except RuntimeError as exc:
@@ -95,9 +99,12 @@ def measure(mode: str, variant: str, calls: int, domain: int | None, tmp: Path,
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    p50, p99, top = percentiles(times, (50.0, 99.0, 100.0))
-    return {"processes": mode, "variant": variant, "error": error, "calls": len(times),
-            "latency_ms": {"p50": p50, "p99": p99, "max": top},
+    latency = {}
+    for kind, values in times.items():
+        p50, p99, top = percentiles(values, (50.0, 99.0, 100.0))
+        latency[kind] = {"p50": p50, "p99": p99, "max": top}
+    return {"processes": mode, "variant": variant, "error": error, "calls": len(times["set"]),
+            "latency_ms": latency["set"], "get_latency_ms": latency["get"],
             "loop_steps_per_s": rate, "nodes_from": pythonpath or "this tree"}
 
 
@@ -112,11 +119,13 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     def f(v: Any, spec: str = ".1f") -> str:
         return "n/a" if v is None else format(v, spec)
     out = ["| processes | variant | calls | SetParameters p50 / p99 / max ms "
-           "| loop steps/s meanwhile |", "|---|---|---|---|---|"]
+           "| GetParameters p50 / p99 / max ms | loop steps/s meanwhile |",
+           "|---|---|---|---|---|---|"]
     for r in rows:
-        la = r["latency_ms"]
+        la, ga = r["latency_ms"], r["get_latency_ms"]
         err = f" ({r['error']})" if r["error"] else ""
         out.append(f"| {r['processes']} | {r['variant']} | {r['calls']}{err} | "
                    f"{f(la['p50'])} / {f(la['p99'])} / {f(la['max'])} | "
+                   f"{f(ga['p50'])} / {f(ga['p99'])} / {f(ga['max'])} | "
                    f"{f(r['loop_steps_per_s'], '.0f')} |")
     return "\n".join(out)
