@@ -54,7 +54,7 @@ def _process(nodes: Sequence[str]) -> str:
 
 
 def summarise(profile: dict[str, Any]) -> dict[str, Any]:
-    """One process's profile as µs per step per phase, and µs per call per topic.
+    """One process's profile as µs per step per phase (wall and CPU), and µs per call.
 
     Steps: the fewest takes of any loop topic the process reads (each reads its topics once a
     step; the composed process's two ``force`` readers count twice).
@@ -62,16 +62,24 @@ def summarise(profile: dict[str, Any]) -> dict[str, Any]:
     takes = {_base(t): v["count"] for t, v in profile["take"].items()
              if _base(t) in _STEP_TOPICS}
     steps = min(takes.values()) if takes else 0
-    per = (lambda ns: ns / 1e3 / steps) if steps else (lambda ns: None)
-    phases = {k: per(sum(v["ns"] for v in profile[k].values())) for k in PHASES}
-    phases["overhead"] = per(profile["overhead_ns"])
-    calls = {k: {_base(t) if t.startswith("/") else t:
-                 {"calls_per_step": v["count"] / steps if steps else None,
-                  "us_per_call": v["ns"] / 1e3 / max(v["count"], 1)}
-                 for t, v in profile[k].items()} for k in ("take", "callback", "publish")}
-    return {"process": _process(profile["nodes"]), "steps": steps,
-            "window_us_per_step": per(profile["window_ns"]), "us_per_step": phases,
-            "per_call": calls}
+
+    def per(ns: float) -> float | None:
+        return ns / 1e3 / steps if steps else None
+
+    out: dict[str, Any] = {"process": _process(profile["nodes"]), "steps": steps,
+                           "window_us_per_step": per(profile["window_ns"]),
+                           "window_cpu_us_per_step": per(profile["window_cpu_ns"])}
+    for label, field in (("us_per_step", "ns"), ("cpu_us_per_step", "cpu_ns")):
+        phases = {k: per(sum(v[field] for v in profile[k].values())) for k in PHASES}
+        phases["overhead"] = per(profile["overhead_ns" if field == "ns" else "overhead_cpu_ns"])
+        out[label] = phases
+    out["per_call"] = {k: {_base(t) if t.startswith("/") else t:
+                           {"calls_per_step": v["count"] / steps if steps else None,
+                            "us_per_call": v["ns"] / 1e3 / max(v["count"], 1),
+                            "cpu_us_per_call": v["cpu_ns"] / 1e3 / max(v["count"], 1)}
+                           for t, v in profile[k].items()}
+                       for k in ("take", "callback", "publish")}
+    return out
 
 
 def run(steps: int, modes: Sequence[str], variants: Sequence[str], domain: int | None,
@@ -100,21 +108,27 @@ def _f(v: Any, spec: str = ".0f") -> str:
 
 
 def markdown(rows: Sequence[dict[str, Any]]) -> str:
-    """Tables of :func:`run`: µs per step per process and phase; per call of the composed."""
-    out = ["| processes | variant | RTF | process | window µs/step | wait | fill | take "
+    """Tables of :func:`run`: per step per process and phase; per call in the composed one.
+
+    Each cell is ``CPU / wall`` µs: the spinning thread's CPU time, then the wall time (which
+    on a shared machine also holds the time the thread was preempted).
+    """
+    out = ["µs per step, CPU / wall (the spinning thread)", "",
+           "| processes | variant | RTF | process | window | wait | fill | take "
            "| callback | publish | fallback | overhead |", "|" + "---|" * 12]
     for r in rows:
         for p in r["profiles"]:
-            u = p["us_per_step"]
+            u, c = p["us_per_step"], p["cpu_us_per_step"]
             out.append(f"| {r['processes']} | {r['variant']} | "
                        f"{_f(r['real_time_factor'], '.2f')} | {p['process']} | "
-                       f"{_f(p['window_us_per_step'])} | "
-                       + " | ".join(_f(u[k]) for k in (*PHASES, "overhead")) + " |")
+                       f"{_f(p['window_cpu_us_per_step'])} / {_f(p['window_us_per_step'])} | "
+                       + " | ".join(f"{_f(c[k])} / {_f(u[k])}" for k in (*PHASES, "overhead"))
+                       + " |")
     for r in rows:
         loop = [p for p in r["profiles"] if p["process"] == "loop"]
         if not loop:
             continue
-        out += ["", f"Composed, {r['variant']}: µs per call (calls per step)", "",
+        out += ["", f"Composed, {r['variant']}: µs per call, CPU / wall (calls per step)", "",
                 "| entity | take | callback (without publishes) | publish |", "|---|---|---|---|"]
         calls = loop[0]["per_call"]
         for key in sorted(set(calls["take"]) | set(calls["callback"]) | set(calls["publish"])):
@@ -122,6 +136,7 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
             for kind in ("take", "callback", "publish"):
                 c = calls[kind].get(key)
                 cells.append("" if c is None else
-                             f"{c['us_per_call']:.0f} ({_f(c['calls_per_step'], '.2f')})")
+                             f"{c['cpu_us_per_call']:.0f} / {c['us_per_call']:.0f} "
+                             f"({_f(c['calls_per_step'], '.2f')})")
             out.append(f"| {key} | " + " | ".join(cells) + " |")
     return "\n".join(out)
