@@ -27,8 +27,10 @@ In both, ready **subscriptions** and **timers** are taken and their callbacks ca
 (as rclpy's ``_take_subscription`` / ``_take_timer`` do, without the Task); anything else that
 is ready (a service request, a QoS event, a client response, a guard condition) is handed to a
 regular ``SingleThreadedExecutor`` that sees only those entities of the nodes (not their
-subscriptions and timers), all that one zero-timeout wait of it finds.  Each wait set is cached and
-rebuilt only when a node created or destroyed something (a few list comparisons per wait).
+subscriptions and timers), all that one zero-timeout wait of it finds.  Each wait set is
+cached and rebuilt only when a node created or destroyed something: its entity lists are
+compared at every full wait, and before a hot one only once rclpy's ``Node._wake_executor``
+said that something changed (:meth:`LeanExecutor.wake`).
 The two wait sets are never waited on at the same time (one thread), as rmw requires of an
 entity in two wait sets.
 
@@ -49,6 +51,7 @@ from typing import Any, Iterable
 
 from rclpy.executors import ExternalShutdownException, ShutdownException
 from rclpy.executors import SingleThreadedExecutor, TimeoutException
+from rclpy.exceptions import InvalidHandle
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -78,6 +81,8 @@ class _WaitSet:
 
     def __init__(self, full: bool) -> None:
         self.full = full
+        #: the entity lists may have changed: compare them before the next wait
+        self.dirty = True
         self.key: tuple | None = None
         self.ws: Any = None
         self.subs: list = []
@@ -118,8 +123,8 @@ class _WaitSet:
         self.release()
         self.ws = _rclpy.WaitSet(*counts, context.handle)
         self.key = key
-        self.subs = [(s.handle, s) for s in subs]
-        self.timers = [(t.handle, t) for t in timers]
+        self.subs = [(s.handle.pointer, s.handle, s) for s in subs]
+        self.timers = [(t.handle.pointer, t.handle, t) for t in timers]
         self.services = [s.handle for s in services]
         self.clients = [c.handle for c in clients]
         self.guards = [g.handle for g in guards]
@@ -129,9 +134,9 @@ class _WaitSet:
     def fill(self, wake: Any) -> Any:
         ws = self.ws
         ws.clear_entities()
-        for handle, _ in self.subs:
+        for _, handle, _ in self.subs:
             ws.add_subscription(handle)
-        for handle, _ in self.timers:
+        for _, handle, _ in self.timers:
             ws.add_timer(handle)
         for handle in self.services:
             ws.add_service(handle)
@@ -159,7 +164,7 @@ class _WaitSet:
         garbage collector may outlive the context at exit and crash in its destructor.)
         """
         ws, self.ws = self.ws, None
-        self.key = None
+        self.key, self.dirty = None, True
         if ws is not None:
             ws.clear_entities()
             ws.destroy_when_not_in_use()
@@ -215,6 +220,7 @@ class LeanExecutor:
         self.context = context if context is not None else nodes[0].context
         self.fallback = SingleThreadedExecutor(context=self.context)
         self._wake_gc: GuardCondition | None = GuardCondition(None, None, self.context)
+        self._wake_handle = self._wake_gc.handle
         self._wake_lock = threading.Lock()   # _wake runs in the signal watcher's thread
         self._stop = False
         self.context.on_shutdown(self._wake)
@@ -279,27 +285,37 @@ class LeanExecutor:
                 return
 
     def _wait(self, cache: _WaitSet, timeout_ns: int) -> bool:
-        """One wait on ``cache``'s entities; run what is ready; True if anything ran."""
-        key = cache.entities(self.nodes)
-        if key != cache.key:
-            cache.build(key, self.context)
-        ws = cache.fill(self._wake_gc.handle)
+        """One wait on ``cache``'s entities; run what is ready; True if anything ran.
+
+        The entity lists are compared at every full wait, and at a hot wait only after a node
+        created or destroyed something (rclpy's ``Node._wake_executor`` calls :meth:`wake`).
+        """
+        if cache.full or cache.dirty:
+            cache.dirty = False
+            key = cache.entities(self.nodes)
+            if key != cache.key:
+                cache.build(key, self.context)
+                self._hot.dirty = True
+        ws = cache.fill(self._wake_handle)
         self._rcl_wait(ws, timeout_ns, cache.full)
         if not self.context.ok():
             raise ExternalShutdownException()
         ran = False
-        ready_timers = ws.get_ready_entities("timer")
-        if ready_timers:
-            for handle, tmr in cache.timers:
-                if handle.pointer in ready_timers and handle.is_timer_ready():
-                    self._run_timer(handle, tmr)
-                    ran = True
-        ready_subs = ws.get_ready_entities("subscription")
-        if ready_subs:
-            for handle, sub in cache.subs:
-                if handle.pointer in ready_subs:
-                    self._run_subscription(handle, sub)
-                    ran = True
+        try:
+            ready_timers = ws.get_ready_entities("timer")
+            if ready_timers:
+                for ptr, handle, tmr in cache.timers:
+                    if ptr in ready_timers and handle.is_timer_ready():
+                        self._run_timer(handle, tmr)
+                        ran = True
+            ready_subs = ws.get_ready_entities("subscription")
+            if ready_subs:
+                for ptr, handle, sub in cache.subs:
+                    if ptr in ready_subs:
+                        self._run_subscription(handle, sub)
+                        ran = True
+        except InvalidHandle:   # destroyed by a callback of this very wait: the rest waits
+            cache.dirty = ran = True
         if cache.full:
             others = cache.others_ready(ws)
             if others:
@@ -349,6 +365,7 @@ class LeanExecutor:
 
     def wake(self) -> None:
         """Wake the current wait (rclpy's ``Node._wake_executor``: an entity came or went)."""
+        self._hot.dirty = True
         self._wake()
 
     def request_stop(self) -> None:
