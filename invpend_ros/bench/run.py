@@ -134,6 +134,7 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
             result["profile"] = step_profile.run(opts["prof_steps"],
                                                  opts.get("prof_modes", modes),
                                                  opts["prof_variants"], domain, tmp, log)
+            result["publish_check"] = step_profile.count_cost()
         if "params" in sections:
             from invpend_ros.bench import param_latency
             result["params"] = param_latency.run(opts["param_calls"],

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -101,6 +102,45 @@ def run(steps: int, modes: Sequence[str], variants: Sequence[str], domain: int |
                          "real_time_factor": number(r["summary"].get("real_time_factor")),
                          "profiles": procs})
     return rows
+
+
+def count_cost(calls: int = 20000) -> dict[str, float]:
+    """µs per ``get_subscription_count()`` (the check before an optional publish), median of 5.
+
+    On a lockstep-QoS lifecycle publisher with no reader, in this process; next to it the
+    publish it saves (a JointState, no reader).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.lifecycle import LifecycleNode
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+
+    from invpend_ros.nodes.ros.qos import loop_qos
+
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = LifecycleNode("bench_count_cost", context=ctx)
+        pub = node.create_lifecycle_publisher(JointState, "bench_count_cost",
+                                              loop_qos(ifc.LOCKSTEP))
+        pub.on_activate(None)
+        msg = JointState(name=["cart", "pole1"], position=[0.0, 0.1], velocity=[0.0, 0.0])
+
+        def median(f: Callable[[], Any]) -> float:
+            runs = []
+            for _ in range(5):
+                t0 = time.perf_counter_ns()
+                for _ in range(calls):
+                    f()
+                runs.append((time.perf_counter_ns() - t0) / calls / 1e3)
+            return sorted(runs)[2]
+        out = {"get_subscription_count_us": median(pub.get_subscription_count),
+               "publish_without_reader_us": median(lambda: pub.publish(msg))}
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    return out
 
 
 def _f(v: Any, spec: str = ".0f") -> str:

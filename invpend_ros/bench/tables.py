@@ -179,6 +179,10 @@ def tables(result: dict[str, Any]) -> str:
         from invpend_ros.bench import step_profile
         out += ["### Where a lockstep step goes (single, 100 Hz; µs per step)", "",
                 step_profile.markdown(result["profile"]), ""]
+        check = result.get("publish_check", {})
+        out += [f"`get_subscription_count()`: {_f(check.get('get_subscription_count_us'), '.2f')}"
+                f" µs per call; the publish it saves (JointState, no reader): "
+                f"{_f(check.get('publish_without_reader_us'), '.2f')} µs.", ""]
     if result.get("params"):
         from invpend_ros.bench import param_latency
         out += ["### Parameter set latency (controller, lockstep loop running)", "",

@@ -62,7 +62,8 @@ def test_bench_smoke(tmp_path):
     assert prof['error'] is None, prof['error']
     loop = [p for p in prof['profiles'] if p['process'] == 'loop']
     assert loop and loop[0]['steps'] > 0, prof['profiles']
-    required += [loop[0]['window_us_per_step'], loop[0]['us_per_step']['publish']]
+    required += [loop[0]['window_us_per_step'], loop[0]['us_per_step']['publish'],
+                 result['publish_check']['get_subscription_count_us']]
     (params,) = result['params']
     assert params['error'] is None and params['calls'] == 3, params
     required += [params['latency_ms']['p50']]
