@@ -2,13 +2,16 @@
 
 The loop (``config/single.yaml`` in lockstep, as fast as it goes: the busiest hot path) runs
 as three processes or composed; a client node in this process calls the controller's
-``set_parameters`` service (``setpoint`` 0.05, then 0 again, …: each a redesign of the law,
-validated before it is accepted) and its ``get_parameters`` service (the service path alone)
-``calls`` times each, a random 20–50 ms apart so that the calls fall anywhere in the
-executor's service period, and times each call from the request to the response
-(``perf_counter``).  Variants as in
-:mod:`invpend_ros.bench.step_profile`: ``before`` (``INVPEND_SERVICE_PERIOD=0``: every wait a
-full one) and ``after`` (the hot wait; services in a full wait every ``SERVICE_PERIOD``).
+parameter services ``calls`` times each, a random 20–50 ms apart so that the calls fall
+anywhere in the executor's service period, and times each from the request to the response
+(``perf_counter``): ``get`` (GetParameters: the service path alone), ``set_same``
+(SetParameters of ``setpoint`` to the value it has: rclpy's whole set path, nothing to
+redesign) and ``set_new`` (``setpoint`` 0.05, then 0 again: a validated redesign of the
+law, what ``ros2 param set`` usually does; after it a 300 ms pause, so that the controller's
+margins analysis of the new design, a thread of ~30–80 ms, does not weigh on the next call).
+Variants as in :mod:`invpend_ros.bench.step_profile`: ``before``
+(``INVPEND_SERVICE_PERIOD=0``: every wait a full one) and ``after`` (the hot wait; services in
+a full wait every ``SERVICE_PERIOD``).
 ``pythonpath`` runs the nodes from another tree (a checkout of an earlier commit).
 """
 
@@ -27,6 +30,8 @@ from invpend_ros.tools.harness_parts.processes import NodeProcess, child_env, st
 from invpend_ros.tools.harness_parts.scenario import COMPOSED, NODES
 
 NAMESPACE = "/bench_params"
+#: The calls timed, in the order of each cycle.
+KINDS = ("get", "set_same", "set_new")
 
 
 def _spin_until(executor: Any, done: Callable[[], bool], timeout: float) -> bool:
@@ -71,7 +76,7 @@ def measure(mode: str, variant: str, calls: int, domain: int | None, tmp: Path,
     client = AsyncParameterClient(node, f"{NAMESPACE}/controller")
     procs = [NodeProcess(exe, args, env, out / "logs") for exe in
              ((COMPOSED,) if mode == "composed" else NODES)]
-    times: dict[str, list[float]] = {"set": [], "get": []}
+    times: dict[str, list[float]] = {k: [] for k in KINDS}
     error, rate = None, None
     try:
         if not _spin_until(executor, lambda: client.services_are_ready() and forces[0] > 50,
@@ -79,17 +84,20 @@ def measure(mode: str, variant: str, calls: int, domain: int | None, tmp: Path,
             raise RuntimeError("the loop did not start within 90 s")
         rng = random.Random(1)
         f0, t_start = forces[0], time.monotonic()
-        for i in range(2 * calls):
-            pause = time.monotonic() + rng.uniform(0.02, 0.05)
+        setpoint = 0.0
+        for i in range(len(KINDS) * calls):
+            kind = KINDS[i % len(KINDS)]
+            pause = time.monotonic() + rng.uniform(0.02, 0.05) + (0.3 if kind == "get" else 0)
             _spin_until(executor, lambda: time.monotonic() >= pause, 1.0)
-            kind = "set" if i % 2 == 0 else "get"
+            if kind == "set_new":
+                setpoint = 0.05 - setpoint
             t0 = time.perf_counter()
-            future = (client.set_parameters([Parameter("setpoint", value=0.05 * (i % 4 == 0))])
-                      if kind == "set" else client.get_parameters(["setpoint"]))
+            future = (client.get_parameters(["setpoint"]) if kind == "get" else
+                      client.set_parameters([Parameter("setpoint", value=setpoint)]))
             if not _spin_until(executor, future.done, 10.0):
                 raise RuntimeError(f"call {i} not answered within 10 s")
             times[kind].append(1e3 * (time.perf_counter() - t0))
-            if kind == "set" and not future.result().results[0].successful:
+            if kind != "get" and not future.result().results[0].successful:
                 raise RuntimeError(f"call {i} refused: {future.result().results[0].reason}")
         rate = (forces[0] - f0) / (time.monotonic() - t_start)
     except RuntimeError as exc:
@@ -103,8 +111,8 @@ def measure(mode: str, variant: str, calls: int, domain: int | None, tmp: Path,
     for kind, values in times.items():
         p50, p99, top = percentiles(values, (50.0, 99.0, 100.0))
         latency[kind] = {"p50": p50, "p99": p99, "max": top}
-    return {"processes": mode, "variant": variant, "error": error, "calls": len(times["set"]),
-            "latency_ms": latency["set"], "get_latency_ms": latency["get"],
+    return {"processes": mode, "variant": variant, "error": error,
+            "calls": len(times["set_new"]), "latency_ms": latency,
             "loop_steps_per_s": rate, "nodes_from": pythonpath or "this tree"}
 
 
@@ -118,14 +126,14 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     """The table of :func:`run`."""
     def f(v: Any, spec: str = ".1f") -> str:
         return "n/a" if v is None else format(v, spec)
-    out = ["| processes | variant | calls | SetParameters p50 / p99 / max ms "
-           "| GetParameters p50 / p99 / max ms | loop steps/s meanwhile |",
-           "|---|---|---|---|---|---|"]
+    out = ["ms p50 / p99 / max", "",
+           "| processes | variant | calls each | GetParameters | SetParameters, same value "
+           "| SetParameters, new setpoint (redesign) | loop steps/s meanwhile |",
+           "|---|---|---|---|---|---|---|"]
     for r in rows:
-        la, ga = r["latency_ms"], r["get_latency_ms"]
         err = f" ({r['error']})" if r["error"] else ""
-        out.append(f"| {r['processes']} | {r['variant']} | {r['calls']}{err} | "
-                   f"{f(la['p50'])} / {f(la['p99'])} / {f(la['max'])} | "
-                   f"{f(ga['p50'])} / {f(ga['p99'])} / {f(ga['max'])} | "
+        cells = " | ".join(f"{f(la['p50'])} / {f(la['p99'])} / {f(la['max'])}"
+                           for la in (r["latency_ms"][k] for k in KINDS))
+        out.append(f"| {r['processes']} | {r['variant']} | {r['calls']}{err} | {cells} | "
                    f"{f(r['loop_steps_per_s'], '.0f')} |")
     return "\n".join(out)

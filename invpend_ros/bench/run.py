@@ -62,10 +62,10 @@ FULL = {"floor_rates": [200.0, 500.0, 1000.0], "floor_s": 10.0, "closed_loop_s":
         "core_steps": 5000, "core_sizes": [1, 10, 100, 1000, 10000, 100000],
         "core_links": [1, 2, 3], "core_repeats": 5, "core_work": 20000,
         "rob_repeats": 5, "camp_samples": 1000, "camp_duration": 15.0, "camp_repeats": 3,
-        "modes": ["three", "composed"], "prof_steps": 2000,
-        "prof_variants": ["before", "after"], "param_calls": 100,
+        "modes": ["three", "composed"], "prof_steps": 2000, "prof_rounds": 3,
+        "prof_variants": ["before", "after"], "param_calls": 60,
         "param_variants": ["before", "after"]}
-QUICK = {"floor_s": 1.0, "closed_loop_s": 1.0, "rt_s": 3.0, "ls_steps": 200,
+QUICK = {"floor_s": 1.0, "closed_loop_s": 1.0, "rt_s": 3.0, "ls_steps": 200, "prof_rounds": 1,
          "core_steps": 300, "core_sizes": [1, 100, 10000], "rob_repeats": 2,
          "camp_samples": 200, "camp_repeats": 1, "prof_steps": 300, "param_calls": 20}
 SECTIONS = ("floor", "realtime", "lockstep", "profile", "params", "core", "robustness")
@@ -133,7 +133,8 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
             from invpend_ros.bench import step_profile
             result["profile"] = step_profile.run(opts["prof_steps"],
                                                  opts.get("prof_modes", modes),
-                                                 opts["prof_variants"], domain, tmp, log)
+                                                 opts["prof_variants"], domain, tmp, log,
+                                                 opts["prof_rounds"])
             result["publish_check"] = step_profile.count_cost()
         if "params" in sections:
             from invpend_ros.bench import param_latency

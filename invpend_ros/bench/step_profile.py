@@ -3,10 +3,12 @@
 Each row is one lockstep run of ``config/single.yaml`` at 100 Hz through the harness, three
 processes or composed, with ``INVPEND_EXECUTOR_PROFILE`` set for every process (the nodes and
 the harness's recorder: :mod:`invpend_ros.nodes.ros.executor_profile`), in two variants:
-``before``, ``INVPEND_SERVICE_PERIOD=0`` (every wait a full one: the executor's behaviour
-before issue 17) and ``after`` (the hot wait, a full one every ``SERVICE_PERIOD``).  The
-profiles are turned into µs **per step** per process and phase (wait, fill, take, callback
-without its publishes, publish, fallback, executor overhead), and µs per call per topic.
+``before``, ``INVPEND_SERVICE_PERIOD=0`` (every wait a full one: the executor's wait policy
+before issue 17; its other refinements stay) and ``after`` (the hot wait, a full one every
+``SERVICE_PERIOD``).  With ``rounds`` > 1 the runs are interleaved round by round and each
+number is the median over the rounds.  The profiles are turned into µs **per step** per
+process and phase (wait, fill, take, callback without its publishes, publish, fallback,
+executor overhead), and µs per call per topic.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import os
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
+
+import numpy as np
 
 from invpend_ros import interface as ifc
 from invpend_ros.bench.loops import harness_run, number, scenario
@@ -83,24 +87,53 @@ def summarise(profile: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def median_of(values: Sequence[Any]) -> Any:
+    """Median of numbers, recursively of dicts with the same keys (missing ones skipped)."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return None
+    if isinstance(values[0], dict):
+        keys = {k for v in values for k in v}
+        return {k: median_of([v.get(k) for v in values]) for k in sorted(keys)}
+    if isinstance(values[0], (int, float)) and not isinstance(values[0], bool):
+        return float(np.median(values))
+    return values[0]
+
+
 def run(steps: int, modes: Sequence[str], variants: Sequence[str], domain: int | None,
-        tmp: Path, log: Callable[[str], None]) -> list[dict[str, Any]]:
-    """One profiled lockstep run per mode and variant (interleaved); see the module docstring."""
+        tmp: Path, log: Callable[[str], None], rounds: int = 1) -> list[dict[str, Any]]:
+    """Profiled lockstep runs, ``rounds`` of every mode and variant, interleaved.
+
+    A row per mode and variant: the medians over the rounds (per process, phase and entity),
+    and each round's own numbers under ``rounds``.
+    """
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for k in range(rounds):
+        for mode in modes:
+            for variant in variants:
+                out = tmp / f"profile_{mode}_{variant}_{k}"
+                prof = out / "profile"
+                log(f"bench: profile lockstep single 100 Hz, {mode}, {variant} "
+                    f"({k + 1}/{rounds})")
+                with environment({**VARIANTS[variant], "INVPEND_EXECUTOR_PROFILE": str(prof)}):
+                    r = harness_run(scenario(config_file("single.yaml"), ifc.LOCKSTEP, 100.0,
+                                             steps / 100.0, domain, out / "run",
+                                             processes=mode), log)
+                procs = [summarise(json.loads(p.read_text()))
+                         for p in sorted(prof.glob("profile-*.json"))]
+                runs.setdefault((mode, variant), []).append(
+                    {"error": r["error"],
+                     "real_time_factor": number(r["summary"].get("real_time_factor")),
+                     "profiles": {p["process"]: p for p in procs}})
     rows = []
-    for mode in modes:
-        for variant in variants:
-            out = tmp / f"profile_{mode}_{variant}"
-            prof = out / "profile"
-            log(f"bench: profile lockstep single 100 Hz, {mode}, {variant}")
-            with environment({**VARIANTS[variant], "INVPEND_EXECUTOR_PROFILE": str(prof)}):
-                r = harness_run(scenario(config_file("single.yaml"), ifc.LOCKSTEP, 100.0,
-                                         steps / 100.0, domain, out / "run", processes=mode),
-                                log)
-            procs = [summarise(json.loads(p.read_text()))
-                     for p in sorted(prof.glob("profile-*.json"))]
-            rows.append({"processes": mode, "variant": variant, "error": r["error"],
-                         "real_time_factor": number(r["summary"].get("real_time_factor")),
-                         "profiles": procs})
+    for (mode, variant), done in runs.items():
+        names = sorted({n for d in done for n in d["profiles"]})
+        rows.append({"processes": mode, "variant": variant,
+                     "error": next((d["error"] for d in done if d["error"]), None),
+                     "real_time_factor": median_of([d["real_time_factor"] for d in done]),
+                     "profiles": [median_of([d["profiles"].get(n) for d in done])
+                                  for n in names],
+                     "rounds": done})
     return rows
 
 
@@ -153,7 +186,8 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     Each cell is ``CPU / wall`` µs: the spinning thread's CPU time, then the wall time (which
     on a shared machine also holds the time the thread was preempted).
     """
-    out = ["µs per step, CPU / wall (the spinning thread)", "",
+    out = ["µs per step, CPU / wall (the spinning thread); RTF and every cell the median over "
+           f"{len(rows[0].get('rounds', [None])) if rows else 0} round(s)", "",
            "| processes | variant | RTF | process | window | wait | fill | take "
            "| callback | publish | fallback | overhead |", "|" + "---|" * 12]
     for r in rows:

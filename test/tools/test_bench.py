@@ -66,7 +66,7 @@ def test_bench_smoke(tmp_path):
                  result['publish_check']['get_subscription_count_us']]
     (params,) = result['params']
     assert params['error'] is None and params['calls'] == 3, params
-    required += [params['latency_ms']['p50']]
+    required += [params['latency_ms'][k]['p50'] for k in ('get', 'set_same', 'set_new')]
     rob = result['robustness']
     required += [r['cli']['wall_s'] for r in rob['robustness']]
     required += [r['samples_per_s'] for r in rob['campaign']['rows']]

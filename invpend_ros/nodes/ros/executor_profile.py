@@ -106,6 +106,7 @@ class ProfiledExecutor(LeanExecutor):
         self.out_dir = Path(out_dir)
         self._reset()
         self._wrapped: set[int] = set()
+        self._names: list[str] = []   # of every node added (the report outlives a removal)
         self._dumped = False
         super().__init__(*nodes, **kwargs)
         self._hot.tally = self._full.tally = self.tallies["fill"]
@@ -126,6 +127,7 @@ class ProfiledExecutor(LeanExecutor):
         """As :meth:`LeanExecutor.add_node`, and its publishers are timed."""
         added = super().add_node(node)
         if added:
+            self._names.append(node.get_name())
             self._hot.tally = self._full.tally = self.tallies["fill"]
             self._wrap_publishers()
         return added
@@ -215,7 +217,7 @@ class ProfiledExecutor(LeanExecutor):
         t = self.tallies
         first, last = self.first or (0, 0), self.last or (0, 0)
         window, window_cpu = last[0] - first[0], last[1] - first[1]
-        return {"pid": os.getpid(), "nodes": [n.get_fully_qualified_name() for n in self.nodes],
+        return {"pid": os.getpid(), "nodes": list(self._names),
                 "window_ns": window, "window_cpu_ns": window_cpu,
                 "spin_calls": self.spin_calls, "period_ns": self.period_ns,
                 **{k: v.as_dict() for k, v in t.items()},
@@ -224,9 +226,9 @@ class ProfiledExecutor(LeanExecutor):
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         """Write the profile once, then shut down as :meth:`LeanExecutor.shutdown`."""
-        if not self._dumped and self.nodes:
+        if not self._dumped and self._names:
             self._dumped = True
-            names = "+".join(n.get_name() for n in self.nodes)
+            names = "+".join(self._names)
             self.out_dir.mkdir(parents=True, exist_ok=True)
             path = self.out_dir / f"profile-{names}-{os.getpid()}.json"
             path.write_text(json.dumps(self.report(), indent=1) + "\n")
