@@ -13,8 +13,8 @@ from invpend_ros.nodes.ros.executor import SERVICE_PERIOD
 from invpend_ros.tools.harness_parts import session
 from invpend_ros.tools.harness_parts.scenario import Scenario
 from invpend_ros.tools.harness_parts.table import read_csv
-from nodes_util import (CONFIG, fresh_namespace, lockstep_layer, node_lines, NodeProcess, Probe,
-                        run_config_error)
+from support.nodes import (CONFIG, fresh_namespace, lockstep_layer, node_lines, NodeProcess, Probe,
+                           run_config_error)
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
