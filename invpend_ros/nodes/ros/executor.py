@@ -61,9 +61,10 @@ _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
 
 #: Seconds between two full waits at most: how long a service request (``ros2 param set``,
 #: ``ros2 lifecycle set``, a reset), a client's response or a QoS event may wait while the hot
-#: path runs.  Measured on the benchmark machine: a parameter set answered in ~12 ms p50 with
-#: it (docs/benchmarks.md); each full wait costs ~0.3 ms per node, so 20 ms keeps that under
-#: 1.5 % of a core for three nodes.
+#: path runs.  Measured on the benchmark machine with the lockstep loop running flat out
+#: (docs/benchmarks.md): GetParameters answered in 12–14 ms p50, 24–27 ms p99 (2.7 / 8.8 ms
+#: when every wait was a full one); a full wait costs ~0.1 ms of CPU per node (~0.2 ms for
+#: the three composed), so 20 ms keeps it near 1 % of a core.
 SERVICE_PERIOD = 0.020
 
 
