@@ -48,7 +48,7 @@ def number(v: Any) -> float | None:
 
 def scenario(params: Path, mode: str, rate: float, duration: float, domain: int | None,
              out: Path, rt_priority: int = 0, processes: str = "three") -> Scenario:
-    """The bench's harness scenario: ``params`` at ``rate`` Hz in time mode ``mode``."""
+    """Return the bench's harness scenario: ``params`` at ``rate`` Hz in time mode ``mode``."""
     sets = [f"all.control_rate={rate!r}", f"plant.physics_rate={physics_rate(rate)!r}"]
     prefix = {n: ["chrt", "-f", str(rt_priority)] for n in NODES} if rt_priority else {}
     return Scenario(params_file=params, duration=duration, time_mode=mode, sets=sets,

@@ -123,7 +123,7 @@ def run(calls: int, modes: Sequence[str], variants: Sequence[str], domain: int |
 
 
 def markdown(rows: Sequence[dict[str, Any]]) -> str:
-    """The table of :func:`run`."""
+    """Return the table of :func:`run` (markdown)."""
     def f(v: Any, spec: str = ".1f") -> str:
         return "n/a" if v is None else format(v, spec)
     out = ["ms p50 / p99 / max", "",
