@@ -124,6 +124,9 @@ LATENCY_P50_US = "latency_p50_us"
 LATENCY_P99_US = "latency_p99_us"
 #: The controller's delay margin of the designed loop, s (inf: none; NaN: not analysed yet).
 DELAY_MARGIN_S = "delay_margin_s"
+#: Where the margins' Vd/Vn came from, or why there are none; :data:`NOT_ANALYSED` at first.
+MARGINS_NOISE = "margins_noise"
+NOT_ANALYSED = "not analysed yet"
 LATENCY_RUN_P50_US = "latency_run_p50_us"
 LATENCY_RUN_P99_US = "latency_run_p99_us"
 LATENCY_MAX_US = "latency_max_us"
@@ -165,7 +168,7 @@ CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_ab
                    "mode_switches", SATURATION_SHARE) + CONTROLLER_COUNTERS + (
                        CONFIG_CHANGES, "K_u", "design_delay_s", DELAY_MARGIN_S,
                        "gain_margin_lower", "gain_margin_upper", "sensitivity_peak",
-                       "margins_noise", "control_latency_p99_us")
+                       MARGINS_NOISE, "control_latency_p99_us")
 #: Lifecycle keys of every loop node (``nodes/managed.py``): the state label (unconfigured,
 #: inactive, active, finalized), the transitions completed, and why the last one was refused.
 LIFECYCLE_STATE = "lifecycle_state"

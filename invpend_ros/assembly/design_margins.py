@@ -28,6 +28,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from invpend_ros import interface as ifc
 from invpend_ros.analysis.margins import analyse, Robustness
 from invpend_ros.analysis.sampled_loop import sampled_loop
 from invpend_ros.assembly.designed_loop import build_estimator
@@ -139,7 +140,7 @@ def diagnostics_values(m: Margins | None, error: str | None = None) -> dict[str,
     if m is None:
         nan = math.nan
         return {"delay_margin_s": nan, "gain_margin_lower": nan, "gain_margin_upper": nan,
-                "sensitivity_peak": nan, "margins_noise": error or "not analysed yet"}
+                "sensitivity_peak": nan, ifc.MARGINS_NOISE: error or ifc.NOT_ANALYSED}
     r = m.robustness
     lo, hi = (math.inf if g is None else float(g) for g in r.gain_margin)
     return {"delay_margin_s": math.inf if r.delay_margin_s is None else r.delay_margin_s,

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 from invpend_ros import interface as ifc
 from invpend_ros.nodes.ros.messages import stamp_ns
 from invpend_ros.tools.harness_parts import recorder as record
-from invpend_ros.tools.harness_parts.evaluate import analyse
+from invpend_ros.tools.harness_parts.evaluate import analyse, node_status
 from invpend_ros.tools.harness_parts.processes import (NodeProcess, child_env, cpu_percent,
                                                        cpu_snapshot, node_command, stop_all)
 from invpend_ros.tools.harness_parts.run_files import write_files
@@ -122,6 +122,16 @@ class Recording:
     cpu: dict = field(default_factory=dict)
 
 
+#: How long a finished run waits for the controller's first margins analysis (wall s).
+MARGINS_WAIT_S = 60.0
+
+
+def margins_analysed(rec: Any, namespace: str) -> bool:
+    """Whether the controller has reported the margins of its design (``delay_warning``)."""
+    statuses = node_status(rec.samples[ifc.DIAGNOSTICS], namespace, "controller")
+    return bool(statuses) and statuses[-1].get(ifc.MARGINS_NOISE) != ifc.NOT_ANALYSED
+
+
 def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recording:
     """Start the nodes, record until done (or failed), stop everything."""
     import rclpy
@@ -168,9 +178,11 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
                 cpu_start = cpu_snapshot(procs)  # CPU over the run: from the first sample
         if cpu_start is not None:
             cpu = cpu_percent(cpu_start, cpu_snapshot(procs))
-        if failure is None:  # the last step's estimate and force are still on their way
-            until = time.monotonic() + 0.3
-            while time.monotonic() < until:
+        if failure is None:  # the last step's estimate and force are still on their way,
+            # and a short run on a loaded machine can end before the controller's margins
+            until, analysed_by = time.monotonic() + 0.3, time.monotonic() + MARGINS_WAIT_S
+            while time.monotonic() < until or (not margins_analysed(rec, sc.namespace)
+                                               and time.monotonic() < analysed_by):
                 executor.spin_once(timeout_sec=0.01)
     except KeyboardInterrupt:
         interrupted, failure = True, "interrupted"
