@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -138,6 +137,8 @@ def discretize(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray,
     Bd : numpy.ndarray
         ∫₀ᵀ e^{Aτ} dτ B, n × m (A&W eq 2.12 with τ = 0).
     """
+    import control  # here, not at the top: a plant, which never designs, then starts
+    # without python-control's ~1 s import (it loads scipy.signal and matplotlib.pyplot)
     n = A.shape[0]
     sys = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, B.shape[1]))), period, "zoh")
     return np.asarray(sys.A), np.asarray(sys.B)
