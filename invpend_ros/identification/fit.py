@@ -1,0 +1,316 @@
+"""The prediction-error fit: least squares on the innovations, Gauss–Newton covariance.
+
+The unknowns are the scaled physical deviations p = (θ − θ_belief)/s
+(:mod:`~invpend_ros.identification.parameters`) and two nuisance parameters of the predictor
+(:mod:`~invpend_ros.identification.predictor`): its prior state x̂⁻_0 and the process-noise
+level q, whose steady-state Kalman gain K(θ, q) (DARE of the set's upright ZOH model,
+process noise q·Vd, measurement noise Vn, both shapes from the belief's estimator) is the
+predictor's gain: at the minimum it is the optimal predictor of the noise the data hold, so
+that the innovations are white when the model structure is right.
+:func:`scipy.optimize.least_squares` (trust-region reflective, bounds) minimises the weighted
+innovations; its Jacobian is a central difference over all the unknowns, evaluated as one
+batch of 2P + 1 predictor runs.  The covariance of the estimate is the Gauss–Newton one,
+σ̂² (JᵀJ)⁻¹ with σ̂² = SSR/(N − P) (Ljung 1999 eq 9.18).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from invpend_ros.analysis.sampled_loop import filter_gain
+from invpend_ros.design.delay import discretize
+from invpend_ros.design.kalman import discrete_process_noise
+from invpend_ros.identification.parameters import apply, model_of, Slot
+from invpend_ros.identification.predictor import Batch, predict
+from invpend_ros.identification.recording import Recording
+from invpend_ros.physics.model import CartPendulum
+
+#: Central-difference step in the scaled unknowns.
+STEP = 1e-5
+VERBOSE = 0
+
+
+@dataclass
+class Problem:
+    """One identification problem: data, belief, slots and the predictor's starting point.
+
+    Parameters
+    ----------
+    rec : Recording
+        The data.
+    model : CartPendulum
+        The believed model.
+    values : Mapping[str, Any]
+        Belief values of every parameter (:func:`~invpend_ros.identification.parameters.belief_values`).
+    slots : Sequence[Slot]
+        The slots to identify.
+    state_index : numpy.ndarray
+        State index of each measured channel.
+    weights : numpy.ndarray
+        Residual weight per channel (1/σ).
+    Vd : numpy.ndarray
+        Shape of the process-noise intensity (the belief's estimator ``Vd``), n_x × n_x.
+    Vn : numpy.ndarray
+        Measurement-noise covariance (the belief's estimator ``Vn``), m × m.
+    x0 : numpy.ndarray
+        Starting prior state, n_x.
+    evaluations : int
+        Predictor runs so far (counted).
+    """
+
+    rec: Recording
+    model: CartPendulum
+    values: Mapping[str, Any]
+    slots: Sequence[Slot]
+    state_index: np.ndarray
+    weights: np.ndarray
+    Vd: np.ndarray
+    Vn: np.ndarray
+    x0: np.ndarray
+    evaluations: int = 0
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n_phys(self) -> int:
+        """Return the number of physical unknowns."""
+        return len(self.slots)
+
+    @property
+    def n_unknowns(self) -> int:
+        """Return the number of unknowns P (physical, then log10 q, then x̂⁻_0)."""
+        return self.n_phys + 1 + self.x0.size
+
+    def theta(self, p: np.ndarray) -> np.ndarray:
+        """Return the physical values θ of the scaled unknowns p.
+
+        Parameters
+        ----------
+        p : numpy.ndarray
+            Unknowns, shape ``(..., P)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            θ per slot, shape ``(..., n_phys)``.
+        """
+        b = np.array([s.belief for s in self.slots])
+        s = np.array([s.scale for s in self.slots])
+        return b + np.asarray(p)[..., :self.n_phys] * s
+
+    def gain(self, model: CartPendulum, actuator_gain: float, log_q: float) -> np.ndarray:
+        """Return the steady-state Kalman gain K(θ, q) of one set, n_x × m.
+
+        Parameters
+        ----------
+        model : CartPendulum
+            The set's model.
+        actuator_gain : float
+            The set's g_a.
+        log_q : float
+            The unknown of q: log10 q = −4 + 6 tanh((log_q + 4)/6), within (−10, 2) so that
+            the Riccati equation stays solvable.
+
+        Returns
+        -------
+        numpy.ndarray
+            L = P⁻Cᵀ(CP⁻Cᵀ + Vn)⁻¹ of the upright ZOH model.
+        """
+        A, B = model.linearize()
+        Ad, _ = discretize(A, B * actuator_gain, self.rec.period)
+        C = np.zeros((len(self.state_index), model.n_x))
+        C[np.arange(len(self.state_index)), self.state_index] = 1.0
+        level = 10.0 ** (-4.0 + 6.0 * np.tanh((log_q + 4.0) / 6.0))
+        Qd = discrete_process_noise(A, self.Vd * level, self.rec.period)
+        try:
+            return filter_gain(Ad, C, Qd, self.Vn)
+        except (np.linalg.LinAlgError, ValueError):
+            return np.full((model.n_x, len(self.state_index)), np.nan)
+
+    def batch(self, P: np.ndarray) -> Batch:
+        """Build the predictor batch of the unknowns P (one row per set).
+
+        Parameters
+        ----------
+        P : numpy.ndarray
+            Unknowns, shape ``(S, P)``.
+
+        Returns
+        -------
+        Batch
+            Models, gains, delays, K and x̂⁻_0 of the S sets.
+        """
+        models, gains, delays, K = [], [], [], []
+        for th, row in zip(self.theta(P), P):
+            v = apply(self.values, self.slots, th)
+            models.append(model_of(self.model, v))
+            gains.append(v["actuator_gain"])
+            delays.append(v["actuation_delay"])
+            K.append(self.gain(models[-1], gains[-1], row[self.n_phys]))
+        x0 = self.x0 + P[:, self.n_phys + 1:] * 1e-2
+        return Batch(models, np.array(gains), np.array(delays), np.array(K), x0)
+
+    def residuals(self, P: np.ndarray, keep: bool = False) -> tuple[np.ndarray, Any]:
+        """Return the weighted innovations of each row of P (and the priors when ``keep``).
+
+        Parameters
+        ----------
+        P : numpy.ndarray
+            Unknowns, shape ``(S, P)``.
+        keep : bool, optional
+            Also return the prior states.
+
+        Returns
+        -------
+        residuals : numpy.ndarray
+            Shape ``(S, N)``.
+        priors : numpy.ndarray or None
+            Prior states, shape ``(K, S, n_x)``, when ``keep``.
+        """
+        self.evaluations += len(P)
+        return predict(self.rec, self.state_index, self.batch(P), self.weights, keep)
+
+    def jacobian(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the residuals at p and their central-difference Jacobian (one batch).
+
+        Parameters
+        ----------
+        p : numpy.ndarray
+            Unknowns, shape ``(P,)``.
+
+        Returns
+        -------
+        r : numpy.ndarray
+            Residuals at p, shape ``(N,)``.
+        J : numpy.ndarray
+            ∂r/∂p, shape ``(N, P)``.
+        """
+        n = len(p)
+        E = np.eye(n) * STEP
+        R, _ = self.residuals(np.vstack([p[None, :], p + E, p - E]))
+        return R[0], ((R[1:n + 1] - R[n + 1:]) / (2 * STEP)).T
+
+
+@dataclass(frozen=True)
+class Fit:
+    """Result of :func:`fit`.
+
+    Parameters
+    ----------
+    p : numpy.ndarray
+        Scaled unknowns at the minimum.
+    theta : numpy.ndarray
+        Physical estimates per slot.
+    std : numpy.ndarray
+        Standard errors per slot.
+    residuals : numpy.ndarray
+        Weighted innovations at the minimum, shape ``(K_valid, m)``.
+    jacobian : numpy.ndarray
+        ∂r/∂p at the minimum.
+    sigma2 : float
+        Residual variance SSR/(N − P).
+    iterations : int
+        Jacobian evaluations of the optimiser.
+    evaluations : int
+        Predictor runs (parameter sets) in all.
+    """
+
+    p: np.ndarray
+    theta: np.ndarray
+    std: np.ndarray
+    residuals: np.ndarray
+    jacobian: np.ndarray
+    sigma2: float
+    iterations: int
+    evaluations: int
+
+
+def fit(problem: Problem, max_iterations: int = 40) -> Fit:
+    """Minimise the weighted innovations over the unknowns; Gauss–Newton standard errors.
+
+    Parameters
+    ----------
+    problem : Problem
+        The data, belief and slots.
+    max_iterations : int, optional
+        Limit on the optimiser's residual evaluations.
+
+    Returns
+    -------
+    Fit
+        Estimates, standard errors, residuals and the Jacobian at the minimum.
+    """
+    n = problem.n_unknowns
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def jac_at(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = p.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = problem.jacobian(p)
+        return cache[key]
+
+    def fun(p: np.ndarray) -> np.ndarray:
+        key = p.tobytes()
+        if key in cache:
+            return cache[key][0]
+        r = problem.residuals(p[None, :])[0][0]
+        return np.where(np.isfinite(r), r, 1e6)   # a diverged trial: a large residual
+
+    p0 = np.zeros(n)
+    p0[problem.n_phys] = -2.0
+    res = least_squares(fun, p0, jac=lambda p: jac_at(p)[1], method="lm",
+                        x_scale=1.0, ftol=1e-8, xtol=1e-8, gtol=1e-8, max_nfev=max_iterations,
+                        verbose=VERBOSE)
+    r, J = jac_at(res.x)
+    dof = max(r.size - n, 1)
+    sigma2 = float(r @ r) / dof
+    cov = sigma2 * np.linalg.pinv(J.T @ J)
+    scale = np.array([s.scale for s in problem.slots])
+    std = np.sqrt(np.clip(np.diag(cov)[:problem.n_phys], 0.0, None)) * scale
+    m = len(problem.weights)
+    return Fit(res.x, problem.theta(res.x), std, r.reshape(-1, m), J, sigma2, res.njev or 0,
+               problem.evaluations)
+
+
+def starting_point(rec: Recording, state_index: np.ndarray, n_x: int) -> np.ndarray:
+    """Return x̂⁻_0: the first finite measurement on its channels, zero elsewhere.
+
+    Parameters
+    ----------
+    rec : Recording
+        The data.
+    state_index : numpy.ndarray
+        State index of each channel.
+    n_x : int
+        State dimension.
+
+    Returns
+    -------
+    numpy.ndarray
+        The starting prior state.
+    """
+    x0 = np.zeros(n_x)
+    y0 = rec.y[np.all(np.isfinite(rec.y), axis=1)]
+    if len(y0):
+        x0[state_index] = y0[0]
+    return x0
+
+
+def names_of(slots: Sequence[Slot]) -> list[str]:
+    """Return the slots' labels.
+
+    Parameters
+    ----------
+    slots : Sequence[Slot]
+        Slots.
+
+    Returns
+    -------
+    list of str
+        ``name`` or ``name[i]`` each.
+    """
+    return [s.label for s in slots]
