@@ -40,6 +40,7 @@ setup(
             'urdf = invpend_ros.tools.entry:urdf',
             'dashboard = invpend_ros.tools.entry:dashboard',
             'campaign = invpend_ros.tools.entry:campaign',
+            'identify = invpend_ros.tools.entry:identify',
         ],
     },
 )

@@ -165,7 +165,8 @@ CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_ab
                    "mode_switches", SATURATION_SHARE) + CONTROLLER_COUNTERS + (
                        CONFIG_CHANGES, "K_u", "design_delay_s", DELAY_MARGIN_S,
                        "gain_margin_lower", "gain_margin_upper", "sensitivity_peak",
-                       "margins_noise", "control_latency_p99_us")
+                       "margins_noise", "control_latency_p99_us",
+                       "excitation", "excitation_amplitude", "excitation_signal")
 #: Lifecycle keys of every loop node (``nodes/managed.py``): the state label (unconfigured,
 #: inactive, active, finalized), the transitions completed, and why the last one was refused.
 LIFECYCLE_STATE = "lifecycle_state"

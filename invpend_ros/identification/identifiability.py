@@ -136,7 +136,7 @@ def directions(J: np.ndarray, slots: Sequence[Slot], kept: Sequence[int],
         weights = {s.label: round(float(x), 4) for s, x in zip(sub, w) if abs(x) > 1e-3}
         along = abs(float(scale_direction(sub) @ (w / np.linalg.norm(w))))
         if along > 0.99:
-            names = sorted({s.name for s in sub if s.name in SCALE and s.belief != 0.0},
+            names = sorted({s.name for s in slots if s.name in SCALE},
                            key=SCALE.index)
             msg = (f"scaling {', '.join(names)} by one factor leaves the equations unchanged: "
                    f"commanded force and motion alone cannot separate them (no known push "

@@ -22,7 +22,7 @@ from invpend_ros.physics.model import CartPendulum
 #: Every parameter the identification knows, in the order of preference of the default set
 #: (the first ones are kept when the data cannot separate them from later ones).
 NAMES = ("link_masses", "cart_friction", "actuator_gain", "joint_friction", "actuation_delay",
-         "link_com", "link_inertias", "cart_mass", "link_lengths")
+         "link_com", "cart_mass", "link_inertias", "link_lengths")
 #: List-valued parameters (one slot per link).
 LISTS = ("link_masses", "link_lengths", "link_com", "link_inertias", "joint_friction")
 #: Parameters that the scale λ multiplies (module docstring).

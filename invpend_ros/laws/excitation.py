@@ -19,6 +19,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, Mapping
+
+from invpend_ros.params.checks import ConfigError
+from invpend_ros.params.schema import default
 
 KINDS = ("none", "prbs", "chirp")
 #: Seconds of one chirp sweep from f_lo to f_hi.
@@ -58,15 +62,15 @@ class Excitation:
     period: float = 0.01
 
     def __post_init__(self) -> None:
-        """Check the values (a one-line ValueError naming the parameter)."""
+        """Check the values (a one-line ConfigError naming the parameter)."""
         if self.kind not in KINDS:
-            raise ValueError(f"excitation: must be one of {', '.join(KINDS)}; got {self.kind!r}")
+            raise ConfigError(f"excitation: must be one of {', '.join(KINDS)}; got {self.kind!r}")
         if not (math.isfinite(self.amplitude) and self.amplitude >= 0.0):
-            raise ValueError(f"excitation_amplitude: must be finite and >= 0, "
+            raise ConfigError(f"excitation_amplitude: must be finite and >= 0, "
                              f"got {self.amplitude}")
         lo, hi = (float(b) for b in self.band)
         if not (0.0 <= lo <= hi and math.isfinite(hi)) or (self.kind != "none" and hi <= 0):
-            raise ValueError(f"excitation_band: expected [f_lo, f_hi] with 0 <= f_lo <= f_hi, "
+            raise ConfigError(f"excitation_band: expected [f_lo, f_hi] with 0 <= f_lo <= f_hi, "
                              f"f_hi > 0; got {list(self.band)}")
 
     @property
@@ -122,3 +126,28 @@ class Excitation:
         if force_limit > 0.0 and abs(total) > force_limit:
             total = math.copysign(force_limit, total)
         return total, s
+
+
+def from_params(values: Mapping[str, Any], period: float) -> Excitation:
+    """Build the excitation of the controller's ``excitation*`` parameters.
+
+    Parameters
+    ----------
+    values : Mapping[str, Any]
+        Parameter values (missing names take the schema default).
+    period : float
+        Control period T in s.
+
+    Returns
+    -------
+    Excitation
+        The validated signal (ConfigError naming a bad parameter).
+    """
+    band = values.get("excitation_band")
+    band = default("excitation_band") if band is None or len(band) == 0 else band
+    if len(band) != 2:
+        raise ConfigError(f"excitation_band: expected [f_lo, f_hi], got {list(band)}")
+    return Excitation(str(values.get("excitation", default("excitation"))),
+                      float(values.get("excitation_amplitude", default("excitation_amplitude"))),
+                      (float(band[0]), float(band[1])),
+                      int(values.get("excitation_seed", default("excitation_seed"))), period)

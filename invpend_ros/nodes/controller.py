@@ -26,6 +26,7 @@ from std_srvs.srv import Trigger
 from invpend_ros import interface as ifc
 from invpend_ros.params.settings import model_from_params
 from invpend_ros.assembly.designed_loop import build_controller, make_controller
+from invpend_ros.laws.excitation import from_params as excitation_from
 from invpend_ros.nodes.ros.managed import ManagedNode
 from invpend_ros.nodes.ros.margins_report import DesignMargins
 from invpend_ros.nodes.ros.messages import ForceWriter, refuse_future, StateReader, stamp_ns
@@ -45,6 +46,8 @@ class ControllerNode(ManagedNode):
         self.live = LiveConfig(self, for_node(self.NODE_NAME), build_controller)
         c = self.live.active
         self.ctl = make_controller(c)
+        self.excitation = excitation_from(self.live.values, c.timing.period)
+        self.signal = 0.0
         self.reader = StateReader(model_from_params(self.live.values).joint_names())
         self._force_out = ForceWriter()
         qos = loop_qos(c.timing.time_mode)
@@ -94,7 +97,7 @@ class ControllerNode(ManagedNode):
             self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit,
                             new.swingup)
             self.margins.redesigned(self.live.values, new.design)
-        u = self.ctl.step(x)
+        u, self.signal = self.excitation.add(self.ctl.step(x), ns, self.ctl.force_limit)
         self.n["steps"] += 1
         self.n["saturated"] += self.ctl.saturated
         self._force_pub.publish(self._force_out.fill(u, ns))
@@ -114,7 +117,9 @@ class ControllerNode(ManagedNode):
             "integrator_z": self.ctl.z, "mode": self.ctl.mode,
             "mode_switches": self.ctl.switches,
             ifc.SATURATION_SHARE: self.n["saturated"] / max(steps, 1), **self.n,
-            ifc.CONFIG_CHANGES: self.live.changes, **margins})
+            ifc.CONFIG_CHANGES: self.live.changes, **margins,
+            "excitation": self.excitation.kind, "excitation_amplitude": self.excitation.amplitude,
+            "excitation_signal": self.signal})
 
     def destroy_node(self) -> None:
         """Stop the margins thread, then the node."""

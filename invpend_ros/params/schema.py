@@ -179,6 +179,13 @@ PARAMETERS: tuple[Param, ...] = (
           "balance hands back to swing-up outside this multiple (>= 1) of the catch set"),
     Param("swingup_track_limit", "float", 0.0, "m", True, _C,
           "cart bound for the automatic catch set's region of attraction (0: none)"),
+    Param("excitation", "str", "none", "", False, _C,
+          "known test signal added to the force after the law: none, prbs or chirp "
+          "(docs/identification.md)"),
+    Param("excitation_amplitude", "float", 1.0, "N", False, _C, "test signal amplitude"),
+    Param("excitation_band", "float[]", (0.2, 5.0), "Hz", False, _C,
+          "[f_lo, f_hi] of the test signal (prbs: hold 1/(2 f_hi); chirp: sweep over 10 s)"),
+    Param("excitation_seed", "int", 0, "", False, _C, "seed of the prbs"),
     # monitor (read at start)
     Param("refresh_rate", "float", 4.0, "Hz", False, _M, "screen refreshes per second"),
     Param("rate_window", "float", 1.0, "s", False, _M, "window of the topic rates"),

@@ -21,7 +21,8 @@ from typing import NoReturn
 TOOLS = {"harness": "invpend_ros.tools.harness", "plot": "invpend_ros.tools.plot",
          "roa": "invpend_ros.tools.roa", "robustness": "invpend_ros.tools.robustness",
          "urdf": "invpend_ros.tools.urdf", "campaign": "invpend_ros.tools.campaign",
-         "bench": "invpend_ros.bench.run", "dashboard": "invpend_ros.dashboard.server"}
+         "bench": "invpend_ros.bench.run", "dashboard": "invpend_ros.dashboard.server",
+         "identify": "invpend_ros.tools.identify"}
 
 
 def run(tool: str) -> NoReturn:
@@ -89,3 +90,8 @@ if __name__ == "__main__":
     if len(sys.argv) < 2 or sys.argv[1] not in TOOLS:
         sys.exit(f"usage: python -m invpend_ros.tools.entry {{{','.join(TOOLS)}}} [args]")
     run(sys.argv.pop(1))
+
+
+def identify() -> NoReturn:
+    """Console entry point ``identify``."""
+    run("identify")

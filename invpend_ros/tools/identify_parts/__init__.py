@@ -1,0 +1,1 @@
+"""Parts of the ``identify`` tool: reading a recording (MCAP, rosbag2) into arrays."""
