@@ -1,12 +1,16 @@
 """The prediction-error fit: least squares on the innovations, Gauss–Newton covariance.
 
 The unknowns are the scaled physical deviations p = (θ − θ_belief)/s
-(:mod:`~invpend_ros.identification.parameters`) and two nuisance parameters of the predictor
-(:mod:`~invpend_ros.identification.predictor`): its prior state x̂⁻_0 and the process-noise
-level q, whose steady-state Kalman gain K(θ, q) (DARE of the set's upright ZOH model,
-process noise q·Vd, measurement noise Vn, both shapes from the belief's estimator) is the
-predictor's gain: at the minimum it is the optimal predictor of the noise the data hold, so
-that the innovations are white when the model structure is right.
+(:mod:`~invpend_ros.identification.parameters`) and the predictor's prior state x̂⁻_0
+(:mod:`~invpend_ros.identification.predictor`).  The predictor's gain is the steady-state
+Kalman gain K(θ, q) of the set's upright ZOH model (DARE; process noise q·Vd, measurement
+noise Vn, the shapes of the belief's estimator).  The noise level q is chosen in a step of
+its own (:func:`fit`): θ first with the estimator's own level (q = 1: its gain, robust),
+then q minimising the one-step prediction error at that θ (the optimal predictor of the
+noise the data hold, so that the innovations are white when the structure is right), then θ
+again with that q fixed.  Fitting θ and q together is worse: a predictor of too low a gain
+lets θ absorb the slow drift the process noise leaves (measured: 75 % coverage of the 95 %
+intervals instead of 95 %).
 :func:`scipy.optimize.least_squares` (trust-region reflective, bounds) minimises the weighted
 innovations; its Jacobian is a central difference over all the unknowns, evaluated as one
 batch of 2P + 1 predictor runs.  The covariance of the estimate is the Gauss–Newton one,
@@ -32,6 +36,10 @@ from invpend_ros.physics.model import CartPendulum
 #: Central-difference step in the scaled unknowns.
 STEP = 1e-5
 VERBOSE = 0
+#: Range of log10 q: the process-noise level relative to the belief's estimator Vd.
+LOG_Q_RANGE = (-8.0, 2.0)
+#: Bartlett window of the long-run covariance, samples.
+HAC_LAGS = 200
 
 
 @dataclass
@@ -58,8 +66,12 @@ class Problem:
         Measurement-noise covariance (the belief's estimator ``Vn``), m × m.
     x0 : numpy.ndarray
         Starting prior state, n_x.
+    log_q : float
+        log10 of the process-noise level q (relative to ``Vd``) of the predictor's gain.
     evaluations : int
         Predictor runs so far (counted).
+    iterations : int
+        Jacobians evaluated so far (counted).
     """
 
     rec: Recording
@@ -71,7 +83,9 @@ class Problem:
     Vd: np.ndarray
     Vn: np.ndarray
     x0: np.ndarray
+    log_q: float = 0.0
     evaluations: int = 0
+    iterations: int = 0
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -81,8 +95,8 @@ class Problem:
 
     @property
     def n_unknowns(self) -> int:
-        """Return the number of unknowns P (physical, then log10 q, then x̂⁻_0)."""
-        return self.n_phys + 1 + self.x0.size
+        """Return the number of unknowns P (physical, then x̂⁻_0)."""
+        return self.n_phys + self.x0.size
 
     def theta(self, p: np.ndarray) -> np.ndarray:
         """Return the physical values θ of the scaled unknowns p.
@@ -111,8 +125,8 @@ class Problem:
         actuator_gain : float
             The set's g_a.
         log_q : float
-            The unknown of q: log10 q = −4 + 6 tanh((log_q + 4)/6), within (−10, 2) so that
-            the Riccati equation stays solvable.
+            log10 q, clipped to :data:`LOG_Q_RANGE` (the Riccati equation stays solvable, and
+            a level below the range, which the data cannot tell from it, ends the search).
 
         Returns
         -------
@@ -123,20 +137,22 @@ class Problem:
         Ad, _ = discretize(A, B * actuator_gain, self.rec.period)
         C = np.zeros((len(self.state_index), model.n_x))
         C[np.arange(len(self.state_index)), self.state_index] = 1.0
-        level = 10.0 ** (-4.0 + 6.0 * np.tanh((log_q + 4.0) / 6.0))
+        level = 10.0 ** float(np.clip(log_q, LOG_Q_RANGE[0], LOG_Q_RANGE[1]))
         Qd = discrete_process_noise(A, self.Vd * level, self.rec.period)
         try:
             return filter_gain(Ad, C, Qd, self.Vn)
         except (np.linalg.LinAlgError, ValueError):
             return np.full((model.n_x, len(self.state_index)), np.nan)
 
-    def batch(self, P: np.ndarray) -> Batch:
+    def batch(self, P: np.ndarray, log_q: np.ndarray | None = None) -> Batch:
         """Build the predictor batch of the unknowns P (one row per set).
 
         Parameters
         ----------
         P : numpy.ndarray
             Unknowns, shape ``(S, P)``.
+        log_q : numpy.ndarray or None, optional
+            log10 q per row; None: :attr:`log_q` for all.
 
         Returns
         -------
@@ -144,16 +160,18 @@ class Problem:
             Models, gains, delays, K and x̂⁻_0 of the S sets.
         """
         models, gains, delays, K = [], [], [], []
-        for th, row in zip(self.theta(P), P):
+        levels = np.full(len(P), self.log_q) if log_q is None else log_q
+        for th, lq in zip(self.theta(P), levels):
             v = apply(self.values, self.slots, th)
             models.append(model_of(self.model, v))
             gains.append(v["actuator_gain"])
             delays.append(v["actuation_delay"])
-            K.append(self.gain(models[-1], gains[-1], row[self.n_phys]))
-        x0 = self.x0 + P[:, self.n_phys + 1:] * 1e-2
+            K.append(self.gain(models[-1], gains[-1], lq))
+        x0 = self.x0 + P[:, self.n_phys:] * 1e-2
         return Batch(models, np.array(gains), np.array(delays), np.array(K), x0)
 
-    def residuals(self, P: np.ndarray, keep: bool = False) -> tuple[np.ndarray, Any]:
+    def residuals(self, P: np.ndarray, keep: bool = False,
+                  log_q: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
         """Return the weighted innovations of each row of P (and the priors when ``keep``).
 
         Parameters
@@ -162,6 +180,8 @@ class Problem:
             Unknowns, shape ``(S, P)``.
         keep : bool, optional
             Also return the prior states.
+        log_q : numpy.ndarray or None, optional
+            log10 q per row (None: :attr:`log_q`).
 
         Returns
         -------
@@ -171,7 +191,7 @@ class Problem:
             Prior states, shape ``(K, S, n_x)``, when ``keep``.
         """
         self.evaluations += len(P)
-        return predict(self.rec, self.state_index, self.batch(P), self.weights, keep)
+        return predict(self.rec, self.state_index, self.batch(P, log_q), self.weights, keep)
 
     def jacobian(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the residuals at p and their central-difference Jacobian (one batch).
@@ -229,21 +249,41 @@ class Fit:
 
 
 def fit(problem: Problem, max_iterations: int = 40) -> Fit:
-    """Minimise the weighted innovations over the unknowns; Gauss–Newton standard errors.
+    """Fit θ, choose the noise level q, fit θ again; Gauss–Newton standard errors.
 
     Parameters
     ----------
     problem : Problem
-        The data, belief and slots.
+        The data, belief and slots; its :attr:`~Problem.log_q` is set to the chosen level.
     max_iterations : int, optional
-        Limit on the optimiser's residual evaluations.
+        Limit on the optimiser's residual evaluations per fit.
 
     Returns
     -------
     Fit
         Estimates, standard errors, residuals and the Jacobian at the minimum.
     """
+    problem.log_q = 0.0
+    p = _least_squares(problem, np.zeros(problem.n_unknowns), max_iterations)
+    grid = np.arange(LOG_Q_RANGE[0], LOG_Q_RANGE[1] + 1e-9, 0.5)
+    R, _ = problem.residuals(np.repeat(p[None, :], len(grid), axis=0), log_q=grid)
+    cost = np.where(np.all(np.isfinite(R), axis=1), np.sum(R ** 2, axis=1), np.inf)
+    problem.log_q = float(grid[int(np.argmin(cost))])
+    p = _least_squares(problem, p, max_iterations)
+    r, J = problem.jacobian(p)
     n = problem.n_unknowns
+    sigma2 = float(r @ r) / max(r.size - n, 1)
+    m = len(problem.weights)
+    cov = sigma2 * np.linalg.pinv(J.T @ J)
+    cov = np.maximum(cov, long_run_covariance(r.reshape(-1, m), J, HAC_LAGS))
+    scale = np.array([s.scale for s in problem.slots])
+    std = np.sqrt(np.clip(np.diag(cov)[:problem.n_phys], 0.0, None)) * scale
+    return Fit(p, problem.theta(p), std, r.reshape(-1, m), J, sigma2, problem.iterations,
+               problem.evaluations)
+
+
+def _least_squares(problem: Problem, p0: np.ndarray, max_iterations: int) -> np.ndarray:
+    """Run Levenberg–Marquardt from p0 with the batched central-difference Jacobian."""
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def jac_at(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -251,6 +291,7 @@ def fit(problem: Problem, max_iterations: int = 40) -> Fit:
         if key not in cache:
             cache.clear()
             cache[key] = problem.jacobian(p)
+            problem.iterations += 1
         return cache[key]
 
     def fun(p: np.ndarray) -> np.ndarray:
@@ -260,20 +301,42 @@ def fit(problem: Problem, max_iterations: int = 40) -> Fit:
         r = problem.residuals(p[None, :])[0][0]
         return np.where(np.isfinite(r), r, 1e6)   # a diverged trial: a large residual
 
-    p0 = np.zeros(n)
-    p0[problem.n_phys] = -2.0
-    res = least_squares(fun, p0, jac=lambda p: jac_at(p)[1], method="lm",
-                        x_scale=1.0, ftol=1e-8, xtol=1e-8, gtol=1e-8, max_nfev=max_iterations,
+    res = least_squares(fun, p0, jac=lambda p: jac_at(p)[1], method="lm", x_scale=1.0,
+                        ftol=1e-8, xtol=1e-8, gtol=1e-8, max_nfev=max_iterations,
                         verbose=VERBOSE)
-    r, J = jac_at(res.x)
-    dof = max(r.size - n, 1)
-    sigma2 = float(r @ r) / dof
-    cov = sigma2 * np.linalg.pinv(J.T @ J)
-    scale = np.array([s.scale for s in problem.slots])
-    std = np.sqrt(np.clip(np.diag(cov)[:problem.n_phys], 0.0, None)) * scale
-    m = len(problem.weights)
-    return Fit(res.x, problem.theta(res.x), std, r.reshape(-1, m), J, sigma2, res.njev or 0,
-               problem.evaluations)
+    return res.x
+
+
+def long_run_covariance(r: np.ndarray, J: np.ndarray, lags: int) -> np.ndarray:
+    """Return the Newey–West covariance of the estimate: GN with serially correlated scores.
+
+    (JᵀJ)⁻¹ Ω (JᵀJ)⁻¹ with Ω = Σ_|l|≤L (1 − |l|/(L + 1)) Σ_k g_k g_{k−l}ᵀ, g_k the score
+    J_kᵀ r_k of sample k (Newey & West 1987): it counts the slow, small innovations a
+    low-gain predictor leaves (process noise) that the whiteness test over a few lags
+    cannot see.
+
+    Parameters
+    ----------
+    r : numpy.ndarray
+        Residuals per sample and channel, shape ``(K, m)``.
+    J : numpy.ndarray
+        Jacobian, shape ``(K·m, P)``.
+    lags : int
+        Bartlett window L, samples.
+
+    Returns
+    -------
+    numpy.ndarray
+        The covariance of the unknowns, P × P.
+    """
+    K, m = r.shape
+    g = (J.reshape(K, m, -1) * r[:, :, None]).sum(axis=1)
+    omega = g.T @ g
+    for lag in range(1, min(lags, K - 1) + 1):
+        c = g[lag:].T @ g[:-lag]
+        omega += (1.0 - lag / (lags + 1.0)) * (c + c.T)
+    H = np.linalg.pinv(J.T @ J)
+    return H @ omega @ H
 
 
 def starting_point(rec: Recording, state_index: np.ndarray, n_x: int) -> np.ndarray:

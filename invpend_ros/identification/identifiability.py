@@ -56,6 +56,8 @@ def rank_and_condition(J: np.ndarray) -> tuple[int, int, float]:
     condition : float
         σ_max/σ_min (inf when rank-deficient).
     """
+    if J.shape[1] == 0:
+        return 0, 0, float("nan")
     s = np.linalg.svd(normalised(J), compute_uv=False)
     rank = int(np.sum(s > TOLERANCE * s[0]))
     cond = float(s[0] / s[-1]) if s[-1] > TOLERANCE * s[0] else float("inf")
@@ -65,6 +67,11 @@ def rank_and_condition(J: np.ndarray) -> tuple[int, int, float]:
 def _smallest(J: np.ndarray) -> tuple[float, np.ndarray]:
     _, s, Vt = np.linalg.svd(normalised(J), full_matrices=False)
     return float(s[-1] / s[0]), Vt[-1]
+
+
+def _seen(J: np.ndarray, n_phys: int) -> list[int]:
+    """Indices of the nuisance columns the data depend on (a clipped noise level: none)."""
+    return [j for j in range(n_phys, J.shape[1]) if np.any(J[:, j])]
 
 
 def select(J: np.ndarray, slots: Sequence[Slot], n_phys: int) -> tuple[list[int], list[int]]:
@@ -86,7 +93,7 @@ def select(J: np.ndarray, slots: Sequence[Slot], n_phys: int) -> tuple[list[int]
     dropped : list of int
         Indices of the slots the data cannot separate from the kept ones.
     """
-    nuisance = list(range(n_phys, J.shape[1]))
+    nuisance = _seen(J, n_phys)
     kept: list[int] = []
     dropped: list[int] = []
     for i in range(len(slots)):
@@ -117,7 +124,7 @@ def directions(J: np.ndarray, slots: Sequence[Slot], kept: Sequence[int],
         ``combination``), ``direction`` (weight per slot label, in relative units) and a
         ``message``.
     """
-    nuisance = list(range(n_phys, J.shape[1]))
+    nuisance = _seen(J, n_phys)
     out = []
     for i in dropped:
         label = slots[i].label

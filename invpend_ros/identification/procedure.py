@@ -110,9 +110,7 @@ def identify(rec: Recording, controller: Mapping[str, Any], estimator: Mapping[s
     names = list(parameters.NAMES if names is None else names)
     check_names(names)
     full = belief_problem(rec, controller, estimator, names)
-    p0 = np.zeros(full.n_unknowns)
-    p0[full.n_phys] = -2.0
-    _, J0 = full.jacobian(p0)
+    _, J0 = full.jacobian(np.zeros(full.n_unknowns))
     kept, dropped = identifiability.select(J0, full.slots, full.n_phys)
     unseen = identifiability.directions(J0, full.slots, kept, dropped, full.n_phys)
     problem = Problem(rec, full.model, full.values, [full.slots[i] for i in kept],
@@ -125,7 +123,7 @@ def identify(rec: Recording, controller: Mapping[str, Any], estimator: Mapping[s
            "rank": rank, "parameters": cols, "condition": cond,
            "requested": names, "samples": rec.n, "residual_variance": result.sigma2,
            "iterations": result.iterations, "predictor_runs": result.evaluations,
-           "known_push": rec.has_push}
+           "known_push": rec.has_push, "noise_level_log10": problem.log_q}
     _by_name(out, problem, result, full)
     if rec.true_state is not None:     # a simulation: how well the predictor tracked the state
         _, priors = problem.residuals(result.p[None, :], keep=True)

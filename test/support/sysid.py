@@ -68,3 +68,39 @@ def loop_recording(params, seconds=20.0, plant=None, excitation=('prbs', 2.0), s
     rec = Recording(T, tuple(cfg.settings.channels), np.array(y), np.array(u),
                     np.array(push), bool(pushes), np.array(xs))
     return rec, values
+
+
+def write_rosbags_bag(path, rec, n_links=1):
+    """Write measurement and force of ``rec`` as a rosbag2 MCAP bag with the rosbags writer.
+
+    An independent writer (not mcap-ros2-support): its own CDR serialiser and message
+    definitions; only the two topics a real rig records.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    JointState, Wrench = ts.types['sensor_msgs/msg/JointState'], ts.types[
+        'geometry_msgs/msg/WrenchStamped']
+    Header, Time = ts.types['std_msgs/msg/Header'], ts.types['builtin_interfaces/msg/Time']
+    V3, W = ts.types['geometry_msgs/msg/Vector3'], ts.types['geometry_msgs/msg/Wrench']
+    names = ['cart'] + [f'pole{i + 1}' for i in range(n_links)]
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        cm = w.add_connection('/measurement', JointState.__msgtype__, typestore=ts)
+        cf = w.add_connection('/force', Wrench.__msgtype__, typestore=ts)
+        T_ns = int(round(rec.period * 1e9))
+        for k in range(rec.n):
+            ns = k * T_ns
+            hdr = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id='')
+            pos = np.full(len(names), np.nan)
+            vel = np.full(len(names), np.nan)
+            for j, c in enumerate(rec.channels):   # cart-only or full-state layouts
+                joint = 0 if c.startswith('cart') else int(c[4])
+                (vel if c.endswith('velocity') else pos)[joint] = rec.y[k, j]
+            has_vel = any(c.endswith('velocity') for c in rec.channels)
+            msg = JointState(header=hdr, name=names, position=pos,
+                             velocity=vel if has_vel else np.zeros(0),
+                             effort=np.zeros(0))
+            w.write(cm, ns + 1000, ts.serialize_cdr(msg, JointState.__msgtype__))
+            f = Wrench(header=hdr, wrench=W(force=V3(x=float(rec.u[k]), y=0.0, z=0.0),
+                                           torque=V3(x=0.0, y=0.0, z=0.0)))
+            w.write(cf, ns + 2000, ts.serialize_cdr(f, Wrench.__msgtype__))
