@@ -49,7 +49,7 @@ def test_console_scripts_installed():
                     % os.environ.get('AMENT_PREFIX_PATH'))
     lib = prefix / 'lib' / 'invpend_ros'
     names = _console_scripts()
-    assert len(names) == 13, names
+    assert len(names) == 14, names
     missing = [n for n in names if not (lib / n).is_file()]
     assert not missing, 'missing in %s: %s' % (lib, missing)
     share = Path(ament_index_python.get_package_share_directory('invpend_ros'))

@@ -1,7 +1,7 @@
 """The prediction-error fit: least squares on the innovations, Gauss–Newton covariance.
 
 The unknowns are the scaled physical deviations p = (θ − θ_belief)/s
-(:mod:`~invpend_ros.identification.parameters`) and the predictor's prior state x̂⁻_0
+(:mod:`~invpend_ros.identification.unknowns`) and the predictor's prior state x̂⁻_0
 (:mod:`~invpend_ros.identification.predictor`).  The predictor's gain is the steady-state
 Kalman gain K(θ, q) of the set's upright ZOH model (DARE; process noise q·Vd, measurement
 noise Vn, the shapes of the belief's estimator).  The noise level q is chosen in a step of
@@ -19,7 +19,7 @@ batch of 2P + 1 predictor runs.  The covariance of the estimate is the Gauss–N
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -28,7 +28,7 @@ from scipy.optimize import least_squares
 from invpend_ros.analysis.sampled_loop import filter_gain
 from invpend_ros.design.delay import discretize
 from invpend_ros.design.kalman import discrete_process_noise
-from invpend_ros.identification.parameters import apply, model_of, Slot
+from invpend_ros.identification.unknowns import apply, model_of, Slot
 from invpend_ros.identification.predictor import Batch, predict
 from invpend_ros.identification.recording import Recording
 from invpend_ros.physics.model import CartPendulum
@@ -53,7 +53,8 @@ class Problem:
     model : CartPendulum
         The believed model.
     values : Mapping[str, Any]
-        Belief values of every parameter (:func:`~invpend_ros.identification.parameters.belief_values`).
+        Belief values of every parameter
+        (:func:`~invpend_ros.identification.unknowns.belief_values`).
     slots : Sequence[Slot]
         The slots to identify.
     state_index : numpy.ndarray
@@ -86,7 +87,6 @@ class Problem:
     log_q: float = 0.0
     evaluations: int = 0
     iterations: int = 0
-    _cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def n_phys(self) -> int:

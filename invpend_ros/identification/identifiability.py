@@ -5,7 +5,7 @@ the unknowns do not matter) has a singular value near zero for every direction o
 unknowns the data cannot see.  :func:`select` keeps the physical slots in their order of
 preference as long as each one adds a direction the data see (relative singular value above
 :data:`TOLERANCE`); :func:`directions` names what it dropped — the scale of the equations
-(:data:`~invpend_ros.identification.parameters.SCALE`) by its name, a slot the data do not
+(:data:`~invpend_ros.identification.unknowns.SCALE`) by its name, a slot the data do not
 depend on at all (the top link's length) as such, any other null direction by its weights.
 """
 
@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from invpend_ros.identification.parameters import SCALE, scale_direction, Slot
+from invpend_ros.identification.unknowns import SCALE, scale_direction, Slot
 
 #: Relative singular value below which a direction counts as unseen (structural: the
 #: central-difference Jacobian resolves about 1e-9 of the largest one).
@@ -70,7 +70,7 @@ def _smallest(J: np.ndarray) -> tuple[float, np.ndarray]:
 
 
 def _seen(J: np.ndarray, n_phys: int) -> list[int]:
-    """Indices of the nuisance columns the data depend on (a clipped noise level: none)."""
+    """Return the nuisance columns the data depend on."""
     return [j for j in range(n_phys, J.shape[1]) if np.any(J[:, j])]
 
 

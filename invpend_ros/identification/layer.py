@@ -3,7 +3,7 @@
 Only the commanded-force-to-motion map matters to the design, and the peers of the plant
 have no ``actuator_gain`` (a plant-only parameter): the layer writes the equivalent model
 with g_a = 1, every mass, inertia and friction coefficient divided by the identified g_a
-(the scale of the equations, :mod:`~invpend_ros.identification.parameters`).  An estimate
+(the scale of the equations, :mod:`~invpend_ros.identification.unknowns`).  An estimate
 below a parameter's lower limit (friction, inertia or delay slightly negative within its
 noise) is written as the limit.  Everything goes to ``/**``, so the layer changes the
 belief only when a plant's section holds the truth (docs/identification.md).
@@ -13,7 +13,8 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from invpend_ros.identification.parameters import SCALE
+from invpend_ros.identification.unknowns import SCALE
+from invpend_ros.params.schema import default
 
 _WRITTEN = ("cart_mass", "link_masses", "link_lengths", "link_com", "link_inertias",
             "cart_friction", "joint_friction", "actuation_delay")
@@ -32,7 +33,7 @@ def belief_values(estimates: Mapping[str, Any]) -> dict[str, Any]:
     dict
         Parameter name → value (lists for list-valued ones), non-negative.
     """
-    g = float(estimates.get("actuator_gain", 1.0))
+    g = float(estimates.get("actuator_gain", default("actuator_gain")))
     out: dict[str, Any] = {}
     for name in _WRITTEN:
         if name not in estimates:
@@ -61,7 +62,7 @@ def layer_text(estimates: Mapping[str, Any], source: str) -> str:
     """
     values = belief_values(estimates)
     lines = [f"# Identified by `identify` from {source}.",
-             f"# actuator_gain {float(estimates.get('actuator_gain', 1.0)):.6g} is folded into "
+             f"# actuator_gain {float(estimates.get('actuator_gain', default('actuator_gain'))):.6g} is folded into "
              "the masses, inertias and friction (g_a = 1 here).",
              "/**:", "  ros__parameters:"]
     for name, v in values.items():

@@ -15,7 +15,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from invpend_ros.identification import identifiability, parameters, whiteness
+from invpend_ros.identification import identifiability, unknowns, whiteness
 from invpend_ros.identification.fit import Fit, fit, Problem, starting_point
 from invpend_ros.identification.recording import Recording
 from invpend_ros.params.schema import default
@@ -54,9 +54,9 @@ def check_names(names: Sequence[str]) -> None:
         Requested parameter names.
     """
     for n in names:
-        if n not in parameters.NAMES:
+        if n not in unknowns.NAMES:
             raise ValueError(f"--estimate: unknown parameter {n!r} (known: "
-                             f"{', '.join(parameters.NAMES)})")
+                             f"{', '.join(unknowns.NAMES)})")
 
 
 def belief_problem(rec: Recording, controller: Mapping[str, Any],
@@ -79,10 +79,10 @@ def belief_problem(rec: Recording, controller: Mapping[str, Any],
     """
     model = model_from_params(controller)
     est = estimator_from_params(model, {**estimator, "measured": list(rec.channels)})
-    values = parameters.belief_values(
+    values = unknowns.belief_values(
         model, default("actuator_gain"),
         float(controller.get("actuation_delay") or default("actuation_delay")))
-    slots = parameters.slots_for(names, values, rec.period)
+    slots = unknowns.slots_for(names, values, rec.period)
     idx = np.array([channel_index(c, model.n_links) for c in rec.channels])
     weights = 1.0 / np.sqrt(np.diag(est.Vn))
     return Problem(rec, model, values, slots, idx, weights, est.Vd, est.Vn,
@@ -100,14 +100,14 @@ def identify(rec: Recording, controller: Mapping[str, Any], estimator: Mapping[s
     controller, estimator : Mapping[str, Any]
         The belief: the two nodes' parameter values.
     names : Sequence[str] or None, optional
-        Parameters to estimate; None: :data:`~invpend_ros.identification.parameters.NAMES`.
+        Parameters to estimate; None: :data:`~invpend_ros.identification.unknowns.NAMES`.
 
     Returns
     -------
     Identified
         Problem, fit and the JSON-ready result.
     """
-    names = list(parameters.NAMES if names is None else names)
+    names = list(unknowns.NAMES if names is None else names)
     check_names(names)
     full = belief_problem(rec, controller, estimator, names)
     _, J0 = full.jacobian(np.zeros(full.n_unknowns))
@@ -134,7 +134,7 @@ def identify(rec: Recording, controller: Mapping[str, Any], estimator: Mapping[s
 
 def _by_name(out: dict, problem: Problem, result: Fit, full: Problem) -> None:
     """Fill estimates, std_errors, ci95 and fixed by parameter name (lists for lists)."""
-    est = parameters.apply(full.values, problem.slots, result.theta)
+    est = unknowns.apply(full.values, problem.slots, result.theta)
     std: dict[str, Any] = {}
     for s, sd in zip(problem.slots, result.std):
         std[(s.name, s.index)] = float(sd)

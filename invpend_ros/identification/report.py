@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from invpend_ros.identification.parameters import apply, model_of
+from invpend_ros.identification.unknowns import apply, model_of
 from invpend_ros.identification.predictor import simulate
 from invpend_ros.identification.whiteness import autocorrelation
 

@@ -66,12 +66,12 @@ class Excitation:
         if self.kind not in KINDS:
             raise ConfigError(f"excitation: must be one of {', '.join(KINDS)}; got {self.kind!r}")
         if not (math.isfinite(self.amplitude) and self.amplitude >= 0.0):
-            raise ConfigError(f"excitation_amplitude: must be finite and >= 0, "
-                             f"got {self.amplitude}")
+            raise ConfigError(
+                f"excitation_amplitude: must be finite and >= 0, got {self.amplitude}")
         lo, hi = (float(b) for b in self.band)
         if not (0.0 <= lo <= hi and math.isfinite(hi)) or (self.kind != "none" and hi <= 0):
             raise ConfigError(f"excitation_band: expected [f_lo, f_hi] with 0 <= f_lo <= f_hi, "
-                             f"f_hi > 0; got {list(self.band)}")
+                              f"f_hi > 0; got {list(self.band)}")
 
     @property
     def hold(self) -> int:

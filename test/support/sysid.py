@@ -101,6 +101,6 @@ def write_rosbags_bag(path, rec, n_links=1):
                              velocity=vel if has_vel else np.zeros(0),
                              effort=np.zeros(0))
             w.write(cm, ns + 1000, ts.serialize_cdr(msg, JointState.__msgtype__))
-            f = Wrench(header=hdr, wrench=W(force=V3(x=float(rec.u[k]), y=0.0, z=0.0),
-                                           torque=V3(x=0.0, y=0.0, z=0.0)))
+            wrench = W(force=V3(x=float(rec.u[k]), y=0.0, z=0.0), torque=V3(x=0.0, y=0.0, z=0.0))
+            f = Wrench(header=hdr, wrench=wrench)
             w.write(cf, ns + 2000, ts.serialize_cdr(f, Wrench.__msgtype__))
