@@ -61,9 +61,10 @@ def layer_text(estimates: Mapping[str, Any], source: str) -> str:
         A ROS 2 params file with one ``/**`` section.
     """
     values = belief_values(estimates)
+    gain = float(estimates.get("actuator_gain", default("actuator_gain")))
     lines = [f"# Identified by `identify` from {source}.",
-             f"# actuator_gain {float(estimates.get('actuator_gain', default('actuator_gain'))):.6g} is folded into "
-             "the masses, inertias and friction (g_a = 1 here).",
+             f"# actuator_gain {gain:.6g} is folded into the masses, inertias and friction "
+             "(g_a = 1 here).",
              "/**:", "  ros__parameters:"]
     for name, v in values.items():
         text = "[" + ", ".join(repr(float(x)) for x in v) + "]" if isinstance(v, list) \

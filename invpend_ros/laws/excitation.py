@@ -55,10 +55,10 @@ class Excitation:
         Control period T in s.
     """
 
-    kind: str = "none"
-    amplitude: float = 0.0
-    band: tuple[float, float] = (0.2, 5.0)
-    seed: int = 0
+    kind: str = default("excitation")
+    amplitude: float = default("excitation_amplitude")
+    band: tuple[float, float] = default("excitation_band")
+    seed: int = default("excitation_seed")
     period: float = 0.01
 
     def __post_init__(self) -> None:
