@@ -38,8 +38,6 @@ STEP = 1e-5
 VERBOSE = 0
 #: Range of log10 q: the process-noise level relative to the belief's estimator Vd.
 LOG_Q_RANGE = (-8.0, 2.0)
-#: Bartlett window of the long-run covariance, samples.
-HAC_LAGS = 200
 
 
 @dataclass
@@ -274,12 +272,12 @@ def fit(problem: Problem, max_iterations: int = 40) -> Fit:
     n = problem.n_unknowns
     sigma2 = float(r @ r) / max(r.size - n, 1)
     m = len(problem.weights)
-    cov = sigma2 * np.linalg.pinv(J.T @ J)
-    cov = np.maximum(cov, long_run_covariance(r.reshape(-1, m), J, HAC_LAGS))
     scale = np.array([s.scale for s in problem.slots])
-    std = np.sqrt(np.clip(np.diag(cov)[:problem.n_phys], 0.0, None)) * scale
-    return Fit(p, problem.theta(p), std, r.reshape(-1, m), J, sigma2, problem.iterations,
-               problem.evaluations)
+
+    def std_of(cov: np.ndarray) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(cov)[:problem.n_phys], 0.0, None)) * scale
+    return Fit(p, problem.theta(p), std_of(sigma2 * np.linalg.pinv(J.T @ J)),
+               r.reshape(-1, m), J, sigma2, problem.iterations, problem.evaluations)
 
 
 def _least_squares(problem: Problem, p0: np.ndarray, max_iterations: int) -> np.ndarray:
@@ -305,38 +303,6 @@ def _least_squares(problem: Problem, p0: np.ndarray, max_iterations: int) -> np.
                         ftol=1e-8, xtol=1e-8, gtol=1e-8, max_nfev=max_iterations,
                         verbose=VERBOSE)
     return res.x
-
-
-def long_run_covariance(r: np.ndarray, J: np.ndarray, lags: int) -> np.ndarray:
-    """Return the Newey–West covariance of the estimate: GN with serially correlated scores.
-
-    (JᵀJ)⁻¹ Ω (JᵀJ)⁻¹ with Ω = Σ_|l|≤L (1 − |l|/(L + 1)) Σ_k g_k g_{k−l}ᵀ, g_k the score
-    J_kᵀ r_k of sample k (Newey & West 1987): it counts the slow, small innovations a
-    low-gain predictor leaves (process noise) that the whiteness test over a few lags
-    cannot see.
-
-    Parameters
-    ----------
-    r : numpy.ndarray
-        Residuals per sample and channel, shape ``(K, m)``.
-    J : numpy.ndarray
-        Jacobian, shape ``(K·m, P)``.
-    lags : int
-        Bartlett window L, samples.
-
-    Returns
-    -------
-    numpy.ndarray
-        The covariance of the unknowns, P × P.
-    """
-    K, m = r.shape
-    g = (J.reshape(K, m, -1) * r[:, :, None]).sum(axis=1)
-    omega = g.T @ g
-    for lag in range(1, min(lags, K - 1) + 1):
-        c = g[lag:].T @ g[:-lag]
-        omega += (1.0 - lag / (lags + 1.0)) * (c + c.T)
-    H = np.linalg.pinv(J.T @ J)
-    return H @ omega @ H
 
 
 def starting_point(rec: Recording, state_index: np.ndarray, n_x: int) -> np.ndarray:

@@ -20,8 +20,8 @@ def test_default_candidates_at_the_belief():
         'link_inertias', 'link_lengths'])
     _, J = p.jacobian(np.zeros(p.n_unknowns))
     kept, dropped = identifiability.select(J, p.slots, p.n_phys)
-    assert [p.slots[i].label for i in dropped] == ['cart_mass', 'link_inertias[0]',
-                                                    'link_lengths[0]']
+    labels = [p.slots[i].label for i in dropped]
+    assert labels == ['cart_mass', 'link_inertias[0]', 'link_lengths[0]']
     kinds = [d['kind'] for d in identifiability.directions(J, p.slots, kept, dropped, p.n_phys)]
     assert kinds == ['scale', 'combination', 'no_effect']
 

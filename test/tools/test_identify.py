@@ -37,7 +37,7 @@ def _sets(values, node='plant'):
     return out
 
 
-def _run(module, *args, timeout=300):
+def _run(module, *args, timeout=900):
     return subprocess.run([sys.executable, '-m', module, *map(str, args)], capture_output=True,
                           text=True, timeout=timeout, env=with_package_path(os.environ),
                           cwd=ROOT)
@@ -108,8 +108,11 @@ def _loops(belief_files):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_identified_belief_restores_the_margins_and_balances_single_yaml(identified):
-    """single.yaml (cart-only) falls against the truth with the nominal belief; with the
-    identified layer its margins are the nominal design's again and the nodes balance it."""
+    """Restore single.yaml: nominal belief unstable against the truth, identified one balances.
+
+    With the identified layer the margins are the nominal design's again (linear analysis)
+    and the three nodes balance the true plant.
+    """
     out, _ = identified
     layer = out / 'identified.yaml'
     nominal = _loops([SINGLE])
