@@ -145,10 +145,12 @@ def directions(J: np.ndarray, slots: Sequence[Slot], kept: Sequence[int],
         if along > 0.99:
             names = sorted({s.name for s in slots if s.name in SCALE},
                            key=SCALE.index)
-            msg = (f"scaling {', '.join(names)} by one factor leaves the equations unchanged: "
-                   f"commanded force and motion alone cannot separate them (no known push "
-                   f"in the recording); fix one of them — {label} is fixed at its belief "
-                   f"{slots[i].belief:g} (or record a known push on applied_disturbance)")
+            msg = (f"scaling every mass and inertia, the friction coefficients and "
+                   f"actuator_gain ({', '.join(SCALE)}) by one factor leaves the equations "
+                   f"unchanged: commanded force and motion alone cannot separate "
+                   f"{', '.join(names)} (no known push in the recording); fix one of them — "
+                   f"{label} is fixed at its belief {slots[i].belief:g} (or record a known "
+                   f"push on applied_disturbance)")
             out.append({"parameter": label, "kind": "scale", "direction": weights,
                         "message": msg})
         else:
