@@ -300,7 +300,7 @@ def _least_squares(problem: Problem, p0: np.ndarray, max_iterations: int) -> np.
         return np.where(np.isfinite(r), r, 1e6)   # a diverged trial: a large residual
 
     res = least_squares(fun, p0, jac=lambda p: jac_at(p)[1], method="lm", x_scale=1.0,
-                        ftol=1e-8, xtol=1e-8, gtol=1e-8, max_nfev=max_iterations,
+                        ftol=1e-6, xtol=1e-6, gtol=1e-8, max_nfev=max_iterations,
                         verbose=VERBOSE)
     return res.x
 
