@@ -124,9 +124,8 @@ LATENCY_P50_US = "latency_p50_us"
 LATENCY_P99_US = "latency_p99_us"
 #: The controller's delay margin of the designed loop, s (inf: none; NaN: not analysed yet).
 DELAY_MARGIN_S = "delay_margin_s"
-#: Where the margins' Vd/Vn came from, or why there are none; :data:`NOT_ANALYSED` at first.
+#: Where the margins' Vd/Vn came from, or why there are none (``not analysed yet`` at first).
 MARGINS_NOISE = "margins_noise"
-NOT_ANALYSED = "not analysed yet"
 LATENCY_RUN_P50_US = "latency_run_p50_us"
 LATENCY_RUN_P99_US = "latency_run_p99_us"
 LATENCY_MAX_US = "latency_max_us"

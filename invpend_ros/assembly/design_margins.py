@@ -119,6 +119,10 @@ def summary_line(m: Margins) -> str:
             f"{r.fundamental_sensitivity_bound:.3g}); analysed in {1e3 * m.seconds:.0f} ms")
 
 
+#: ``margins_noise`` before the first analysis of a design.
+NOT_ANALYSED = "not analysed yet"
+
+
 def diagnostics_values(m: Margins | None, error: str | None = None) -> dict[str, Any]:
     """Return the margins' keys of ``controller: loop`` (NaN before any analysis; inf: none).
 
@@ -140,7 +144,7 @@ def diagnostics_values(m: Margins | None, error: str | None = None) -> dict[str,
     if m is None:
         nan = math.nan
         return {"delay_margin_s": nan, "gain_margin_lower": nan, "gain_margin_upper": nan,
-                "sensitivity_peak": nan, ifc.MARGINS_NOISE: error or ifc.NOT_ANALYSED}
+                "sensitivity_peak": nan, ifc.MARGINS_NOISE: error or NOT_ANALYSED}
     r = m.robustness
     lo, hi = (math.inf if g is None else float(g) for g in r.gain_margin)
     return {"delay_margin_s": math.inf if r.delay_margin_s is None else r.delay_margin_s,

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from invpend_ros import interface as ifc
+from invpend_ros.assembly.design_margins import NOT_ANALYSED
 from invpend_ros.nodes.ros.messages import stamp_ns
 from invpend_ros.tools.harness_parts import recorder as record
 from invpend_ros.tools.harness_parts.evaluate import analyse, node_status
@@ -129,7 +130,7 @@ MARGINS_WAIT_S = 60.0
 def margins_analysed(rec: Any, namespace: str) -> bool:
     """Whether the controller has reported the margins of its design (``delay_warning``)."""
     statuses = node_status(rec.samples[ifc.DIAGNOSTICS], namespace, "controller")
-    return bool(statuses) and statuses[-1].get(ifc.MARGINS_NOISE) != ifc.NOT_ANALYSED
+    return bool(statuses) and statuses[-1].get(ifc.MARGINS_NOISE) != NOT_ANALYSED
 
 
 def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recording:
