@@ -19,8 +19,10 @@ node) plus the time mode's own (realtime ``next_tick``: one period).  The contro
 gain is designed on the past-input augmented model and the estimator predicts with the
 forces in effect (:mod:`invpend_ros.design.delay`).
 
-A control law is chosen in one place, :data:`LAWS` (the ``mode`` row's options): a new law is
-one module in :mod:`invpend_ros.laws` and one entry there.
+A control law is chosen in one place, :data:`LAWS`, by :func:`choice_of_law`: ``mode``
+(balance or swing-up) and, for balance, ``law`` (``lqr``: the saturated LQR/LQI, ``mpc``: the
+constrained MPC of :mod:`invpend_ros.laws.mpc` on the same design).  A new law is one module
+in :mod:`invpend_ros.laws` and one entry there.
 """
 
 from __future__ import annotations
@@ -36,8 +38,10 @@ from invpend_ros.analysis.sampled_loop import sampled_loop, SampledLoop
 from invpend_ros.design.delay import design_delay, mode_delay
 from invpend_ros.design.lqr import check_observable, Design, design_controller
 from invpend_ros.estimation.filters import make_estimator
+from invpend_ros.interface import LOCKSTEP
 from invpend_ros.laws.feedback import Controller
 from invpend_ros.laws.law import Law
+from invpend_ros.laws.mpc import check_mpc_design, MpcController, mpc_from_params, MpcSettings
 from invpend_ros.laws.swingup import SwingUpController, SwingUpSettings, swingup_from_params
 from invpend_ros.params.checks import ConfigError, gap_threshold
 from invpend_ros.params.schema import with_defaults
@@ -149,7 +153,9 @@ class ControllerConfig:
     swingup : SwingUpSettings or None, optional
         Swing-up settings with the catch set resolved; None: balance only.
     law : str, optional
-        The control law (``mode``), a key of :data:`LAWS`.
+        The control law, a key of :data:`LAWS` (:func:`choice_of_law`).
+    mpc : MpcSettings or None, optional
+        The MPC's settings (``law: mpc``); None otherwise.
     """
 
     timing: Timing
@@ -159,6 +165,12 @@ class ControllerConfig:
     model: CartPendulum | None = None
     swingup: SwingUpSettings | None = None   # mode swingup, with the catch set resolved
     law: str = "balance"                     # the key of :data:`LAWS`
+    mpc: MpcSettings | None = None           # law mpc
+
+    @property
+    def law_settings(self) -> SwingUpSettings | MpcSettings | None:
+        """Return the law's own settings, as its ``retune`` takes them (None: the LQR law)."""
+        return self.mpc if self.law == "mpc" else self.swingup
 
 
 def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
@@ -181,7 +193,9 @@ def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
     ConfigError
         Naming the parameter: an invalid value, a closed loop with an eigenvalue outside the
         unit circle (discrete) or the left half-plane (continuous), swing-up on more links,
-        ``design: continuous`` with an input delay (:func:`loop_delay` > 0), swing-up with one.
+        ``design: continuous`` with an input delay (:func:`loop_delay` > 0), swing-up with one,
+        ``law: mpc`` with the seed integral form, a continuous design, swing-up, or an invalid
+        ``mpc_*`` value.
     """
     values = with_defaults("controller", values)
     model = model_from_params(values)
@@ -202,8 +216,13 @@ def build_controller(values: Mapping[str, Any]) -> ControllerConfig:
             raise ConfigError(f"mode: swingup does not compensate an input delay "
                               f"({design.delay:g} s); use actuation_delay 0")
         swingup = resolve_catch(model, design, settings.force_limit, swingup_from_params(values))
+    mpc = None
+    if law == "mpc":
+        check_mpc_design(design)
+        mpc = mpc_from_params(values, timing.period, timing.time_mode == LOCKSTEP)
     gap = gap_threshold("reset_gap", values["reset_gap"], timing.period)
-    return ControllerConfig(timing, settings, design, round(1e9 * gap), model, swingup, law)
+    return ControllerConfig(timing, settings, design, round(1e9 * gap), model, swingup, law,
+                            mpc)
 
 
 def _balance(c: ControllerConfig) -> Controller:
@@ -215,27 +234,47 @@ def _swingup(c: ControllerConfig) -> SwingUpController:
                              c.swingup)
 
 
-#: The control laws by ``mode``: the one place a law is chosen.
-LAWS: dict[str, Callable[[ControllerConfig], Law]] = {"balance": _balance, "swingup": _swingup}
+def _mpc(c: ControllerConfig) -> MpcController:
+    return MpcController(c.design, c.settings.setpoint, c.settings.force_limit, c.mpc)
+
+
+#: The control laws: the one place a law is chosen (keys: :func:`choice_of_law`).
+LAWS: dict[str, Callable[[ControllerConfig], Law]] = {"balance": _balance, "swingup": _swingup,
+                                                      "mpc": _mpc}
+#: The ``mode`` row's options, and the ``law`` row's (the balance law).
+MODES = ("balance", "swingup")
+BALANCE_LAWS = ("lqr", "mpc")
 
 
 def choice_of_law(values: Mapping[str, Any]) -> str:
-    """Return the law ``mode`` selects (a ConfigError names ``mode`` for an unknown one).
+    """Return the key of :data:`LAWS` that ``mode`` and ``law`` select.
+
+    ``mode: balance`` with ``law: lqr`` is ``balance``, with ``law: mpc`` is ``mpc``;
+    ``mode: swingup`` is ``swingup`` and balances with the LQR (``law: mpc`` is refused).
 
     Parameters
     ----------
     values : Mapping[str, Any]
-        The controller's parameter values with ``mode``.
+        The controller's parameter values with ``mode`` and ``law``.
 
     Returns
     -------
     str
         A key of :data:`LAWS`.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``mode`` or ``law`` for an unknown value or swing-up with law mpc.
     """
-    mode = values["mode"]
-    if mode not in LAWS:
-        raise ConfigError(f"mode: must be one of {', '.join(LAWS)}; got {mode!r}")
-    return mode
+    mode, law = values["mode"], values["law"]
+    if mode not in MODES:
+        raise ConfigError(f"mode: must be one of {', '.join(MODES)}; got {mode!r}")
+    if law not in BALANCE_LAWS:
+        raise ConfigError(f"law: must be one of {', '.join(BALANCE_LAWS)}; got {law!r}")
+    if mode == "swingup" and law != "lqr":
+        raise ConfigError("law: mpc is a balance law; mode swingup balances with law lqr")
+    return "mpc" if law == "mpc" else mode
 
 
 def make_controller(c: ControllerConfig) -> Law:
@@ -341,6 +380,8 @@ def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
     controller = with_defaults("controller", {**controller, **extra})
     if controller["mode"] != "balance":
         raise ConfigError("mode: the campaign simulates the balance law only")
+    if controller["law"] != "lqr":
+        raise ConfigError("law: the campaign simulates the lqr law only (mpc is per-sample)")
     ctl = build_controller(controller)
     est = build_estimator({**estimator, **extra})
     if est.settings.filter != "kf":

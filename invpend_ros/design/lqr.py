@@ -107,6 +107,18 @@ class Design:
         Gains on the past forces p = [u[k−1], …, u[k−N]] (empty without delay).
     delay : float, optional
         Total input delay (s) the design compensates.
+    A_loop, B_loop : numpy.ndarray, optional
+        The discrete model the gain was designed on, ξ⁺ = A_loop ξ + B_loop u with
+        ξ = [x − x̄; u[k−1..k−N]; z] (the past forces with a delay, z with LQI); empty for
+        the continuous design and the seed integral form.
+    Q_loop : numpy.ndarray, optional
+        Stage weight of ξ in that design, blockdiag(Q, 0, Qi).
+    P : numpy.ndarray, optional
+        The discrete Riccati solution of that design: ξᵀPξ is the optimal cost to go, and
+        K_loop = [K, K_u, k_z] = (R + BᵀPB)⁻¹BᵀPA (the MPC's terminal cost,
+        :mod:`invpend_ros.laws.mpc`).
+    R : numpy.ndarray, optional
+        Input weight of that design, 1 × 1.
     """
 
     K: np.ndarray
@@ -120,6 +132,17 @@ class Design:
     Bd: np.ndarray
     K_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
     delay: float = 0.0
+    A_loop: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    B_loop: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))
+    Q_loop: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    P: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    R: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def K_loop(self) -> np.ndarray:
+        """Return the gain on ξ = [x − x̄; u[k−1..k−N]; z]: [K, K_u, k_z] (LQI) or [K, K_u]."""
+        z = [self.k_z] if self.integral == "lqi" else []
+        return np.concatenate([self.K[0], self.K_u, z]).reshape(1, -1)
 
     @property
     def stable(self) -> bool:
@@ -136,13 +159,19 @@ class Design:
 
 
 def _lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
-         discrete: bool) -> tuple[np.ndarray, np.ndarray]:
+         discrete: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     try:
-        K, _, E = (control.dlqr if discrete else control.lqr)(A, B, Q, R)
+        K, S, E = (control.dlqr if discrete else control.lqr)(A, B, Q, R)
     except Exception as exc:  # python-control raises several types for unsolvable Riccati
         raise ConfigError(f"Q: LQR has no stabilising solution for these weights ({exc})") \
             from None
-    return np.asarray(K), np.asarray(E)
+    return np.asarray(K), np.asarray(E), np.asarray(S)
+
+
+def _loop(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+          P: np.ndarray) -> dict[str, np.ndarray]:
+    """Return the Design fields of the discrete problem the gain solves (A_loop … R)."""
+    return {"A_loop": A, "B_loop": B, "Q_loop": Q, "P": P, "R": np.asarray(R).reshape(1, 1)}
 
 
 def design_controller(model: CartPendulum, settings: ControllerSettings,
@@ -184,22 +213,27 @@ def design_controller(model: CartPendulum, settings: ControllerSettings,
     Q, R = settings.Q, settings.R
     k_z = 0.0
     K_I = np.zeros(n)
+    loop: dict[str, np.ndarray] = {}
     if settings.integral == "lqi":
         if discrete:
             Aa, Ba = _with_integrator(Ad, Bd, period)
         else:
             Aa, Ba = _with_integrator(A, B, None)
         Qa = scipy.linalg.block_diag(Q, settings.Qi)
-        Ka, E = _lqr(Aa, Ba, Qa, R, discrete)
+        Ka, E, S = _lqr(Aa, Ba, Qa, R, discrete)
         K, k_z = Ka[:, :n], float(Ka[0, n])
+        if discrete:
+            loop = _loop(Aa, Ba, Qa, R, S)
     else:
-        K, _ = _lqr(Ad, Bd, Q, R, True) if discrete else _lqr(A, B, Q, R, False)
+        K, _, S = _lqr(Ad, Bd, Q, R, True) if discrete else _lqr(A, B, Q, R, False)
         K_I = _seed_gains(settings, K)
         E = seed_closed_loop_eigenvalues(Ad, Bd, K, K_I, period) if discrete else \
             seed_closed_loop_eigenvalues_ct(A, B, K, K_I)
+        if discrete and settings.integral == "none":
+            loop = _loop(Ad, Bd, Q, R, S)
     return Design(K=K.reshape(1, n), K_I=K_I, k_z=k_z, integral=settings.integral,
                   design=settings.design, period=period, eigenvalues=np.sort_complex(E),
-                  Ad=Ad, Bd=Bd)
+                  Ad=Ad, Bd=Bd, **loop)
 
 
 def _with_integrator(A: np.ndarray, B: np.ndarray,
@@ -236,10 +270,13 @@ def _design_delayed(A: np.ndarray, B: np.ndarray, settings: ControllerSettings,
     k_z = 0.0
     if settings.integral == "lqi":
         Ai, Bi = _with_integrator(Aa, Ba, period)
-        Ka, E = _lqr(Ai, Bi, scipy.linalg.block_diag(Qa, settings.Qi), settings.R, True)
+        Qai = scipy.linalg.block_diag(Qa, settings.Qi)
+        Ka, E, S = _lqr(Ai, Bi, Qai, settings.R, True)
         k_z = float(Ka[0, n + N])
+        loop = _loop(Ai, Bi, Qai, settings.R, S)
     else:
-        Ka, E = _lqr(Aa, Ba, Qa, settings.R, True)
+        Ka, E, S = _lqr(Aa, Ba, Qa, settings.R, True)
+        loop = _loop(Aa, Ba, Qa, settings.R, S) if settings.integral == "none" else {}
     K, K_u = Ka[:, :n], Ka[0, n:n + N].copy()
     K_I = _seed_gains(settings, K)
     if np.any(K_I):   # w⁺ = w + T x integrates the n states of x, not the past forces
@@ -249,7 +286,7 @@ def _design_delayed(A: np.ndarray, B: np.ndarray, settings: ControllerSettings,
     Ad, Bd = discretize(A, B, period)
     return Design(K=K.reshape(1, n), K_I=K_I, k_z=k_z, integral=settings.integral,
                   design="discrete", period=period, eigenvalues=np.sort_complex(E),
-                  Ad=Ad, Bd=Bd, K_u=K_u, delay=dm.delay)
+                  Ad=Ad, Bd=Bd, K_u=K_u, delay=dm.delay, **loop)
 
 
 SEED_K_I = 0.1

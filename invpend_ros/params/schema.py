@@ -103,6 +103,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("actuation", "str", "on_arrival", "", False, _ALL,
           "realtime: a force takes effect on_arrival (when the plant receives it) or "
           "next_tick (the tick after it arrives)"),
+    Param("track_limit", "float", 0.0, "m", True, _ALL,
+          "track end: |x| beyond it is the plant's failure and law mpc's soft bound (0: none)"),
     # plant
     Param("physics_rate", "float", None, "Hz", False, _P,
           "RK4 rate, a whole multiple of control_rate (unset: control_rate)"),
@@ -118,7 +120,6 @@ PARAMETERS: tuple[Param, ...] = (
           "applied force = actuator_gain x command, after force_limit"),
     Param("disturbance_duration", "float", 0.1, "s", False, _P,
           "how long a push on the disturbance topic is held"),
-    Param("track_limit", "float", 0.0, "m", True, _P, "|x| beyond this is a failure (0: none)"),
     Param("fall_angle", "float", 0.0, "rad", True, _P,
           "|theta| beyond this is a fall (0: none)"),
     Param("watchdog_timeout", "float", 0.2, "s", True, _P,
@@ -159,6 +160,15 @@ PARAMETERS: tuple[Param, ...] = (
           "LQR design: discrete (dlqr on the ZOH model) or continuous"),
     Param("mode", "str", "balance", "", False, _C,
           "balance, or swingup (energy swing-up, then balance; single pendulum only)"),
+    Param("law", "str", "lqr", "", False, _C,
+          "balance law: lqr (LQR/LQI, saturated) or mpc (constrained MPC on the same model)"),
+    Param("mpc_horizon", "int", 20, "steps", True, _C, "law mpc: prediction horizon H"),
+    Param("mpc_track_weight", "float", 1.0e4, "", True, _C,
+          "law mpc: weight rho of the track bound's slack s, cost rho (s + s^2) per step"),
+    Param("mpc_time_budget", "float", None, "s", True, _C,
+          "law mpc, realtime: a longer solve falls back to saturated LQR (unset: half the "
+          "period; lockstep: none)"),
+    Param("mpc_solver", "str", "osqp", "", True, _C, "law mpc: QP solver (osqp)"),
     Param("reset_gap", "float", 0.05, "s", True, _C,
           "clear the integrator when estimates resume after a longer gap (>= 2 periods)"),
     Param("swingup_energy_gain", "float", 5.0, "(m/s^2)/J", True, _C,
