@@ -154,6 +154,18 @@ ESTIMATOR_COUNTERS = ("estimates", "rejected_measurement", "out_of_order",
 #: Every key of ``estimator: loop``.
 ESTIMATOR_KEYS = ("filter", "rate_hz", "nis_p50", "nis_p99", "nis_expected",
                   "trace_P") + ESTIMATOR_COUNTERS + (CONFIG_CHANGES,)
+#: The controller's balance law (``lqr`` or ``mpc``) and the MPC's solver statistics (NaN or 0
+#: for the LQR law): solve time percentiles over the last 1000 solves, mean ADMM iterations
+#: per solve, solves, fallbacks to the saturated LQR, active constraints of the last plan.
+LAW = "law"
+MPC_SOLVE_P50_US = "mpc_solve_p50_us"
+MPC_SOLVE_P99_US = "mpc_solve_p99_us"
+MPC_ITERATIONS = "mpc_iterations_mean"
+MPC_SOLVES = "mpc_solves"
+MPC_FALLBACKS = "mpc_fallbacks"
+MPC_ACTIVE = "mpc_active_constraints"
+MPC_KEYS = (LAW, MPC_SOLVE_P50_US, MPC_SOLVE_P99_US, MPC_ITERATIONS, MPC_SOLVES, MPC_FALLBACKS,
+            MPC_ACTIVE)
 #: Counters of the controller (also published).
 CONTROLLER_COUNTERS = ("steps", "rejected_estimate", "out_of_order", "saturated",
                        "integrator_resets", "rejected_setpoint", "future_stamp")
@@ -163,7 +175,7 @@ CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_ab
                    "mode_switches", SATURATION_SHARE) + CONTROLLER_COUNTERS + (
                        CONFIG_CHANGES, "K_u", "design_delay_s", "delay_margin_s",
                        "gain_margin_lower", "gain_margin_upper", "sensitivity_peak",
-                       "margins_noise", "control_latency_p99_us")
+                       "margins_noise", "control_latency_p99_us") + MPC_KEYS
 #: Lifecycle keys of every loop node (``nodes/managed.py``): the state label (unconfigured,
 #: inactive, active, finalized), the transitions completed, and why the last one was refused.
 LIFECYCLE_STATE = "lifecycle_state"

@@ -1,4 +1,4 @@
-"""Controller node: LQR/LQI state feedback (or swing-up) from ``state_estimate`` to ``force``.
+"""Controller node: LQR/LQI state feedback, MPC or swing-up from ``state_estimate`` to ``force``.
 
 One force per estimate, stamped with the estimate's stamp and already saturated by
 ``force_limit``.  The integrator is cleared when the estimate stream restarts after a gap of
@@ -7,6 +7,9 @@ more than ``reset_gap`` seconds (0.05 s: 5 periods at 100 Hz).  ``setpoint`` (to
 first and swapped in whole before the next control step.  ``mode: swingup`` (single pendulum) runs
 :class:`~invpend_ros.laws.swingup.SwingUpController`: energy swing-up, hand-over to the same
 balance law inside the catch set (the automatic one is swept when a configuration is built).
+``law: mpc`` runs :class:`~invpend_ros.laws.mpc.MpcController` (the force and track bounds as
+constraints; a live change of an ``mpc_*`` row or ``track_limit`` rebuilds its QP), and
+``/diagnostics`` reports its solve times, iterations, fallbacks and active constraints.
 Every (re)design is analysed off the control step (:mod:`invpend_ros.nodes.ros.margins_report`):
 one log line, the margins in ``/diagnostics``, WARN when the delay margin is below the
 measured latency p99 (realtime) or Ms > 6.
@@ -26,6 +29,7 @@ from std_srvs.srv import Trigger
 from invpend_ros import interface as ifc
 from invpend_ros.params.settings import model_from_params
 from invpend_ros.assembly.designed_loop import build_controller, make_controller
+from invpend_ros.laws.mpc import MpcController
 from invpend_ros.nodes.ros.managed import ManagedNode
 from invpend_ros.nodes.ros.margins_report import DesignMargins
 from invpend_ros.nodes.ros.messages import ForceWriter, refuse_future, StateReader, stamp_ns
@@ -92,7 +96,7 @@ class ControllerNode(ManagedNode):
         new = self.live.take()
         if new is not None:
             self.ctl.retune(new.design, new.settings.setpoint, new.settings.force_limit,
-                            new.swingup)
+                            new.law_settings)
             self.margins.redesigned(self.live.values, new.design)
         u = self.ctl.step(x)
         self.n["steps"] += 1
@@ -114,7 +118,20 @@ class ControllerNode(ManagedNode):
             "integrator_z": self.ctl.z, "mode": self.ctl.mode,
             "mode_switches": self.ctl.switches,
             ifc.SATURATION_SHARE: self.n["saturated"] / max(steps, 1), **self.n,
-            ifc.CONFIG_CHANGES: self.live.changes, **margins})
+            ifc.CONFIG_CHANGES: self.live.changes, **margins, **self._law_report()})
+
+    def _law_report(self) -> dict[str, Any]:
+        ctl = self.ctl
+        if not isinstance(ctl, MpcController):
+            nan = float("nan")
+            return {ifc.LAW: self.live.values["law"], ifc.MPC_SOLVE_P50_US: nan,
+                    ifc.MPC_SOLVE_P99_US: nan, ifc.MPC_ITERATIONS: nan, ifc.MPC_SOLVES: 0,
+                    ifc.MPC_FALLBACKS: 0, ifc.MPC_ACTIVE: 0}
+        return {ifc.LAW: "mpc", ifc.MPC_SOLVE_P50_US: ctl.solve_time_us(50.0),
+                ifc.MPC_SOLVE_P99_US: ctl.solve_time_us(99.0),
+                ifc.MPC_ITERATIONS: ctl.iterations / max(ctl.solves, 1),
+                ifc.MPC_SOLVES: ctl.solves, ifc.MPC_FALLBACKS: ctl.fallbacks,
+                ifc.MPC_ACTIVE: ctl.active}
 
     def destroy_node(self) -> None:
         """Stop the margins thread, then the node."""
