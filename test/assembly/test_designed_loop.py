@@ -23,8 +23,8 @@ def test_missing_names_take_the_schema_defaults():
 
 
 def test_the_law_is_chosen_in_one_place():
-    """``mode`` picks a key of LAWS; anything else is refused naming ``mode``."""
-    assert set(LAWS) == {'balance', 'swingup'}
+    """``mode`` and ``law`` pick a key of LAWS; anything else is refused naming the parameter."""
+    assert set(LAWS) == {'balance', 'swingup', 'mpc'}
     c = build_controller({'mode': 'swingup', 'force_limit': 20.0})
     assert c.law == 'swingup' and c.swingup is not None and not c.swingup.auto_catch
     assert isinstance(make_controller(c), SwingUpController)

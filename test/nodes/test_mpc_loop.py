@@ -10,8 +10,8 @@ from geometry_msgs.msg import WrenchStamped
 from invpend_ros import interface as ifc
 from invpend_ros.nodes.ros.messages import set_stamp
 from invpend_ros.nodes.ros.qos import DEFAULT_QOS
-from loop_util import LoopRun, record_qos
-from nodes_util import CONFIG, DISCOVERY, lockstep_layer
+from support.loops import LoopRun, record_qos
+from support.nodes import CONFIG, DISCOVERY, lockstep_layer
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
