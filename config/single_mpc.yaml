@@ -6,7 +6,9 @@
 # track_limit sits in /**: one value is the plant's end stop and the controller's constraint.
 # Horizon: this pendulum is slow (sqrt(g/l) = 2.2 rad/s), and the track bound must be seen
 # about a second ahead; a core simulation of that push measured 20 and 50 steps falling,
-# 80 and 100 steps holding the track, so 100 steps (1 s at 100 Hz).
+# 80 and 100 steps holding the track, so 100 steps (1 s at 100 Hz).  The plan keeps
+# |x| <= track_limit - mpc_track_margin (0.49 m): riding the bound itself, the linear plan on
+# a nonlinear plant and an estimate crossed 0.5 m by < 1e-4 m (tightened bound, stated).
 # Realtime; for lockstep add a layer with
 #   /**: {ros__parameters: {time_mode: lockstep, use_sim_time: true}}
 /**:
@@ -55,3 +57,4 @@
     law: mpc
     mpc_horizon: 100
     mpc_track_weight: 10000.0
+    mpc_track_margin: 0.01

@@ -66,6 +66,9 @@ class MpcSettings:
         Soft bound |x_cart| ≤ track_limit, m (0: none).
     track_weight : float
         ρ of the slack penalty ρ (s + s²).
+    track_margin : float
+        The plan's bound is track_limit − track_margin, m: the end stop less the estimate's
+        and the linear model's error (the plant fails at track_limit itself).
     time_budget : float
         Time limit per solve, s (0: none; lockstep: none).
     solver : str
@@ -77,14 +80,15 @@ class MpcSettings:
     horizon: int = default("mpc_horizon")
     track_limit: float = default("track_limit")
     track_weight: float = default("mpc_track_weight")
+    track_margin: float = default("mpc_track_margin")
     time_budget: float = 0.0
     solver: str = default("mpc_solver")
-    max_iter: int = 400
+    max_iter: int = 4000
 
 
 def mpc_from_params(params: Mapping[str, Any], period: float,
                     lockstep: bool) -> MpcSettings:
-    """Validate ``mpc_horizon``, ``mpc_track_weight``, ``mpc_time_budget``, ``mpc_solver``.
+    """Validate ``mpc_horizon``, ``mpc_track_*``, ``mpc_time_budget``, ``mpc_solver``.
 
     Parameters
     ----------
@@ -116,10 +120,14 @@ def mpc_from_params(params: Mapping[str, Any], period: float,
     if budget > period:
         raise ConfigError(f"mpc_time_budget: must not exceed the control period "
                           f"({period:g} s); got {budget:g} s")
+    limit = non_negative("track_limit", params.get("track_limit", default("track_limit")))
+    margin = non_negative("mpc_track_margin",
+                          params.get("mpc_track_margin", default("mpc_track_margin")))
+    if limit > 0.0 and margin >= limit:
+        raise ConfigError(f"mpc_track_margin: must be less than track_limit ({limit:g} m); "
+                          f"got {margin:g} m")
     return MpcSettings(
-        horizon=int(H),
-        track_limit=non_negative("track_limit",
-                                 params.get("track_limit", default("track_limit"))),
+        horizon=int(H), track_limit=limit, track_margin=margin,
         track_weight=positive("mpc_track_weight",
                               params.get("mpc_track_weight", default("mpc_track_weight"))),
         time_budget=0.0 if lockstep else budget,
@@ -187,7 +195,8 @@ class MpcController:
         check_mpc_design(design)
         self.design, self.setpoint = design, float(setpoint)
         self.force_limit, self.settings = float(force_limit), settings
-        self.qp = MpcQp(design, settings.horizon, self.force_limit, settings.track_limit,
+        bound = settings.track_limit - settings.track_margin if settings.track_limit else 0.0
+        self.qp = MpcQp(design, settings.horizon, self.force_limit, bound,
                         settings.track_weight, settings.max_iter, settings.time_budget)
 
     def retune(self, design: Design, setpoint: float, force_limit: float,

@@ -40,7 +40,13 @@ from invpend_ros.design.lqr import Design
 #: the ADMM found, so the plan is the exact optimum (where nothing binds: the LQR force to
 #: round-off, ~1e-9 relative).  No duality-gap test (it needs hundreds of iterations more and
 #: polishing supersedes it), a fixed adaptive-rho interval (never the time-based one:
-#: lockstep runs stay bit-identical), quiet.
+#: lockstep runs stay bit-identical), quiet.  The iteration limit (``MpcSettings.max_iter``)
+#: is 4000: at H 100 the condensed Hessian carries the unstable Aᵏ up to k = 100 and, once
+#: the track bound binds, ADMM needs up to ~1400 iterations to 1e-5 (measured on the 60 N
+#: push of test/nodes/test_mpc_loop.py; median 40); the former limit of 400 ended a third
+#: of those solves ``maximum iterations reached`` / ``solved inaccurate``, each a fallback to
+#: the saturated LQR.  eps 1e-4 converges in ≤ 170 but polishing then fails on ~4 % of
+#: active-bound states and the plan is off by up to 0.04 N (test/laws/test_mpc.py).
 OSQP_SETTINGS = {"eps_abs": 1e-5, "eps_rel": 1e-5, "check_dualgap": False, "polishing": True,
                  "polish_refine_iter": 5, "adaptive_rho_interval": 25, "check_termination": 5,
                  "verbose": False, "warm_starting": True}

@@ -164,6 +164,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("mpc_horizon", "int", 20, "steps", True, _C, "law mpc: prediction horizon H"),
     Param("mpc_track_weight", "float", 1.0e4, "", True, _C,
           "law mpc: weight rho of the track bound's slack s, cost rho (s + s^2) per step"),
+    Param("mpc_track_margin", "float", 0.01, "m", True, _C,
+          "law mpc: the plan keeps |x| <= track_limit minus this (estimate and model error)"),
     Param("mpc_time_budget", "float", None, "s", True, _C,
           "law mpc, realtime: a longer solve falls back to saturated LQR (unset: half the "
           "period; lockstep: none)"),

@@ -140,6 +140,7 @@ def test_lockstep_ignores_the_time_budget_and_retune_rebuilds_the_qp():
     assert rt.mpc.time_budget == pytest.approx(0.005)         # unset: half the period
     mpc = make_controller(c)
     assert mpc.qp.H == 20 and mpc.mode == "mpc"
+    assert mpc.qp.L == pytest.approx(0.49)             # track_limit less mpc_track_margin
     mpc.step(np.array([0.0, 0.05, 0.0, 0.0]))
     new = build_controller({**SINGLE, "mpc_horizon": 7, "track_limit": 0.0})
     mpc.retune(new.design, 0.0, 20.0, new.law_settings)
@@ -155,7 +156,8 @@ def test_lockstep_ignores_the_time_budget_and_retune_rebuilds_the_qp():
     ({"mpc_track_weight": float("nan")}, "mpc_track_weight"),
     ({"mpc_time_budget": -0.001}, "mpc_time_budget"),
     ({"mpc_time_budget": 0.5}, "mpc_time_budget"), ({"mpc_solver": "qpoases"}, "mpc_solver"),
-    ({"track_limit": -1.0}, "track_limit"), ({"integral": "seed"}, "integral"),
+    ({"track_limit": -1.0}, "track_limit"), ({"mpc_track_margin": 0.5}, "mpc_track_margin"),
+    ({"mpc_track_margin": -0.01}, "mpc_track_margin"), ({"integral": "seed"}, "integral"),
     ({"design": "continuous"}, "design"), ({"mode": "swingup"}, "law")])
 def test_bad_values_are_refused_naming_the_parameter(change, name):
     with pytest.raises(ConfigError) as err:

@@ -3,7 +3,9 @@
 config/single_mpc.yaml (20 N, +-0.5 m track in ``/**``): a stamped 60 N push for 0.1 s at
 t = 1 s drives the saturated LQI (``law: lqr``) past the track end (the plant reports
 ``track limit``), while the MPC on the same design keeps |x| <= 0.5 m throughout with
-|F| <= 20 N, and its diagnostics report the solver.
+|F| <= 20 N, and its diagnostics report the solver (measured: LQR 0.5025 m and the end stop,
+MPC 0.4900 m: its plan bound is track_limit - mpc_track_margin; 0-2 fallbacks of ~500
+solves at OSQP's iteration limit, counted in /diagnostics).
 """
 
 from geometry_msgs.msg import WrenchStamped
@@ -48,10 +50,6 @@ def _pushed_run(tmp_path, law):
     return states, forces, plant[2], ctrl[2]
 
 
-@pytest.mark.xfail(strict=False, reason="issue 18 open: at the 100-step horizon this push "
-                   "needs, OSQP (condensed, eps 1e-5) stops converging on the nodes' noisy "
-                   "estimates (measured: ~40 % of solves inaccurate or at max_iter, fallbacks "
-                   "to the saturated LQR, max |x| 0.5015 m > 0.5)")
 def test_mpc_keeps_the_track_where_saturated_lqr_hits_its_end(tmp_path):
     x_lqr, f_lqr, plant_lqr, ctrl_lqr = _pushed_run(tmp_path, 'lqr')
     assert plant_lqr[ifc.FAILURE] == 'track limit', plant_lqr
