@@ -23,9 +23,9 @@ Integrator and past forces.  z⁺ = z + T (x_cart − x_sp) as the model predict
 accounts for the bound, so there is no wind-up to stop); the past forces p are the forces
 sent, newest first, as in :class:`~invpend_ros.laws.feedback.Controller`.
 
-Fallback.  A solve that fails, reaches its iteration limit or its time budget (realtime
-only: a time limit would make lockstep runs depend on the machine's load) applies the
-saturated LQR/LQI force of :func:`~invpend_ros.laws.feedback.step_batch` with its
+Fallback.  A solve that fails, reaches its iteration limit or takes longer than its time
+budget (realtime only: a time limit would make lockstep runs depend on the machine's load)
+applies the saturated LQR/LQI force of :func:`~invpend_ros.laws.feedback.step_batch` with its
 anti-windup, and counts a fallback: never a NaN, never a missing force.
 """
 
@@ -45,7 +45,7 @@ from invpend_ros.params.checks import ConfigError, choice, non_negative, positiv
 from invpend_ros.params.schema import default
 
 #: QP solvers of the ``mpc_solver`` row.
-MPC_SOLVERS = ("osqp",)
+MPC_SOLVERS = ("osqp", "proxsuite")
 
 #: Horizons accepted, steps.
 HORIZON_RANGE = (1, 500)
@@ -197,7 +197,8 @@ class MpcController:
         self.force_limit, self.settings = float(force_limit), settings
         bound = settings.track_limit - settings.track_margin if settings.track_limit else 0.0
         self.qp = MpcQp(design, settings.horizon, self.force_limit, bound,
-                        settings.track_weight, settings.max_iter, settings.time_budget)
+                        settings.track_weight, settings.max_iter, settings.time_budget,
+                        settings.solver)
 
     def retune(self, design: Design, setpoint: float, force_limit: float,
                settings: MpcSettings | None = None) -> None:
@@ -268,9 +269,11 @@ class MpcController:
         xi0 = self.loop_state(x_hat)
         t0 = time.perf_counter()
         res = self.qp.solve(xi0, self.setpoint) if np.all(np.isfinite(xi0)) else None
-        self.times.append(time.perf_counter() - t0)
+        elapsed = time.perf_counter() - t0
+        self.times.append(elapsed)
         self.solves += 1
-        if res is not None and res.ok:
+        budget = self.settings.time_budget       # realtime only: 0 in lockstep
+        if res is not None and res.ok and not 0.0 < budget < elapsed:
             u = res.u
             self.z = float(self.z + d.period * xi0[0]) if d.integral == "lqi" else 0.0
             self.saturated = self.force_limit > 0.0 and abs(u) >= self.force_limit

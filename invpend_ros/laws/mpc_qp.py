@@ -81,6 +81,67 @@ class QpResult:
     active: int
 
 
+Solution = tuple[bool, np.ndarray | None, np.ndarray | None, str, int]
+
+
+class _Osqp:
+    """OSQP (ADMM, sparse LDLᵀ), set up once; a solve updates q, l, u and warm-starts."""
+
+    def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lo: np.ndarray,
+                 hi: np.ndarray, max_iter: int, time_budget: float) -> None:
+        self.solver = osqp.OSQP()
+        self.solver.setup(P, q, A, lo, hi, max_iter=max_iter,
+                          time_limit=time_budget if time_budget > 0.0 else 1e10,
+                          **OSQP_SETTINGS)
+
+    def solve(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray,
+              y: np.ndarray) -> Solution:
+        self.solver.update(q=q, l=lo, u=hi)
+        self.solver.warm_start(x=x, y=y)
+        res = self.solver.solve(raise_error=False)
+        return (res.info.status_val == osqp.SolverStatus.OSQP_SOLVED, res.x, res.y,
+                str(res.info.status), int(res.info.iter))
+
+
+class _ProxQp:
+    """ProxQP (proximal augmented Lagrangian, dense), set up once; warm-started alike.
+
+    It has no time limit of its own: :class:`~invpend_ros.laws.mpc.MpcController` falls
+    back after an over-budget solve.  Infinite bounds are passed as ±1e20 (ProxQP's
+    convention for none).
+    """
+
+    def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lo: np.ndarray,
+                 hi: np.ndarray, max_iter: int, time_budget: float) -> None:
+        import proxsuite
+        self.prox = proxsuite.proxqp
+        self.qp = self.prox.dense.QP(P.shape[0], 0, A.shape[0])
+        st = self.qp.settings
+        st.eps_abs, st.eps_rel, st.max_iter, st.verbose = PROXQP_EPS, 0.0, max_iter, False
+        st.initial_guess = self.prox.InitialGuess.WARM_START
+        self.qp.init(P.toarray(), q, None, None, A.toarray(), *_finite(lo, hi))
+
+    def solve(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray,
+              y: np.ndarray) -> Solution:
+        self.qp.update(g=q, l=_finite(lo, hi)[0], u=_finite(lo, hi)[1],
+                       update_preconditioner=False)
+        self.qp.solve(x, None, y)
+        r = self.qp.results
+        return (r.info.status == self.prox.PROXQP_SOLVED, r.x, r.z, str(r.info.status.name),
+                int(r.info.iter))
+
+
+def _finite(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.maximum(lo, -1e20), np.minimum(hi, 1e20)
+
+
+#: ProxQP's absolute tolerance (it has no polishing: tight enough for the 1e-6 LQR match).
+PROXQP_EPS = 1e-9
+
+#: The QP solvers, by the ``mpc_solver`` row's values.
+SOLVERS = {"osqp": _Osqp, "proxsuite": _ProxQp}
+
+
 class MpcQp:
     """The QP of the module docstring for one design, bounds and horizon; OSQP set up once.
 
@@ -99,11 +160,14 @@ class MpcQp:
     max_iter : int
         OSQP's iteration limit.
     time_budget : float
-        OSQP's time limit per solve, s; 0: none.
+        The solver's time limit per solve, s; 0: none.
+    solver : str, optional
+        A key of :data:`SOLVERS`.
     """
 
     def __init__(self, design: Design, horizon: int, force_limit: float, track_limit: float,
-                 track_weight: float, max_iter: int, time_budget: float) -> None:
+                 track_weight: float, max_iter: int, time_budget: float,
+                 solver: str = "osqp") -> None:
         """Condense the prediction, build the matrices and factorise them (OSQP setup)."""
         A, B = design.A_loop, design.B_loop
         self.A, self.B, self.K = A, B, design.K_loop
@@ -136,11 +200,8 @@ class MpcQp:
             lo += [np.full(ns, -np.inf), np.zeros(ns), np.zeros(ns)]
             hi += [np.zeros(ns), np.full(ns, np.inf), np.full(ns, np.inf)]
         self.lo, self.hi = np.concatenate(lo), np.concatenate(hi)
-        self.solver = osqp.OSQP()
-        self.solver.setup(cost, self.q, sp.vstack(rows, format="csc"), self.lo, self.hi,
-                          max_iter=int(max_iter),
-                          time_limit=float(time_budget) if time_budget > 0.0 else 1e10,
-                          **OSQP_SETTINGS)
+        self.solver = SOLVERS[solver](cost, self.q, sp.vstack(rows, format="csc"), self.lo,
+                                      self.hi, int(max_iter), float(time_budget))
         self.plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # U, S, ξ_H
 
     def forget(self) -> None:
@@ -190,22 +251,18 @@ class MpcQp:
             lo, hi = lo.copy(), hi.copy()
             hi[H:H + ns] = self.L - free
             lo[H + ns:H + 2 * ns] = -self.L - free
-        self.solver.update(q=q, l=lo, u=hi)
-        x, y = self._warm(xi0)
-        self.solver.warm_start(x=x, y=y)
-        res = self.solver.solve(raise_error=False)
-        ok = (res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and res.x is not None
-              and bool(np.all(np.isfinite(res.x))))
+        solved, sol, dual, status, iters = self.solver.solve(q, lo, hi, *self._warm(xi0))
+        ok = solved and sol is not None and bool(np.all(np.isfinite(sol)))
         if not ok:
             self.plan = None
-            return QpResult(False, float("nan"), str(res.info.status), int(res.info.iter), 0)
-        U, S = np.array(res.x[:H]), np.array(res.x[H:])
+            return QpResult(False, float("nan"), status, iters, 0)
+        U, S = np.array(sol[:H]), np.array(sol[H:])
         Xi = self.Phi @ xi0 + self.Gamma @ U
-        self.plan = (U, S, Xi[-self.m:], np.array(res.y))
+        self.plan = (U, S, Xi[-self.m:], np.array(dual))
         active = int(np.sum(np.abs(U) >= self.F - ACTIVE_TOL)) if self.F > 0.0 else 0
         if ns:
             active += int(np.sum(np.abs(Xi[0::self.m] + setpoint) >= self.L - ACTIVE_TOL))
         u0 = float(U[0])
         if self.F > 0.0:
             u0 = min(max(u0, -self.F), self.F)
-        return QpResult(True, u0, str(res.info.status), int(res.info.iter), active)
+        return QpResult(True, u0, status, iters, active)

@@ -169,7 +169,7 @@ PARAMETERS: tuple[Param, ...] = (
     Param("mpc_time_budget", "float", None, "s", True, _C,
           "law mpc, realtime: a longer solve falls back to saturated LQR (unset: half the "
           "period; lockstep: none)"),
-    Param("mpc_solver", "str", "osqp", "", True, _C, "law mpc: QP solver (osqp)"),
+    Param("mpc_solver", "str", "osqp", "", True, _C, "law mpc: QP solver, osqp or proxsuite"),
     Param("reset_gap", "float", 0.05, "s", True, _C,
           "clear the integrator when estimates resume after a longer gap (>= 2 periods)"),
     Param("swingup_energy_gain", "float", 5.0, "(m/s^2)/J", True, _C,

@@ -58,8 +58,11 @@ def closed_loop(values, x0, seconds=3.0):
                                    {"model": "double", "cart_mass": 1.0,
                                     "link_masses": [0.5, 0.5], "link_lengths": [0.5, 0.5],
                                     "link_com": [0.25, 0.25], "link_inertias": [0.01, 0.01],
-                                    "Q": None, "integral": "lqi", "track_limit": 2.0}],
-                         ids=["lqr", "lqi", "delay", "delay-lqi", "double-lqi"])
+                                    "Q": None, "integral": "lqi", "track_limit": 2.0},
+                                   {"actuation_delay": 0.02, "integral": "lqi", "Qi": 10.0,
+                                    "mpc_solver": "proxsuite"}],
+                         ids=["lqr", "lqi", "delay", "delay-lqi", "double-lqi",
+                              "delay-lqi-proxsuite"])
 def test_unconstrained_mpc_is_the_lqr_every_step(extra):
     values = {**SINGLE, **extra}
     n_q = 3 if values["model"] == "double" else 2
@@ -90,11 +93,12 @@ def dense_qp(qp, design, xi0, setpoint, rho):
     return U.value
 
 
-def test_constrained_plan_matches_an_independent_qp():
+@pytest.mark.parametrize("solver", ["osqp", "proxsuite"])
+def test_constrained_plan_matches_an_independent_qp(solver):
     values = {**SINGLE, "integral": "lqi", "Qi": 10.0, "actuation_delay": 0.02,
               "mpc_horizon": 15, "mpc_track_weight": 1e3}
     c = build_controller(values)
-    qp = MpcQp(c.design, 15, 20.0, 0.5, 1e3, 4000, 0.0)
+    qp = MpcQp(c.design, 15, 20.0, 0.5, 1e3, 4000, 0.0, solver)
     rng = np.random.default_rng(18)
     m = c.design.A_loop.shape[0]
     worst, active, n = 0.0, 0, 0
@@ -120,7 +124,8 @@ def test_constrained_plan_matches_an_independent_qp():
     assert worst <= 1e-4, worst
 
 
-@pytest.mark.parametrize("change", [{"max_iter": 1}, {"time_budget": 1e-9}])
+@pytest.mark.parametrize("change", [{"max_iter": 1}, {"time_budget": 1e-9},
+                                    {"time_budget": 1e-9, "solver": "proxsuite"}])
 def test_a_failed_solve_applies_the_saturated_lqr_and_is_counted(change):
     c = build_controller({**SINGLE, "integral": "lqi", "time_mode": "realtime"})
     mpc = MpcController(c.design, 0.0, 20.0, replace(c.mpc, **change))
