@@ -30,6 +30,9 @@ Sections, all measured in the same run so that the ratios compare like with like
 * **core** — :mod:`invpend_ros.bench.core` (µs per estimator+controller step, DPIC batch).
 * **robustness** — :mod:`invpend_ros.bench.robust`: ``robustness`` run time per shipped config
   and the campaign throughput with 1 vs 2 Dask workers (medians and ratios).
+* **mpc** — :mod:`invpend_ros.bench.mpc_solve`: law mpc's solve time per step against the LQR
+  step (single/double/triple, horizons, OSQP and ProxQP), and realtime 100 Hz law mpc against
+  law lqr.
 
 Writes a JSON file (``--json``, default ``bench.json``) and prints markdown tables on stdout.
 The sections live in :mod:`.floor`, :mod:`.loops` and :mod:`.core`; ratios, goals and tables
@@ -64,18 +67,22 @@ FULL = {"floor_rates": [200.0, 500.0, 1000.0], "floor_s": 10.0, "closed_loop_s":
         "rob_repeats": 5, "camp_samples": 1000, "camp_duration": 15.0, "camp_repeats": 3,
         "modes": ["three", "composed"], "prof_steps": 2000, "prof_rounds": 3,
         "prof_variants": ["before", "after"], "param_calls": 60,
-        "param_variants": ["before", "after"]}
+        "param_variants": ["before", "after"], "mpc_models": ["single", "double", "triple"],
+        "mpc_horizons": [20, 30, 50], "mpc_solvers": ["osqp", "proxsuite"], "mpc_steps": 2000,
+        "mpc_rt_s": 20.0}
 QUICK = {"floor_s": 1.0, "closed_loop_s": 1.0, "rt_s": 3.0, "ls_steps": 200, "prof_rounds": 1,
          "core_steps": 300, "core_sizes": [1, 100, 10000], "rob_repeats": 2,
-         "camp_samples": 200, "camp_repeats": 1, "prof_steps": 300, "param_calls": 20}
-SECTIONS = ("floor", "realtime", "lockstep", "profile", "params", "core", "robustness")
+         "camp_samples": 200, "camp_repeats": 1, "prof_steps": 300, "param_calls": 20,
+         "mpc_steps": 400, "mpc_rt_s": 5.0}
+SECTIONS = ("floor", "realtime", "lockstep", "profile", "params", "core", "robustness", "mpc")
 #: ``--smoke``: one row per section and mode, as short as it goes (the test; numbers mean nothing).
 SMOKE = dict(QUICK, floor_rates=[500.0], floor_s=0.5, closed_loop_s=0.5, rt_rates=[500.0],
              rt_s=1.5, ls_models=["single"], ls_rates=[100.0], ls_steps=100, core_steps=100,
              core_sizes=[1, 100], core_links=[1], core_repeats=1, core_work=1000,
              rob_repeats=1, camp_samples=8, camp_duration=1.0, prof_steps=100,
              prof_modes=["composed"], prof_variants=["after"], param_calls=3,
-             param_modes=["composed"], param_variants=["after"])
+             param_modes=["composed"], param_variants=["after"], mpc_models=["single"],
+             mpc_horizons=[20], mpc_solvers=["osqp"], mpc_steps=50, mpc_rt_s=1.5)
 
 
 def machine() -> dict[str, Any]:
@@ -152,6 +159,13 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
         log("bench: robustness")
         result["robustness"] = robust.measure(opts["rob_repeats"], opts["camp_samples"],
                                               opts["camp_duration"], opts["camp_repeats"])
+    if "mpc" in sections:
+        from invpend_ros.bench import mpc_solve
+        with tempfile.TemporaryDirectory(prefix="invpend_bench_mpc_") as tmpdir:
+            result["mpc"] = {"solve": mpc_solve.run_solve(
+                opts["mpc_models"], opts["mpc_horizons"], opts["mpc_solvers"],
+                opts["mpc_steps"], log), "realtime": mpc_solve.run_realtime(
+                opts["mpc_rt_s"], domain, keep or Path(tmpdir), log)}
     result["machine"]["loadavg_end"] = list(os.getloadavg())
     result["wall_s"] = time.monotonic() - t0
     derive(result)

@@ -49,6 +49,9 @@ def derive(result: dict[str, Any]) -> None:
                           "value": r["no_fresh_force_share"],
                           "met": not r["error"] and r["stayed_up"]})
     goals += _issue17_goals(result)
+    if "mpc" in result:
+        from invpend_ros.bench import mpc_solve
+        goals += mpc_solve.goals(result["mpc"])
     for row in result.get("lockstep", []):
         if row["control_rate_hz"] == 100.0:
             goals.append({"goal": f"lockstep {row['model']} 100 Hz ({_mode(row)}) ≥ 5× real "
@@ -193,6 +196,10 @@ def tables(result: dict[str, Any]) -> str:
     if "robustness" in result:
         from invpend_ros.bench import robust
         out += ["### Robustness and campaigns", "", robust.markdown(result["robustness"]), ""]
+    if result.get("mpc"):
+        from invpend_ros.bench import mpc_solve
+        out += ["### Law mpc: solve time per step against the LQR step", "",
+                mpc_solve.table(result["mpc"]), ""]
     if result.get("goals"):
         out += ["### Goals", ""]
         for g in result["goals"]:

@@ -38,7 +38,7 @@ def test_bench_smoke(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())
     for section in ('machine', 'floor', 'realtime', 'lockstep', 'profile', 'params', 'core',
-                    'robustness', 'goals'):
+                    'robustness', 'mpc', 'goals'):
         assert section in result, section
     assert 'error' not in result['floor'], result['floor']
     hop = result['floor']['500']['one_hop_us']
@@ -70,6 +70,11 @@ def test_bench_smoke(tmp_path):
     rob = result['robustness']
     required += [r['cli']['wall_s'] for r in rob['robustness']]
     required += [r['samples_per_s'] for r in rob['campaign']['rows']]
+    (solve,) = result['mpc']['solve']
+    assert [r['law'] for r in result['mpc']['realtime']] == ['lqr', 'mpc']
+    assert all(r['error'] is None for r in result['mpc']['realtime']), result['mpc']['realtime']
+    required += [solve['mpc_us']['p99'], solve['lqr_us']['p99'],
+                 result['mpc']['realtime'][1]['latency_us']['p99']]
     assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in required), required
     for path, v in _numbers(result):
         assert math.isfinite(v), path   # JSON has no NaN/inf: missing values are null
@@ -77,3 +82,4 @@ def test_bench_smoke(tmp_path):
     assert '### Robustness and campaigns' in proc.stdout
     assert '### Where a lockstep step goes' in proc.stdout
     assert '### Parameter set latency' in proc.stdout
+    assert '### Law mpc' in proc.stdout
