@@ -3,7 +3,8 @@
 A whole batch of initial states is run at once through the nonlinear model (eq 2.7 of seed
 000; RK4, ZOH over the control period) closed by the configured law
 :func:`invpend_ros.laws.feedback.step_batch` (the same code as
-:class:`~invpend_ros.laws.feedback.Controller`), either on the true state or on the estimate of a
+:class:`~invpend_ros.laws.feedback.Controller`; or a per-sample law such as the MPC,
+``ClosedLoop.law``), either on the true state or on the estimate of a
 batched steady-state Kalman filter (:class:`BatchKalman`).  What counts as stabilised is
 described in :mod:`invpend_ros.analysis.attraction`; runs that leave the admissible set are dropped
 from the batch at once.
@@ -21,6 +22,7 @@ from invpend_ros.params.settings import EstimatorSettings
 from invpend_ros.design.lqr import Design, discretize
 from invpend_ros.design.kalman import discrete_process_noise, steady_state_gain
 from invpend_ros.laws.feedback import step_batch
+from invpend_ros.laws.law import Law
 from invpend_ros.physics.integrate import zoh_step
 from invpend_ros.physics.model import CartPendulum
 
@@ -144,6 +146,10 @@ class ClosedLoop:
         RK4 substeps per control period.
     estimator : BatchKalman, optional
         Close the loop on its estimate; None feeds back the true state.
+    law : callable, optional
+        A factory of a fresh per-sample law (``law().step(x) -> u``, e.g. the MPC of
+        :mod:`invpend_ros.laws.mpc`): each state of a batch gets its own and is stepped
+        one by one; None: the saturated LQR/LQI of ``design``, vectorised.
     """
 
     model: CartPendulum
@@ -152,6 +158,7 @@ class ClosedLoop:
     setpoint: float = 0.0
     substeps: int = 1
     estimator: BatchKalman | None = None
+    law: Callable[[], Law] | None = None
 
 
 @dataclass(frozen=True)
@@ -231,11 +238,16 @@ def simulate_batch(loop: ClosedLoop, x0: np.ndarray, criteria: Criteria) -> Batc
     u = np.zeros(batch)
     peak = np.zeros(batch)
     steps = int(round(criteria.horizon / d.period))
+    laws = None if loop.law is None else [loop.law() for _ in range(batch)]
     for k in range(steps):
         if est is not None and k > 0:
             x_hat = est.step(x_hat, u, est.measure(x))
-        u, _, w, z = step_batch(d, x if est is None else x_hat, w, z, loop.setpoint,
-                                loop.force_limit)
+        if laws is None:
+            u, _, w, z = step_batch(d, x if est is None else x_hat, w, z, loop.setpoint,
+                                    loop.force_limit)
+        else:
+            fed = x if est is None else x_hat
+            u = np.array([laws[i].step(fed[j]) for j, i in enumerate(active)])
         x = zoh_step(model.dynamics, x, u, d.period, loop.substeps)
         peak = np.maximum(peak, np.abs(u))
         bad = _left_set(x, model.n_q, criteria)

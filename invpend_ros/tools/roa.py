@@ -3,14 +3,20 @@ r"""Region-of-attraction sweep of the balancing loop: JSON summary and a heat-ma
 ::
 
     python -m invpend_ros.tools.roa --model single --grid 101 --horizon 5 --force-limit 20 \
-        [--params-file config/single.yaml] [--estimator [--noise-seed 1]] --out roa.png
+        [--params-file config/single.yaml] [--estimator [--noise-seed 1]] \
+        [--law lqr|mpc|both] --out roa.png
 
 Without ``--params-file`` the core defaults are used (:func:`config.model_from_params` etc.
 on an empty mapping).  With one, the ``controller`` (and for ``--estimator`` the
 ``estimator``) of the root namespace gets its parameters as ROS 2 gives them
 (:mod:`invpend_ros.params.files`: ``/**``, ``/**/controller``, ``/controller``); the plant's
 supply ``physics_rate`` (RK4 substeps), ``track_limit`` and ``fall_angle``.  Command-line
-values override the file.  No rclpy.
+values override the file.  ``--law mpc`` closes the loop with the constrained MPC the controller
+node builds (its ``mpc_*`` rows, the same force limit, the track limit as its constraint),
+one QP per sample and step (per-sample laws of :class:`~invpend_ros.analysis.batch.
+ClosedLoop`: slow); ``--law both`` sweeps the saturated LQR and the MPC under the same
+limits, draws them side by side and reports ``area_mpc_over_lqr`` (the ratio of their
+stabilised fractions of the grid).  No rclpy.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import json
 import math
 import sys
 import time
+from functools import partial
 from typing import Any, Mapping, TextIO
 
 import matplotlib
@@ -30,14 +37,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from invpend_ros.assembly.designed_loop import build_controller, make_controller  # noqa: E402
 from invpend_ros.params import files as paramfile  # noqa: E402
+from invpend_ros.params.checks import ConfigError  # noqa: E402
 from invpend_ros.params.schema import default  # noqa: E402
 from invpend_ros.params.settings import (controller_from_params,  # noqa: E402
                                          estimator_from_params, timing_from_params)
 from invpend_ros.params.settings import model_from_params  # noqa: E402
 from invpend_ros.design.lqr import design_controller  # noqa: E402
 from invpend_ros.analysis.attraction import (default_ranges, region_of_attraction,  # noqa: E402
-                                             RoaGrid)
+                                             RoaGrid, sweep_plane)
 from invpend_ros.analysis.batch import BatchKalman, ClosedLoop, Criteria  # noqa: E402
 
 _LABELS = {"theta1": "θ1 [rad]", "theta2": "θ2 [rad]", "theta1_dot": "θ̇1 [rad/s]"}
@@ -65,10 +74,16 @@ def build_loop(args: argparse.Namespace) -> tuple[ClosedLoop, Criteria, dict[str
         float(plant.get("track_limit") or default("track_limit"))
     fall = args.fall_angle if args.fall_angle is not None else \
         float(plant.get("fall_angle") or default("fall_angle")) or 0.5 * math.pi
+    law = None
+    if args.law == "mpc":     # the node's own builder: the same design and limits
+        mpc = build_controller({**ctl, "law": "mpc", "time_mode": "lockstep",
+                                "track_limit": track})
+        law = partial(make_controller, mpc)
     loop = ClosedLoop(model, design, settings.force_limit, settings.setpoint, timing.substeps,
-                      estimator)
+                      estimator, law)
     criteria = Criteria(args.horizon, args.settle_angle, fall, track)
-    info = {"model": ctl.get("model", default("model")), "n_links": model.n_links,
+    info = {"model": ctl.get("model", default("model")), "law": args.law,
+            "n_links": model.n_links,
             "integral": settings.integral, "force_limit": settings.force_limit,
             "period": timing.period, "substeps": timing.substeps, "horizon": args.horizon,
             "settle_angle": args.settle_angle, "fall_angle": fall, "track_limit": track,
@@ -105,9 +120,18 @@ class ProgressBar:
 
 
 # --------------------------------------------------------------------- plot
-def draw(grid: RoaGrid, info: Mapping[str, Any], path: str) -> None:
-    """Heat map of the stabilised set with the largest-angle marks (Agg PNG)."""
-    fig, ax = plt.subplots(figsize=(7.0, 5.6), dpi=120)
+def draw(grids: list[tuple[RoaGrid, Mapping[str, Any]]], path: str) -> None:
+    """Heat maps of the stabilised sets, one panel per law, with the largest-angle marks."""
+    fig, axes = plt.subplots(1, len(grids), figsize=(7.0 * len(grids), 5.6), dpi=120,
+                             squeeze=False)
+    for ax, (grid, info) in zip(axes[0], grids):
+        _panel(ax, grid, info)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _panel(ax: Any, grid: RoaGrid, info: Mapping[str, Any]) -> None:
     a1, a2 = grid.axis1, grid.axis2
     h1, h2 = 0.5 * (a1[1] - a1[0]), 0.5 * (a2[1] - a2[0])
     ax.imshow(grid.stabilised.astype(float), origin="lower", aspect="auto",
@@ -128,15 +152,15 @@ def draw(grid: RoaGrid, info: Mapping[str, Any], path: str) -> None:
     limit = f"|u| ≤ {info['force_limit']:g} N" if info["force_limit"] > 0 else "no force limit"
     feedback = "full state" if info["estimator"] is None else \
         "KF on " + ", ".join(info["estimator"]["measured"])
-    ax.set_title(f"Region of attraction: {info['model']} ({info['integral']}), {limit}\n"
+    law = {"lqr": "saturated LQR", "mpc": "MPC"}[info["law"]]
+    if info["track_limit"] > 0:
+        limit += f", |x| ≤ {info['track_limit']:g} m"
+    ax.set_title(f"Region of attraction: {info['model']} ({info['integral']}), {law}, {limit}\n"
                  f"{feedback}, horizon {info['horizon']:g} s: "
                  f"{100 * grid.fraction:.1f} % of the grid stabilised", fontsize=10)
     ax.legend(handles=[Patch(color="#2c7fb8", label="stabilised"),
                        Patch(color="#eeeeee", label="not stabilised")],
               loc="upper right", fontsize=8, framealpha=0.9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
 
 
 # ---------------------------------------------------------------------- CLI
@@ -156,6 +180,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--estimator", action="store_true",
                    help="close the loop through a steady-state KF on the measured channels")
     p.add_argument("--noise-seed", type=int, help="seeded measurement noise (Vn) for the KF")
+    p.add_argument("--law", choices=("lqr", "mpc", "both"), default="lqr",
+                   help="saturated LQR/LQI, the constrained MPC (the file's mpc_* rows, the "
+                        "same force and track limits; per sample, slow), or both side by side "
+                        "with their area ratio")
     p.add_argument("--out", default="roa.png", help="heat-map PNG ('' to skip)")
     return p.parse_args(argv)
 
@@ -163,17 +191,30 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     """Run the sweep, print the JSON summary on stdout and write the PNG."""
     args = parse_args(argv)
-    try:
-        loop, criteria, info = build_loop(args)
-    except paramfile.ParamFileError as exc:
-        print(f"roa: {exc}", file=sys.stderr)
-        return 2
-    spans = tuple(args.span) if args.span else default_ranges(loop.model)
-    t0 = time.monotonic()
-    grid = region_of_attraction(loop, criteria, args.grid, spans, ProgressBar(), chunk=1024)
-    summary = {**info, **grid.summary(), "seconds": round(time.monotonic() - t0, 2)}
+    laws = ("lqr", "mpc") if args.law == "both" else (args.law,)
+    summaries, grids = [], []
+    for law in laws:
+        args.law = law
+        try:
+            loop, criteria, info = build_loop(args)
+        except (paramfile.ParamFileError, ConfigError) as exc:
+            print(f"roa: {exc}", file=sys.stderr)
+            return 2
+        spans = tuple(args.span) if args.span else default_ranges(loop.model)
+        t0 = time.monotonic()
+        if loop.law is None:
+            grid = region_of_attraction(loop, criteria, args.grid, spans, ProgressBar(),
+                                        chunk=1024)
+        else:   # per sample: the plane only (the largest-angle line searches cost 600 runs)
+            grid = sweep_plane(loop, criteria, args.grid, spans, ProgressBar(), chunk=64)
+        grids.append((grid, info))
+        summaries.append({**info, **grid.summary(), "seconds": round(time.monotonic() - t0, 2)})
+    summary = summaries[0] if len(laws) == 1 else {
+        "lqr": summaries[0], "mpc": summaries[1],
+        "area_mpc_over_lqr": summaries[1]["stabilised_fraction"]
+        / summaries[0]["stabilised_fraction"] if summaries[0]["stabilised_fraction"] else None}
     if args.out:
-        draw(grid, info, args.out)
+        draw(grids, args.out)
         summary["png"] = args.out
     print(json.dumps(summary, indent=2))
     return 0

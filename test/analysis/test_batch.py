@@ -60,3 +60,15 @@ def test_track_limit_counts_as_failure():
     free = simulate_batch(loop, pic_states([0.5]), Criteria(horizon=5.0))
     held = simulate_batch(loop, pic_states([0.5]), Criteria(horizon=5.0, track_limit=1.0))
     assert free.stabilised[0] and not held.stabilised[0]
+
+
+def test_a_per_sample_law_is_stepped_state_by_state():
+    """``ClosedLoop.law``: a fresh Controller per state gives the vectorised law's outcome."""
+    from dataclasses import replace
+    from invpend_ros.laws.feedback import Controller
+    loop = loop_for(default_single(), 50.0)
+    x0, crit = pic_states([0.3, -0.3, 1.4]), Criteria(horizon=5.0)
+    ref = simulate_batch(loop, x0, crit)
+    per = simulate_batch(replace(loop, law=lambda: Controller(loop.design, 0.0, 50.0)), x0, crit)
+    assert per.stabilised.tolist() == ref.stabilised.tolist() == [True, True, False]
+    assert np.allclose(per.final, ref.final, rtol=0, atol=1e-9)

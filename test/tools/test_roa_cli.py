@@ -2,6 +2,7 @@
 
 import io
 import json
+from pathlib import Path
 
 from invpend_ros.tools import roa as cli
 
@@ -31,3 +32,18 @@ def test_progress_lines_without_a_terminal():
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("roa: 0%") and lines[-1] == "roa: 100% (100/100)"
     assert len(lines) == 11
+
+
+def test_both_laws_under_the_same_limits(tmp_path, capsys):
+    """``--law both``: the saturated LQR and the MPC side by side, their area ratio."""
+    cfg = Path(__file__).resolve().parents[2] / "config" / "single_mpc.yaml"
+    out = tmp_path / "roa.png"
+    assert cli.main(["--params-file", str(cfg), "--grid", "3", "--horizon", "0.5",
+                     "--span", "0.02", "0.05", "--law", "both", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    lqr, mpc = summary["lqr"], summary["mpc"]
+    assert lqr["law"] == "lqr" and mpc["law"] == "mpc"
+    assert lqr["force_limit"] == mpc["force_limit"] == 20.0
+    assert lqr["track_limit"] == mpc["track_limit"] == 0.5
+    assert summary["area_mpc_over_lqr"] == mpc["stabilised_fraction"] / lqr["stabilised_fraction"]
+    assert out.stat().st_size > 10000
