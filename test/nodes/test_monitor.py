@@ -52,6 +52,18 @@ def test_render_plain_one_line_without_escapes():
 
 
 @pytest.mark.parametrize('tty', [True, False])
+def test_render_shows_the_law_and_its_solve_time(tty):
+    """law lqr shows as such; law mpc with its solve p50/p99 and fallbacks."""
+    s = _snapshot()
+    s.diagnostics['controller'] = Status(0, 'ok', {'law': 'lqr'})
+    assert ('law          lqr' if tty else 'law=lqr') in render(s, tty)
+    s.diagnostics['controller'] = Status(0, 'ok', {
+        'law': 'mpc', 'mpc_solve_p50_us': '310.5', 'mpc_solve_p99_us': '950.0',
+        'mpc_fallbacks': '2'})
+    assert 'mpc(solve_p50=310.5us,p99=950.0us,fallbacks=2)' in render(s, tty)
+
+
+@pytest.mark.parametrize('tty', [True, False])
 def test_render_missing_and_nan(tty):
     """Empty snapshots and NaN / short arrays render as placeholders, never crash."""
     assert '–' in render(Snapshot(), tty)

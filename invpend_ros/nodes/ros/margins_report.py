@@ -4,7 +4,9 @@
 :class:`~invpend_ros.assembly.design_margins.MarginsWorker` (a background thread, off the control
 step), follows the estimator's Vd/Vn (:class:`~invpend_ros.nodes.ros.peer_params.PeerParameters`),
 measures now − estimate stamp at each force publish (realtime), and turns the newest result
-into the log line, the warnings and the ``controller: loop`` keys.
+into the log line, the warnings and the ``controller: loop`` keys.  Under ``law: mpc`` they
+are the margins of its unconstrained law, which is the LQR/LQI of the same design (the MPC
+equals it wherever no bound binds), and the log line says so.
 """
 
 from __future__ import annotations
@@ -55,7 +57,9 @@ class DesignMargins:
         log = self._node.get_logger()
         if m is not None and m is not self._logged:
             self._logged = m
-            log.info(summary_line(m))
+            note = "law mpc, the unconstrained law's (= this design's LQR/LQI) " \
+                if self._values.get("law") == "mpc" else ""
+            log.info(note + summary_line(m))
         (p99,) = self.latency.percentiles(99)
         warn = warnings(m, p99)
         for reason in warn:

@@ -132,6 +132,16 @@ def at_limit(force: float, controller: Status | None) -> bool | None:
     return bool(abs(force) >= limit * (1 - 1e-9)) if math.isfinite(force) else None
 
 
+def _law(values: dict[str, str]) -> str:
+    """Return the controller's law and, for mpc, its solve p50/p99 µs and fallbacks."""
+    law = values.get(ifc.LAW, NA)
+    if law != 'mpc':
+        return law
+    return (f'mpc(solve_p50={_val(values, ifc.MPC_SOLVE_P50_US)},'
+            f'p99={_val(values, ifc.MPC_SOLVE_P99_US)},'
+            f'fallbacks={_val(values, ifc.MPC_FALLBACKS)})')
+
+
 def _joint_rows(s: Snapshot) -> list[tuple[str, str, list[float]]]:
     """Rows ``(label, unit, [true, estimate, error, σ])``: positions, then velocities."""
     rows, n = [], len(s.joints)
@@ -169,6 +179,7 @@ def render(s: Snapshot, tty: bool) -> str:
     state = LEVELS.get(plant.level, str(plant.level)) if plant else NA
     p50, p99 = _val(pv, ifc.LATENCY_P50_US), _val(pv, ifc.LATENCY_P99_US)
     rows = _joint_rows(s)
+    law = _law(ctrl.values if ctrl else {})
     if not tty:
         pos = rows[:len(s.joints)]
         return ' '.join([f't={_num(s.t, ".3f")}'] + [
@@ -177,7 +188,8 @@ def render(s: Snapshot, tty: bool) -> str:
             f'u={_num(s.force, ".3f", "N")}', f'sat={SAT_PLAIN[lim]}',
             f'err={",".join(_num(v[2]) for _, _, v in pos) or NA}',
             f'hz={_num(s.rates.get(ifc.TRUE_STATE), ".1f")}', f'lat_p50={p50}', f'lat_p99={p99}',
-            f'plant={state}' + (f'({plant.message})' if plant and plant.level else '')])
+            f'plant={state}' + (f'({plant.message})' if plant and plant.level else ''),
+            f'law={law}'])
     watch = [f'{k}={pv[k]}' for k in WATCH_KEYS if k in pv]
     lines = [f'invpend monitor   t = {_num(s.t, ".3f")} s   (positions m, angles deg)', '',
              f'{"joint":<12}{"unit":<7}{"true":>11}{"estimate":>11}{"error":>11}{"±σ":>11}']
@@ -188,6 +200,7 @@ def render(s: Snapshot, tty: bool) -> str:
               'rates [Hz]' + ''.join(f'{t:>17}' for t in ifc.LOOP_TOPICS),
               ' ' * 10 + ''.join(f'{_num(s.rates.get(t), ".1f"):>17}' for t in ifc.LOOP_TOPICS),
               f'latency      p50 {p50}   p99 {p99}',
+              f'law          {law}',
               f'plant        {state}  {plant.message if plant else ""}  ' + '  '.join(watch),
               '', 'diagnostics' + ('' if s.diagnostics else f'  {NA}')]
     for name, st in sorted(s.diagnostics.items()):
