@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from invpend_ros.design.delay import DelayedModel
 from invpend_ros.design.lqr import Design
 from invpend_ros.estimation.filters import KalmanEstimator
 from invpend_ros.laws.feedback import step_batch
+from invpend_ros.laws.law import Law
 from invpend_ros.params.settings import (ControllerSettings, model_from_params, plant_from_params,
                                          PlantSettings, Timing, timing_from_params)
 from invpend_ros.physics.integrate import rk4_step_floats
@@ -77,6 +78,10 @@ class Belief:
         The time mode's own delay, s, applied to every truth.
     delayed : DelayedModel
         The filter's sampled model with the known delay (x⁺ = Φ x + Γ0 u[k−d] + Γ1 u[k−d−1]).
+    law : callable or None, optional
+        A factory of a fresh per-sample law (``law().step(x̂) -> u``: the MPC of
+        :mod:`invpend_ros.laws.mpc`), stepped sample by sample; None: the saturated LQR/LQI
+        of ``design``, vectorised.
     """
 
     timing: Timing
@@ -90,6 +95,7 @@ class Belief:
     design_delay: float
     mode_delay: float          # the time mode's own delay, applied to every truth
     delayed: DelayedModel      # the filter's sampled model with the known delay
+    law: Callable[[], Law] | None = None   # per-sample law (MPC); None: step_batch
 
     @property
     def measured(self) -> np.ndarray:
@@ -111,7 +117,8 @@ def _kalman_gains(kf: KalmanEstimator, steps: int) -> np.ndarray:
 
 
 def belief(timing: Timing, design: Design, settings: ControllerSettings, kf: KalmanEstimator,
-           prior: np.ndarray | None, mode_delay: float, steps: int) -> Belief:
+           prior: np.ndarray | None, mode_delay: float, steps: int,
+           law: Callable[[], Law] | None = None) -> Belief:
     """Return the belief of a designed controller and its Kalman filter (gains for ``steps``).
 
     Parameters
@@ -130,6 +137,8 @@ def belief(timing: Timing, design: Design, settings: ControllerSettings, kf: Kal
         The time mode's own delay, s (:func:`invpend_ros.design.delay.mode_delay`).
     steps : int
         Number of control periods to simulate (one Kalman gain per period).
+    law : callable or None, optional
+        A per-sample law factory (:attr:`Belief.law`); None: the LQR/LQI of ``design``.
 
     Returns
     -------
@@ -138,7 +147,7 @@ def belief(timing: Timing, design: Design, settings: ControllerSettings, kf: Kal
     """
     return Belief(timing, design, settings, kf.Ad, kf.Bd, kf.C, _kalman_gains(kf, steps),
                   np.zeros(kf.model.n_x) if prior is None else prior, kf.delayed.delay,
-                  mode_delay, kf.delayed)
+                  mode_delay, kf.delayed, law)
 
 
 @dataclass(frozen=True)
@@ -336,9 +345,13 @@ def simulate(belief: Belief, truths: Sequence[Truth], steps: int,
     failure = [""] * S
     failed = np.zeros(S, dtype=bool)
     qe = None
+    laws = None if belief.law is None else [belief.law() for _ in range(S)]
     for k in range(steps):
-        u, _, w, z = step_batch(belief.design, xh, w, z, belief.settings.setpoint,
-                                belief.settings.force_limit, past)
+        if laws is None:
+            u, _, w, z = step_batch(belief.design, xh, w, z, belief.settings.setpoint,
+                                    belief.settings.force_limit, past)
+        else:
+            u = np.array([law.step(xh[i]) for i, law in enumerate(laws)])
         U[k] = u
         applied[k] = gain * np.where(limit > 0, np.clip(u, -limit, limit), u)
         dx, dy = draws.period(k)

@@ -27,7 +27,8 @@ in :mod:`invpend_ros.laws` and one entry there.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -357,9 +358,10 @@ def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
 
     The filter is the linear Kalman filter of seed 002 §5.2 (eq 23) on the ZOH model with the
     known delay (:func:`invpend_ros.estimation.filters.make_estimator`); its gains are
-    computed once, as they do not depend on the data.  Refused, as the batch cannot
-    reproduce them: ``filter: ekf``, a controller ``mode`` other than balance, and whatever
-    the nodes refuse.
+    computed once, as they do not depend on the data.  ``law: mpc`` gives every sample its
+    own MPC (:attr:`monte_carlo.Belief.law`, stepped one by one, without the realtime time
+    budget).  Refused, as the batch cannot reproduce them: ``filter: ekf``, a controller
+    ``mode`` other than balance, and whatever the nodes refuse.
 
     Parameters
     ----------
@@ -380,12 +382,14 @@ def build_belief(estimator: Mapping[str, Any], controller: Mapping[str, Any],
     controller = with_defaults("controller", {**controller, **extra})
     if controller["mode"] != "balance":
         raise ConfigError("mode: the campaign simulates the balance law only")
-    if controller["law"] != "lqr":
-        raise ConfigError("law: the campaign simulates the lqr law only (mpc is per-sample)")
     ctl = build_controller(controller)
+    law = None
+    if ctl.law == "mpc":     # per sample, no time budget: the batch is deterministic
+        law = partial(make_controller, replace(ctl, mpc=replace(ctl.mpc, time_budget=0.0)))
     est = build_estimator({**estimator, **extra})
     if est.settings.filter != "kf":
         raise ConfigError("filter: the campaign simulates the linear Kalman filter (kf) only")
     kf = make_estimator(est.model, est.settings, ctl.timing.period, delay=est.delay)
     own = mode_delay(ctl.timing.time_mode, controller["actuation"], ctl.timing.period)
-    return monte_carlo.belief(ctl.timing, ctl.design, ctl.settings, kf, est.prior, own, steps)
+    return monte_carlo.belief(ctl.timing, ctl.design, ctl.settings, kf, est.prior, own, steps,
+                              law)

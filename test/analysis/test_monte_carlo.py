@@ -174,3 +174,19 @@ def test_stacked_models_need_one_size():
     assert c.total_mass.tolist() == [6.0, 4.0]
     with pytest.raises(ValueError, match="same number of links"):
         cs.stack_coefficients([default_single(), default_double()])
+
+
+def test_law_mpc_samples_are_the_lqr_where_nothing_binds():
+    """config/single_mpc.yaml: each sample its own MPC; no bound binds: the LQI's forces."""
+    mpc_params = Scenario(params_file=ROOT / "config" / "single_mpc.yaml",
+                          time_mode="lockstep").params()
+    steps = 150
+    lqr = build_belief(mpc_params["estimator"], {**mpc_params["controller"], "law": "lqr"}, steps)
+    mpc = build_belief(mpc_params["estimator"], {**mpc_params["controller"],
+                                                 "mpc_horizon": 30}, steps)
+    assert lqr.law is None and mpc.law is not None and mpc.law().qp.H == 30
+    truths = [truth_from_params(mpc_params["plant"], c) for c in CASES[:2]]
+    a, b = cs.simulate(lqr, truths, steps), cs.simulate(mpc, truths, steps)
+    assert np.abs(a.u).max() < 10.0                                  # far from 20 N
+    assert np.allclose(b.u, a.u, rtol=1e-6, atol=1e-9)
+    assert np.allclose(b.x, a.x, rtol=1e-6, atol=1e-9)
