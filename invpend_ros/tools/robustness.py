@@ -57,6 +57,7 @@ class Configured:
     time_mode: str
     loop: SampledLoop
     truth_differs: tuple[str, ...] = ()
+    law: str = "balance"       # the key of assembly.designed_loop.LAWS
 
 
 def configured(path: str, time_mode: str | None = None) -> Configured:
@@ -71,7 +72,7 @@ def configured(path: str, time_mode: str | None = None) -> Configured:
     c = configured_loop(p["controller"], p["estimator"], p["plant"])
     return Configured(with_defaults("controller", p["controller"])["model"], c.controller.model,
                       c.estimator.settings.channels, c.controller.timing.time_mode, c.loop,
-                      c.truth_differs)
+                      c.truth_differs, c.controller.law)
 
 
 def standard_sensor_sets(model: CartPendulum) -> list[list[str]]:
@@ -192,6 +193,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"the plant differs from what the estimator and controller believe: "
               f"{', '.join(c.truth_differs)} (plant delay {c.loop.plant_delay * 1e3:.4g} ms); "
               f"the margins are those of the true loop")
+    if c.law == "mpc" and not args.json:
+        print("law mpc: these are the margins of its unconstrained law, the LQR/LQI of the same "
+              "design (the MPC equals it wherever no force or track bound binds); where a bound "
+              "binds the loop is not linear and has no such margins")
     if args.out:
         for path in plots(c.loop, args.out):
             print(f"wrote {path}", file=sys.stderr)

@@ -128,3 +128,15 @@ def test_plant_actuator_gain_scales_the_true_gain_margin(tmp_path, capsys, g):
                                   else [1.0, 1.0])
     rc, out, _ = _run(capsys, "--params-file", cfg)
     assert "believe: actuator_gain" in out
+
+
+def test_law_mpc_reports_the_unconstrained_margins_with_a_note(capsys):
+    """config/single_mpc.yaml: the LQI's margins (the same as law lqr), and a note saying so."""
+    mpc = os.path.join(ROOT, 'config', 'single_mpc.yaml')
+    assert main(['--params-file', mpc]) == 0
+    text = capsys.readouterr().out
+    assert 'law mpc: these are the margins of its unconstrained law' in text
+    lines = [line for line in text.splitlines() if line.startswith('  ')]
+    assert main(['--params-file', mpc, '--json']) == 0
+    assert 'law mpc' not in capsys.readouterr().out             # the JSON keys stay as they are
+    assert lines and all('law' not in line for line in lines)
