@@ -53,7 +53,7 @@ def test_render_plain_one_line_without_escapes():
 
 @pytest.mark.parametrize('tty', [True, False])
 def test_render_shows_the_law_and_its_solve_time(tty):
-    """law lqr shows as such; law mpc with its solve p50/p99 and fallbacks."""
+    """Show law lqr as such, law mpc with its solve p50/p99 and fallbacks."""
     s = _snapshot()
     s.diagnostics['controller'] = Status(0, 'ok', {'law': 'lqr'})
     assert ('law          lqr' if tty else 'law=lqr') in render(s, tty)
