@@ -380,6 +380,7 @@ def test_live_values_change(live, page):
     for node in ('plant', 'estimator'):
         assert page.text(f'diag.{node}').startswith(f'{node}: ')
     assert page.number('latency_p99_ms') > 0
+    assert page.text('law') == 'lqr' and page.text('mpc_solve') == '–'   # the law, no MPC
     page.page.wait_for_function('t0 => parseFloat(document.querySelector(\'[data-field="t"]\')'
                                 '.textContent) > t0 + 1.0', arg=first['t'], timeout=60_000)
     later = {n: float(page.text(n)) for n in ('cart_position', 'pole1_angle', 'force')}
