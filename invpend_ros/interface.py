@@ -137,6 +137,8 @@ STEP = "step"
 TIMEOUTS = "timeouts"
 WATCHDOG = "watchdog"
 REINIT = "reinit"
+#: Estimator and controller: new runs of the plant recognised (``invpend_ros.plant.runs``).
+NEW_RUNS = "new_runs"
 
 #: Counters of the plant (also published).
 PLANT_COUNTERS = ("rejected_force", "stale_force", TIMEOUTS, WATCHDOG, "saturated", "falls",
@@ -152,13 +154,13 @@ PLANT_KEYS = (WATCHDOG_ACTIVE, "time_mode", STEP, "sim_time_s", "steps_per_s",
 #: Counters of the estimator (also published).
 ESTIMATOR_COUNTERS = ("estimates", "rejected_measurement", "out_of_order",
                       "non_finite_measurement", "rejected_force", "stale_force",
-                      "force_missing", REINIT, "future_stamp")
+                      "force_missing", REINIT, "future_stamp", NEW_RUNS)
 #: Every key of ``estimator: loop``.
 ESTIMATOR_KEYS = ("filter", "rate_hz", "nis_p50", "nis_p99", "nis_expected",
                   "trace_P") + ESTIMATOR_COUNTERS + (CONFIG_CHANGES,)
 #: Counters of the controller (also published).
 CONTROLLER_COUNTERS = ("steps", "rejected_estimate", "out_of_order", "saturated",
-                       "integrator_resets", "rejected_setpoint", "future_stamp")
+                       "integrator_resets", "rejected_setpoint", "future_stamp", NEW_RUNS)
 #: Every key of ``controller: loop``.
 CONTROLLER_KEYS = ("rate_hz", "K", "k_z", "K_I", "integral", "closed_loop_max_abs_eig",
                    "design", "setpoint", FORCE_LIMIT, "integrator_z", "mode",

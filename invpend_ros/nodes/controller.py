@@ -2,7 +2,8 @@
 
 One force per estimate, stamped with the estimate's stamp and already saturated by
 ``force_limit``.  The integrator is cleared when the estimate stream restarts after a gap of
-more than ``reset_gap`` seconds (0.05 s: 5 periods at 100 Hz).  ``setpoint`` (topic) sets the
+more than ``reset_gap`` seconds (0.05 s: 5 periods at 100 Hz), and at a new run of the plant
+(:mod:`invpend_ros.plant.runs`, ``new_runs``).  ``setpoint`` (topic) sets the
 ``setpoint`` parameter, so both always agree; every live change is designed and validated
 first and swapped in whole before the next control step.  ``mode: swingup`` (single pendulum) runs
 :class:`~invpend_ros.laws.swingup.SwingUpController`: energy swing-up, hand-over to the same
@@ -33,6 +34,7 @@ from invpend_ros.nodes.ros.parameters import LiveConfig
 from invpend_ros.nodes.ros.qos import DEFAULT_QOS, loop_qos
 from invpend_ros.nodes.ros.runtime import run
 from invpend_ros.params.schema import for_node
+from invpend_ros.plant.runs import new_run
 
 
 class ControllerNode(ManagedNode):
@@ -54,6 +56,8 @@ class ControllerNode(ManagedNode):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.n = dict.fromkeys(ifc.CONTROLLER_COUNTERS, 0)
         self.last_ns: int | None = None
+        self.lockstep = c.timing.time_mode == ifc.LOCKSTEP
+        self.period_ns = int(round(1e9 * c.timing.period))
         self._diag_steps = 0
         self.margins = DesignMargins(self, self.live.values, c.design,
                                      c.timing.time_mode == ifc.REALTIME)
@@ -79,6 +83,12 @@ class ControllerNode(ManagedNode):
             return
         ns = stamp_ns(msg.header.stamp)
         last = self.last_ns
+        if new_run(last, ns, self.period_ns, self.lockstep):
+            self.ctl.reset()
+            self.n[ifc.NEW_RUNS] += 1
+            self.get_logger().info(f"new run of the plant (estimate {ns * 1e-9:.3f} s after "
+                                   f"{last * 1e-9:.3f} s): integrator cleared")
+            last = None
         if last is not None and ns <= last:
             self.n["out_of_order"] += 1
             return

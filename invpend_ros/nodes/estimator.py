@@ -12,6 +12,9 @@ published only while a reader is matched: a bare loop pays nothing for it).
 In ``lockstep`` the force for the previous sample must be known before the next measurement
 is used (determinism): a measurement that overtakes it on the wire is held until that force
 arrives (or until the next measurement, then counted as ``force_missing``).
+A new run of the plant (:mod:`invpend_ros.plant.runs`: its time restarted, or a new writer)
+re-initialises the filter from its first measurement and forgets the forces heard
+(``new_runs``).
 """
 
 from __future__ import annotations
@@ -35,6 +38,10 @@ from invpend_ros.nodes.ros.parameters import LiveConfig
 from invpend_ros.nodes.ros.qos import loop_qos
 from invpend_ros.nodes.ros.runtime import run
 from invpend_ros.params.schema import for_node
+from invpend_ros.plant.runs import new_run, writer_restarted
+
+#: rclpy's MessageInfo key: the writer's sequence number (a restarted plant starts at 1).
+PUBLICATION_SEQUENCE = "publication_sequence_number"
 
 
 class EstimatorNode(ManagedNode):
@@ -61,6 +68,7 @@ class EstimatorNode(ManagedNode):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.n = dict.fromkeys(ifc.ESTIMATOR_COUNTERS, 0)
         self.last_ns: int | None = None
+        self._seq: int | None = None   # publication sequence number of the last measurement
         self.u, self.u_ns = 0.0, -1
         self._pending: tuple[np.ndarray, int] | None = None
         self.nis = RecentStats(200)
@@ -73,7 +81,7 @@ class EstimatorNode(ManagedNode):
         resp.success, resp.message = True, "estimator re-initialises from the next measurement"
         return resp
 
-    def _on_measurement(self, msg: JointState) -> None:
+    def _on_measurement(self, msg: JointState, info: dict[str, Any]) -> None:
         y, reason = self.reader.read(msg)
         if reason is not None:
             self.n["rejected_measurement"] += 1
@@ -81,6 +89,10 @@ class EstimatorNode(ManagedNode):
             return
         ns = stamp_ns(msg.header.stamp)
         newest = self._pending[1] if self._pending is not None else self.last_ns
+        seq, self._seq = self._seq, info.get(PUBLICATION_SEQUENCE)
+        if new_run(newest, ns, self.period_ns, self.lockstep, writer_restarted(seq, self._seq)):
+            self._new_run(newest, ns)
+            newest = None
         if newest is not None and ns <= newest:
             self.n["out_of_order"] += 1
             return
@@ -96,6 +108,14 @@ class EstimatorNode(ManagedNode):
             self._pending = (y.copy(), ns)
             return
         self._process(y, ns)
+
+    def _new_run(self, newest: int, ns: int) -> None:
+        """Forget the old run of the plant: this measurement initialises the filter."""
+        self.kf.reset()
+        self.last_ns, self._pending, self.u, self.u_ns = None, None, 0.0, -1
+        self.n[ifc.NEW_RUNS] += 1
+        self.get_logger().info(f"new run of the plant (measurement {ns * 1e-9:.3f} s after "
+                               f"{newest * 1e-9:.3f} s): re-initialising from it")
 
     def _on_force(self, msg: WrenchStamped) -> None:
         u, reason = read_force(msg)

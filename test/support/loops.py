@@ -154,6 +154,10 @@ class LoopRun:
         """SIGKILL node ``name`` and release its standby spare in its place ``delay`` s later."""
         self.kill(name)
         self.spin_for(delay)
+        self.release(name, spare)
+
+    def release(self, name, spare):
+        """Release a standby spare as node ``name`` (its predecessor killed already)."""
         spare.release()
         self.old.remove(spare)
         self.procs[name] = spare

@@ -229,3 +229,55 @@ def test_table_has_the_applied_disturbance():
     assert table["disturbance_torque"][4] == -1.5 and np.count_nonzero(
         table["disturbance_torque"]) == 1
     assert np.array_equal(tb.build_table(_samples())["disturbance_force"], np.zeros(20))
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("mode", ("lockstep", "realtime"))
+def test_recorder_ends_the_record_at_a_new_run_of_the_plant(monkeypatch, mode):
+    """A restarted plant (a new true_state writer) ends the record: one record, one run.
+
+    Lockstep the new run's stamps restart at 0; realtime they go on forward (the new plant's
+    clock), so only the new writer tells.  Nothing of the new run is kept.
+    """
+    from support.nodes import fresh_namespace
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))  # set by conftest
+    ns = fresh_namespace()
+    origin = 0 if mode == "lockstep" else 1_800_000_000 * 10 ** 9
+    try:
+        rec = r.make_recorder(ctx, mode, namespace=ns, period_ns=T_NS)
+        pub_node = rclpy.create_node("fake_plant", namespace=ns, context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(rec)
+        ex.add_node(pub_node)
+        deadline = time.monotonic() + 20
+
+        def run_of(first, steps):
+            pub = pub_node.create_publisher(JointState, "true_state", r.loop_qos(mode))
+            while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                ex.spin_once(timeout_sec=0.05)
+            for k in range(first, first + steps):
+                pub.publish(_joint_state(origin + k * T_NS, [0.0, 0.1], [0.0, 0.0], [0.0, 0.0]))
+            return pub
+        old = run_of(0, 5)
+        while len(rec.samples["true_state"]) < 5 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        assert rec.new_run is None
+        pub_node.destroy_publisher(old)   # the plant died; a new one starts
+        run_of(0 if mode == "lockstep" else 500, 5)
+        while rec.new_run is None and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        ex.spin_once(timeout_sec=0.2)
+        assert rec.new_run is not None and "record ended" in rec.new_run, rec.new_run
+        stamps = [s.msg.header.stamp.nanosec for s in rec.samples["true_state"]]
+        assert len(stamps) == 5 and stamps == sorted(stamps), stamps
+        ex.shutdown()
+        rec.destroy_node()
+        pub_node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

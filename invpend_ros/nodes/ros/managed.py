@@ -32,6 +32,7 @@ inactive/active its loop values are empty strings.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Callable
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -200,6 +201,7 @@ class ManagedNode(ThrottledLogging, LifecycleNode):
         return super().create_timer(period, callback, *args, **kwargs)
 
     def _gated(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(callback)   # same signature: rclpy passes (msg, info) if it takes two
         def gated(*args: Any) -> Any:
             if self.active:
                 return callback(*args)

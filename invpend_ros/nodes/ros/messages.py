@@ -33,8 +33,12 @@ def from_future(node: Node, ns: int) -> bool:
     Nodes call it only where a stamp jumps ahead of the stream (first message, or a gap), so
     that the hot path pays nothing.  In lockstep the clock is /clock, which the plant
     publishes with each sample, so a real stamp is never more than a period or two ahead.
+    A clock at 0 has not started (``use_sim_time`` before the first /clock: a node restarted
+    into a running lockstep loop, which replays it the stamps it missed, while the plant
+    waits for their answer) and judges nothing.
     """
-    return ns - node.get_clock().now().nanoseconds > FUTURE_TOLERANCE_NS
+    now = node.get_clock().now().nanoseconds
+    return now != 0 and ns - now > FUTURE_TOLERANCE_NS
 
 
 def refuse_future(node: Node, counts: dict[str, int], ns: int, what: str) -> bool:

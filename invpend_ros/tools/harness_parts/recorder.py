@@ -4,6 +4,12 @@ The in-process recorder node: it keeps every loop message with its DDS timestamp
 The :class:`Recorder` node made by :func:`make_recorder` keeps every received message as a
 :class:`Sample` with its DDS source (publish) and receive timestamps; :mod:`.table` joins them
 into one row per control step and :mod:`.mcap_io` stores them.
+
+One record holds one run of the plant.  At the first message of a new run on any loop topic
+(:func:`invpend_ros.plant.runs.new_run`: lockstep time back at 0, time back by more than any
+replay, or a new writer of the plant's own ``true_state`` / ``measurement``) the recorder
+ends the record: it keeps no loop message from then on and says why in :attr:`new_run`
+(the harness then ends the session; the summary's ``record_ended``).
 """
 
 from __future__ import annotations
@@ -13,11 +19,14 @@ from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 from invpend_ros import interface as ifc
+from invpend_ros.plant.runs import new_run, writer_restarted
 
 LOOP_TOPICS = ifc.LOOP_TOPICS
 #: Published by the plant with the loop's QoS, but only for periods a push acted in.
 PUSH_TOPICS = (ifc.APPLIED_DISTURBANCE,)
 OTHER_TOPICS = (ifc.SETPOINT, ifc.DIAGNOSTICS)
+#: Topics the plant itself writes: a new writer there is a new run.
+PLANT_TOPICS = (ifc.TRUE_STATE, ifc.MEASUREMENT) + PUSH_TOPICS
 
 
 @dataclass
@@ -57,11 +66,15 @@ def message_types() -> dict[str, type]:
 
 
 def make_recorder(context: Any, time_mode: str, namespace: str = "",
-                  name: str = "harness_recorder") -> Any:
-    """Create the recorder node (a :class:`rclpy.node.Node`) in ``context``."""
+                  name: str = "harness_recorder", period_ns: int = 10_000_000) -> Any:
+    """Create the recorder node (a :class:`rclpy.node.Node`) in ``context``.
+
+    ``period_ns`` is the control period (the new-run rule's replay horizon).
+    """
     from rclpy.node import Node
 
     from invpend_ros.nodes.ros.qos import profile
+    lockstep = time_mode == ifc.LOCKSTEP
 
     class Recorder(Node):
         """Subscribe to every loop topic, ``setpoint`` and ``/diagnostics``; keep all samples."""
@@ -71,6 +84,9 @@ def make_recorder(context: Any, time_mode: str, namespace: str = "",
             self.samples: dict[str, list[Sample]] = {t: [] for t in message_types()}
             self.topic_names: dict[str, str] = {}
             self.subs: dict[str, Any] = {}
+            #: Why the record ended (the first message of a new run), or None.
+            self.new_run: str | None = None
+            self._last: dict[str, tuple[int, int | None]] = {}   # topic: (stamp, sequence)
             loop = loop_qos(time_mode)
             other = profile(replace(ifc.DEFAULT_QOS, depth=100))
             for topic, msg_type in message_types().items():
@@ -85,10 +101,28 @@ def make_recorder(context: Any, time_mode: str, namespace: str = "",
 
         def _keeper(self, topic: str) -> Any:
             store = self.samples[topic]
+            loop = topic in LOOP_TOPICS + PUSH_TOPICS
 
             def keep(msg: Any, info: Mapping[str, Any]) -> None:
+                if loop and (self.new_run is not None or self._starts_run(topic, msg, info)):
+                    return
                 recv = int(info.get("received_timestamp") or 0) or time.time_ns()
                 store.append(Sample(recv, int(info.get("source_timestamp") or 0), msg))
             return keep
+
+        def _starts_run(self, topic: str, msg: Any, info: Mapping[str, Any]) -> bool:
+            header = getattr(msg, "header", None)
+            if header is None:   # state_covariance: follows its estimate
+                return False
+            ns = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+            seq = info.get("publication_sequence_number")
+            last, last_seq = self._last.get(topic, (None, None))
+            restarted = topic in PLANT_TOPICS and writer_restarted(last_seq, seq)
+            if new_run(last, ns, period_ns, lockstep, restarted):
+                self.new_run = (f"new run of the plant on {topic} (stamp {ns * 1e-9:.3f} s "
+                                f"after {last * 1e-9:.3f} s): record ended")
+                return True
+            self._last[topic] = (max(ns, last if last is not None else ns), seq)
+            return False
 
     return Recorder()

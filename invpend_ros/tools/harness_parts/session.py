@@ -22,6 +22,7 @@ from typing import Any, Sequence
 
 from invpend_ros import interface as ifc
 from invpend_ros.nodes.ros.messages import stamp_ns
+from invpend_ros.params.schema import default
 from invpend_ros.tools.harness_parts import recorder as record
 from invpend_ros.tools.harness_parts.evaluate import analyse
 from invpend_ros.tools.harness_parts.processes import (NodeProcess, child_env, cpu_percent,
@@ -90,6 +91,8 @@ class Watch:
                 self.first = now
                 self.origin = _origin(stamp_ns(trues[0].msg.header.stamp))
             self.seen, self.last_arrival = len(trues), now
+        if self.rec.new_run is not None:   # one record, one run: end the session here
+            return True, None
         if self.first is None:
             if now - self.start > self.sc.startup_timeout:
                 return True, (f"no true_state received within {self.sc.startup_timeout:g} s "
@@ -120,6 +123,7 @@ class Recording:
     wall_s: float
     installed: bool
     cpu: dict = field(default_factory=dict)
+    new_run: str | None = None   # why the record ended early (a new run of the plant)
 
 
 def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recording:
@@ -139,7 +143,8 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
     ctx = Context()
     rclpy.init(context=ctx, domain_id=sc.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
-    rec = record.make_recorder(ctx, mode, sc.namespace)
+    rate = float(sc.params()["plant"].get("control_rate") or default("control_rate"))
+    rec = record.make_recorder(ctx, mode, sc.namespace, period_ns=int(round(1e9 / rate)))
     # the recorder takes 5 loop messages a period: the lean executor saves a third of a core
     executor = make_executor(rec)
     procs: list[NodeProcess] = []
@@ -179,12 +184,14 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
         executor.remove_node(rec)
         codes = stop_all(procs)
         signals_sent = {p.name: p.stop_signal for p in procs}
-        samples, names = rec.samples, dict(rec.topic_names)
+        samples, names, new_run = rec.samples, dict(rec.topic_names), rec.new_run
         rec.destroy_node()
         executor.shutdown()
         rclpy.shutdown(context=ctx)
     exits = {n: {"code": codes[n], "stop_signal": signals_sent[n]} for n in codes}
-    return Recording(samples, names, exits, failure, interrupted, wall, installed, cpu)
+    if new_run is not None:
+        log(f"harness: {new_run}")
+    return Recording(samples, names, exits, failure, interrupted, wall, installed, cpu, new_run)
 
 
 def await_matched(executor: Any, rec: Any, procs: Sequence[NodeProcess],
@@ -219,5 +226,6 @@ def run(sc: Scenario, log: Any = print) -> RunResult:
     rec = record_run(sc, mode, out, log)
     table, summary = analyse(rec, sc, mode, params)
     summary["interrupted"] = rec.interrupted
+    summary["record_ended"] = rec.new_run
     write_files(out, table, summary, rec, sc, mode)
     return RunResult(rec.failure is None, out, summary, rec.failure, rec.interrupted)
