@@ -30,6 +30,8 @@ Sections, all measured in the same run so that the ratios compare like with like
 * **core** — :mod:`invpend_ros.bench.core` (µs per estimator+controller step, DPIC batch).
 * **robustness** — :mod:`invpend_ros.bench.robust`: ``robustness`` run time per shipped config
   and the campaign throughput with 1 vs 2 Dask workers (medians and ratios).
+* **soak** — :mod:`invpend_ros.bench.soak`: one lockstep run of 30 simulated minutes with the
+  recorder: RSS growth of every process, missing steps (issue 19).
 
 Writes a JSON file (``--json``, default ``bench.json``) and prints markdown tables on stdout.
 The sections live in :mod:`.floor`, :mod:`.loops` and :mod:`.core`; ratios, goals and tables
@@ -64,18 +66,19 @@ FULL = {"floor_rates": [200.0, 500.0, 1000.0], "floor_s": 10.0, "closed_loop_s":
         "rob_repeats": 5, "camp_samples": 1000, "camp_duration": 15.0, "camp_repeats": 3,
         "modes": ["three", "composed"], "prof_steps": 2000, "prof_rounds": 3,
         "prof_variants": ["before", "after"], "param_calls": 60,
-        "param_variants": ["before", "after"]}
+        "param_variants": ["before", "after"], "soak_s": 1800.0}
 QUICK = {"floor_s": 1.0, "closed_loop_s": 1.0, "rt_s": 3.0, "ls_steps": 200, "prof_rounds": 1,
          "core_steps": 300, "core_sizes": [1, 100, 10000], "rob_repeats": 2,
-         "camp_samples": 200, "camp_repeats": 1, "prof_steps": 300, "param_calls": 20}
-SECTIONS = ("floor", "realtime", "lockstep", "profile", "params", "core", "robustness")
+         "camp_samples": 200, "camp_repeats": 1, "prof_steps": 300, "param_calls": 20,
+         "soak_s": 60.0}
+SECTIONS = ("floor", "realtime", "lockstep", "profile", "params", "core", "robustness", "soak")
 #: ``--smoke``: one row per section and mode, as short as it goes (the test; numbers mean nothing).
 SMOKE = dict(QUICK, floor_rates=[500.0], floor_s=0.5, closed_loop_s=0.5, rt_rates=[500.0],
              rt_s=1.5, ls_models=["single"], ls_rates=[100.0], ls_steps=100, core_steps=100,
              core_sizes=[1, 100], core_links=[1], core_repeats=1, core_work=1000,
              rob_repeats=1, camp_samples=8, camp_duration=1.0, prof_steps=100,
              prof_modes=["composed"], prof_variants=["after"], param_calls=3,
-             param_modes=["composed"], param_variants=["after"])
+             param_modes=["composed"], param_variants=["after"], soak_s=3.0)
 
 
 def machine() -> dict[str, Any]:
@@ -141,6 +144,9 @@ def run(opts: dict[str, Any], domain: int | None, sections: Sequence[str],
             result["params"] = param_latency.run(opts["param_calls"],
                                                  opts.get("param_modes", modes),
                                                  opts["param_variants"], domain, tmp, log)
+        if "soak" in sections:
+            from invpend_ros.bench import soak
+            result["soak"] = soak.run_soak(opts["soak_s"], domain, tmp, log)
     if "core" in sections:
         from invpend_ros.bench import core
         log("bench: core")
@@ -182,6 +188,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--rt-priority", type=int, default=0, metavar="N",
                     help="also run the realtime section with the nodes under chrt -f N "
                          "(SCHED_FIFO; needs the privilege; default 0: off)")
+    ap.add_argument("--soak-seconds", type=float,
+                    help="simulated seconds of the soak (default 1800; quick 60)")
     ap.add_argument("--keep-runs", type=Path, help="keep the harness runs in this directory")
     args = ap.parse_args(argv)
     opts = dict(FULL, **(SMOKE if args.smoke else QUICK if args.quick else {}))
@@ -195,6 +203,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts["modes"] = list(args.modes)
     if args.realtime_seconds:
         opts["rt_s"] = args.realtime_seconds
+    if args.soak_seconds:
+        opts["soak_s"] = args.soak_seconds
     opts["rt_priority"] = args.rt_priority
     domain = args.domain_id
     if domain is None and os.environ.get("ROS_DOMAIN_ID", "").isdigit():

@@ -193,6 +193,9 @@ def tables(result: dict[str, Any]) -> str:
     if "robustness" in result:
         from invpend_ros.bench import robust
         out += ["### Robustness and campaigns", "", robust.markdown(result["robustness"]), ""]
+    if result.get("soak"):
+        from invpend_ros.bench import soak
+        out += ["### Soak (issue 19)", "", soak.markdown(result["soak"]), ""]
     if result.get("goals"):
         out += ["### Goals", ""]
         for g in result["goals"]:

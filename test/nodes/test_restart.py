@@ -8,8 +8,10 @@ run after a plant restart), then an unbroken run of samples (lockstep: every per
 counters must say what happened: a restarted plant is one new run for the estimator and the
 controller (realtime: the estimator; the controller sees a gap and clears its integrator); a
 restarted estimator or controller is none (their peers' replayed history is refused as out of
-order).  The pendulum must be balanced after each outage.  The outages (wall s; lockstep also
-the periods stepped with the last force meanwhile) are printed for docs/faults.md.
+order).  The pendulum must be balanced after each outage, and the monitor (``--plain``)
+must follow the new run (lockstep: its time restarts) and exit cleanly.  The outages (wall
+s; lockstep also the periods stepped with the last force meanwhile) are printed for
+docs/faults.md.
 """
 
 import time
@@ -18,7 +20,7 @@ import numpy as np
 import pytest
 
 from support.loops import assert_clean_exit, LoopRun
-from support.nodes import CONFIG, lockstep_layer
+from support.nodes import CONFIG, lockstep_layer, NODES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 FULL = CONFIG / 'single_full_state.yaml'
@@ -100,7 +102,9 @@ def test_every_single_node_restart_resumes_the_loop(tmp_path, mode):
     slow = tmp_path / 'slow.yaml'
     slow.write_text(SLOW)
     params = [FULL, lockstep_layer(tmp_path)] if lockstep else [FULL, slow]
-    run = LoopRun(params, tmp_path, mode)
+    run = LoopRun(params, tmp_path, mode, names=NODES + ('monitor',),
+                  args={'monitor': ('--plain',)})
+    monitor_log = run.procs['monitor'].stdout_path
     reports = {}
     try:
         spares = {name: run.start(name, '_restarted', standby=True) for name in ORDER}
@@ -122,4 +126,10 @@ def test_every_single_node_restart_resumes_the_loop(tmp_path, mode):
     assert reports['plant']['new_runs'] == {'estimator': 1, 'controller': 1 if lockstep else 0}
     if not lockstep:   # realtime: the controller sees a gap in the estimates, clears it
         assert reports['plant']['integrator_resets'] >= 1
+    # the monitor follows the new run (lockstep: its time axis restarts) and exits cleanly
+    shown = [float(w[2:]) for line in monitor_log.read_text().splitlines()
+             for w in line.split()[:1] if w.startswith('t=') and w[2:] not in ('', 'n/a', '–')]
+    assert shown, 'the monitor printed no time'
+    if lockstep:
+        assert any(b < a - 1.0 for a, b in zip(shown, shown[1:])), 'monitor: no restart seen'
     assert_clean_exit(codes)
