@@ -9,7 +9,11 @@ generated override file; with ``--compose`` the three nodes run in one process i
 recorder node
 (:mod:`invpend_ros.tools.harness_parts.recorder`) records the loop topics; the run's artefacts go
 to ``--out`` (default ``runs/<timestamp>/``): ``run.csv``, ``run.mcap``, ``run.png``,
-``summary.json`` and ``logs/<node>.{stdout,stderr}``.
+``summary.json`` and ``logs/<node>.{stdout,stderr}``.  One record holds one run of the plant:
+at the first message of a new run (a plant restarted, or cleaned up and configured again:
+:func:`invpend_ros.plant.runs.new_run`) the recorder keeps nothing more and the session ends
+there, as if the duration were covered; ``summary.json``'s ``record_ended`` says why (null
+otherwise).
 
 Exit status: 0 when the run completed (stabilised or not), 1 with ``--require-stable`` when it
 did not stabilise, 2 when it could not complete (a node exited early, no data, a stall), 130

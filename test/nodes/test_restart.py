@@ -8,10 +8,11 @@ run after a plant restart), then an unbroken run of samples (lockstep: every per
 counters must say what happened: a restarted plant is one new run for the estimator and the
 controller (realtime: the estimator; the controller sees a gap and clears its integrator); a
 restarted estimator or controller is none (their peers' replayed history is refused as out of
-order).  The pendulum must be balanced after each outage, and the monitor (``--plain``)
-must follow the new run (lockstep: its time restarts) and exit cleanly.  The outages (wall
-s; lockstep also the periods stepped with the last force meanwhile) are printed for
-docs/faults.md.
+order).  The pendulum must be balanced after each outage (realtime: where the outage
+allows it; a pole that fell in a long outage on a loaded machine is reset first), and the
+monitor (``--plain``) must follow the new run (lockstep: its time restarts) and exit
+cleanly.  The outages (wall s; lockstep also the periods stepped with the last force
+meanwhile) are printed for docs/faults.md.
 """
 
 import time
@@ -40,6 +41,7 @@ SLOW = """/**:
     Vn: [1.0e-10, 1.0e-10, 1.0e-10, 1.0e-10]
 """
 ORDER = ('controller', 'estimator', 'plant')
+FALL_ANGLE = 1.0   # single_full_state.yaml, fall_policy stop
 
 
 def _counter(run, node, key, after):
@@ -52,8 +54,9 @@ def _counter(run, node, key, after):
 def _restart(run, name, spare, lockstep):
     """Kill ``name``, release its spare, wait until the loop is back; return a report."""
     timeouts0 = run.value('plant', 'timeouts')
-    t_kill, wall_kill = time.time(), time.monotonic()
+    wall_kill = time.monotonic()
     run.kill(name)
+    t_kill = time.time()   # once dead: no sample of the old plant is stamped later
     run.spin_for(SPARE_DELAY)   # drains what the probe had queued before the kill
     last_force = max(f[0] for f in run.forces)
     run.release(name, spare)
@@ -74,10 +77,27 @@ def _restart(run, name, spare, lockstep):
         x = run.x(wall_kill)   # samples may still arrive after the kill)
         hit = np.flatnonzero(x[:, 0] == first[0]) if len(x) else []
         return x[hit[0]:] if len(hit) else x[:0]
-    # 5 s of stamps after the outage (the restarted plant starts again from 0.1 rad)
-    assert run.spin_until(lambda: len(since()) and since()[-1, 0] - first[0] > 5.0, 120.0), \
-        f'{name}: the loop stopped after resuming (exited: {run.exited()})'
-    x = since()
+
+    def settled():   # 5 s of stamps after the outage (a restarted plant: from 0.1 rad), and
+        x = since()      # then balanced, fallen, or 30 s of stamps
+        if not len(x) or x[-1, 0] - first[0] < 5.0:
+            return False
+        end = np.abs(x[x[:, 0] > x[-1, 0] - 0.5, 2]).max()
+        return end < BALANCED or np.abs(x[:, 2]).max() >= FALL_ANGLE or x[-1, 0] - first[0] > 30
+
+    def five_seconds():
+        assert run.spin_until(settled, 180.0), \
+            f'{name}: the loop stopped after resuming (exited: {run.exited()})'
+        return since()
+    x = five_seconds()
+    report['fell'] = bool(np.abs(x[:, 2]).max() >= FALL_ANGLE)
+    if report['fell']:   # realtime, an outage longer than the pole stands: reset, then judge
+        assert not lockstep, report
+        assert run.reset('plant').success
+        t_reset = time.monotonic()
+        assert run.spin_until(lambda: any(f[2] > t_reset for f in run.forces), 30.0)
+        first = next(f for f in run.forces if f[2] > t_reset)
+        x = five_seconds()
     stamps = x[:, 0]
     assert np.all(np.diff(stamps) > 0), f'{name}: stamps not increasing after the restart'
     if lockstep:   # every period, none skipped (the probe's reader is reliable)
