@@ -25,7 +25,7 @@ from invpend_ros.params.files import config_file
 
 #: The processes whose memory is followed (``harness``: this process, with the recorder).
 NAMES = ("plant", "estimator", "controller", "harness")
-#: Seconds between two memory readings.
+#: Seconds between two memory readings (at most; a short run reads every 1/100 of it).
 INTERVAL_S = 5.0
 
 
@@ -61,17 +61,18 @@ def node_pids() -> dict[str, int]:
 
 
 class MemoryLog(threading.Thread):
-    """Read the RSS of the node processes and of this one every :data:`INTERVAL_S`."""
+    """Read the RSS of the node processes and of this one every ``interval`` s."""
 
-    def __init__(self) -> None:
+    def __init__(self, interval: float = INTERVAL_S) -> None:
         """Start empty; :meth:`stop` ends the thread."""
         super().__init__(daemon=True)
+        self.interval = interval
         self.rows: list[tuple[float, dict[str, int]]] = []
         self._halt = threading.Event()
 
     def run(self) -> None:
         """Take one reading per interval until stopped."""
-        while not self._halt.wait(INTERVAL_S):
+        while not self._halt.wait(self.interval):
             pids = dict(node_pids(), harness=os.getpid())
             sizes = {n: rss_kb(p) for n, p in pids.items()}
             self.rows.append((time.monotonic(), {n: v for n, v in sizes.items() if v}))
@@ -101,7 +102,7 @@ def run_soak(sim_s: float, domain: int | None, tmp: Path,
              log: Callable[[str], None]) -> dict[str, Any]:
     """Run the soak (``sim_s`` simulated s, lockstep 100 Hz); return its row."""
     log(f"bench: soak, lockstep single_full_state 100 Hz, {sim_s:g} s simulated")
-    memory = MemoryLog()
+    memory = MemoryLog(min(INTERVAL_S, max(0.1, sim_s / 100)))
     memory.start()
     try:
         r = harness_run(scenario(config_file("single_full_state.yaml"), ifc.LOCKSTEP, 100.0,

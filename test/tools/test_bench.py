@@ -38,7 +38,7 @@ def test_bench_smoke(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(out.read_text())
     for section in ('machine', 'floor', 'realtime', 'lockstep', 'profile', 'params', 'core',
-                    'robustness', 'goals'):
+                    'robustness', 'soak', 'goals'):
         assert section in result, section
     assert 'error' not in result['floor'], result['floor']
     hop = result['floor']['500']['one_hop_us']
@@ -77,3 +77,7 @@ def test_bench_smoke(tmp_path):
     assert '### Robustness and campaigns' in proc.stdout
     assert '### Where a lockstep step goes' in proc.stdout
     assert '### Parameter set latency' in proc.stdout
+    soak = result['soak']   # issue 19: a row with the memory of every process
+    assert soak['error'] is None and soak['missing_steps'] == 0, soak
+    assert all(soak['rss'][n] for n in ('plant', 'estimator', 'controller', 'harness')), soak
+    assert '### Soak' in proc.stdout
