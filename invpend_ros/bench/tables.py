@@ -200,6 +200,9 @@ def tables(result: dict[str, Any]) -> str:
         from invpend_ros.bench import mpc_solve
         out += ["### Law mpc: solve time per step against the LQR step", "",
                 mpc_solve.table(result["mpc"]), ""]
+    if result.get("soak"):
+        from invpend_ros.bench import soak
+        out += ["### Soak (issue 19)", "", soak.markdown(result["soak"]), ""]
     if result.get("goals"):
         out += ["### Goals", ""]
         for g in result["goals"]:
