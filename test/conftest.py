@@ -2,7 +2,8 @@
 
 Domain: ``INVPEND_TEST_DOMAIN_ID`` when set (parallel sessions on one machine must each set
 their own), otherwise one drawn from the pid and the clock, so that two sessions started
-without it rarely meet; the nodes and probes of one session share it through the environment.
+without it rarely meet; each pytest-xdist worker shifts it by its number
+(:func:`session_domain`); the nodes and probes of one worker share it through the environment.
 
 Test helpers live in ``test/support`` (this directory is on ``sys.path``: pytest inserts a
 rootdir conftest's directory), its fixtures are imported here.
@@ -20,11 +21,23 @@ import pytest
 from support.fixtures import open_probe, start_loop, start_node  # noqa: F401
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-if os.environ.get('INVPEND_TEST_DOMAIN_ID'):
-    os.environ['ROS_DOMAIN_ID'] = os.environ['INVPEND_TEST_DOMAIN_ID']
-else:
-    # 1..101: never the default domain 0, and within FastDDS' safe port range.
-    os.environ['ROS_DOMAIN_ID'] = str((os.getpid() * 7919 + time.time_ns() // 10**6) % 101 + 1)
+
+
+def session_domain(given, worker, pid, now_ms):
+    """Return this pytest process's ROS_DOMAIN_ID, 1..101 (never 0; FastDDS' safe range).
+
+    ``given`` (``INVPEND_TEST_DOMAIN_ID``) or one drawn from the pid and the clock, shifted by
+    the pytest-xdist worker's number (``gw<k>``, ``PYTEST_XDIST_WORKER``): each worker of one
+    session has a domain of its own, so that a test's loop never hears another worker's.
+    """
+    base = int(given) - 1 if given else pid * 7919 + now_ms
+    k = int(worker[2:]) if worker.startswith('gw') and worker[2:].isdigit() else 0
+    return (base + 17 * k) % 101 + 1
+
+
+os.environ['ROS_DOMAIN_ID'] = str(session_domain(
+    os.environ.get('INVPEND_TEST_DOMAIN_ID', ''), os.environ.get('PYTEST_XDIST_WORKER', ''),
+    os.getpid(), time.time_ns() // 10**6))
 
 
 def no_skip():
