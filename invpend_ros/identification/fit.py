@@ -1,4 +1,4 @@
-"""The prediction-error fit: least squares on the innovations, Gauss–Newton covariance.
+"""The prediction-error fit: least squares on the innovations, Newey–West covariance.
 
 The unknowns are the scaled physical deviations p = (θ − θ_belief)/s
 (:mod:`~invpend_ros.identification.unknowns`) and the predictor's prior state x̂⁻_0
@@ -13,21 +13,21 @@ lets θ absorb the slow drift the process noise leaves (measured: 75 % coverage 
 intervals instead of 95 %).
 :func:`scipy.optimize.least_squares` (trust-region reflective, bounds) minimises the weighted
 innovations; its Jacobian is a central difference over all the unknowns, evaluated as one
-batch of 2P + 1 predictor runs.  The covariance of the estimate is the Gauss–Newton one,
-σ̂² (JᵀJ)⁻¹ with σ̂² = SSR/(N − P) (Ljung 1999 eq 9.18).
+batch of 2P + 1 predictor runs.  The covariance of the estimate is the Newey–West sandwich
+(:func:`covariance`), not the Gauss–Newton σ̂² (JᵀJ)⁻¹ (Ljung 1999 eq 9.18), which holds
+for the optimal predictor only.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from scipy.linalg import expm
 from scipy.optimize import least_squares
 
 from invpend_ros.analysis.sampled_loop import filter_gain
-from invpend_ros.design.delay import discretize
-from invpend_ros.design.kalman import discrete_process_noise
 from invpend_ros.identification.unknowns import apply, model_of, Slot
 from invpend_ros.identification.predictor import Batch, predict
 from invpend_ros.identification.recording import Recording
@@ -85,6 +85,8 @@ class Problem:
     log_q: float = 0.0
     evaluations: int = 0
     iterations: int = 0
+    _gains: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _noise: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def n_phys(self) -> int:
@@ -113,15 +115,17 @@ class Problem:
         s = np.array([s.scale for s in self.slots])
         return b + np.asarray(p)[..., :self.n_phys] * s
 
-    def gain(self, model: CartPendulum, actuator_gain: float, log_q: float) -> np.ndarray:
-        """Return the steady-state Kalman gain K(θ, q) of one set, n_x × m.
+    def gain(self, model: CartPendulum, log_q: float) -> np.ndarray:
+        """Return the steady-state Kalman gain K(θ, q) of one set, n_x × m (cached).
+
+        K depends on θ only through the upright A (not on g_a, which scales B only), and the
+        discrete process noise is linear in q: one matrix exponential per A (Van Loan's, which
+        also gives A_d), one Riccati equation per (A, q).
 
         Parameters
         ----------
         model : CartPendulum
             The set's model.
-        actuator_gain : float
-            The set's g_a.
         log_q : float
             log10 q, clipped to :data:`LOG_Q_RANGE` (the Riccati equation stays solvable, and
             a level below the range, which the data cannot tell from it, ends the search).
@@ -131,16 +135,29 @@ class Problem:
         numpy.ndarray
             L = P⁻Cᵀ(CP⁻Cᵀ + Vn)⁻¹ of the upright ZOH model.
         """
-        A, B = model.linearize()
-        Ad, _ = discretize(A, B * actuator_gain, self.rec.period)
-        C = np.zeros((len(self.state_index), model.n_x))
-        C[np.arange(len(self.state_index)), self.state_index] = 1.0
+        A, _ = model.linearize()
         level = 10.0 ** float(np.clip(log_q, LOG_Q_RANGE[0], LOG_Q_RANGE[1]))
-        Qd = discrete_process_noise(A, self.Vd * level, self.rec.period)
+        key = (A.tobytes(), level)
+        if key in self._gains:
+            return self._gains[key]
+        if len(self._gains) > 512:
+            self._gains.clear()
+        if key[0] not in self._noise:
+            n = A.shape[0]
+            M = np.zeros((2 * n, 2 * n))
+            M[:n, :n], M[:n, n:], M[n:, n:] = -A, self.Vd, A.T
+            E = expm(M * self.rec.period)
+            Qd = E[n:, n:].T @ E[:n, n:]      # discrete_process_noise, Ad = E[n:, n:]ᵀ
+            self._noise[key[0]] = (E[n:, n:].T, 0.5 * (Qd + Qd.T))
+        Ad, Qd = self._noise[key[0]]
+        C = np.zeros((len(self.state_index), A.shape[0]))
+        C[np.arange(len(self.state_index)), self.state_index] = 1.0
         try:
-            return filter_gain(Ad, C, Qd, self.Vn)
+            K = filter_gain(Ad, C, Qd * level, self.Vn)
         except (np.linalg.LinAlgError, ValueError):
-            return np.full((model.n_x, len(self.state_index)), np.nan)
+            K = np.full((A.shape[0], len(self.state_index)), np.nan)
+        self._gains[key] = K
+        return K
 
     def batch(self, P: np.ndarray, log_q: np.ndarray | None = None) -> Batch:
         """Build the predictor batch of the unknowns P (one row per set).
@@ -164,7 +181,7 @@ class Problem:
             models.append(model_of(self.model, v))
             gains.append(v["actuator_gain"])
             delays.append(v["actuation_delay"])
-            K.append(self.gain(models[-1], gains[-1], lq))
+            K.append(self.gain(models[-1], lq))
         x0 = self.x0 + P[:, self.n_phys:] * 1e-2
         return Batch(models, np.array(gains), np.array(delays), np.array(K), x0)
 
@@ -247,7 +264,7 @@ class Fit:
 
 
 def fit(problem: Problem, max_iterations: int = 40) -> Fit:
-    """Fit θ, choose the noise level q, fit θ again; Gauss–Newton standard errors.
+    """Fit θ, choose the noise level q, fit θ again; Newey–West standard errors.
 
     Parameters
     ----------
@@ -273,11 +290,43 @@ def fit(problem: Problem, max_iterations: int = 40) -> Fit:
     sigma2 = float(r @ r) / max(r.size - n, 1)
     m = len(problem.weights)
     scale = np.array([s.scale for s in problem.slots])
+    cov = covariance(r.reshape(-1, m), J.reshape(-1, m, n))
+    std = np.sqrt(np.clip(np.diag(cov)[:problem.n_phys], 0.0, None)) * scale
+    return Fit(p, problem.theta(p), std, r.reshape(-1, m), J, sigma2, problem.iterations,
+               problem.evaluations)
 
-    def std_of(cov: np.ndarray) -> np.ndarray:
-        return np.sqrt(np.clip(np.diag(cov)[:problem.n_phys], 0.0, None)) * scale
-    return Fit(p, problem.theta(p), std_of(sigma2 * np.linalg.pinv(J.T @ J)),
-               r.reshape(-1, m), J, sigma2, problem.iterations, problem.evaluations)
+
+def covariance(r: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """Return the Newey–West covariance of the unknowns (Bartlett kernel, plug-in bandwidth).
+
+    The predictor's gain is that of the chosen noise level, not the true one, so the
+    innovations are not quite white (lags 1–3: about −0.05); σ̂²(JᵀJ)⁻¹ then overstates the
+    variance (40 seeds: 100 % coverage, spread of the z 0.83).  The sandwich
+    (JᵀJ)⁻¹ Ω (JᵀJ)⁻¹ with Ω = Σ_|τ|≤L (1 − |τ|/(L + 1)) Σ_k s_k s_{k+τ}ᵀ, s_k = J_kᵀ r_k the
+    score of sample k, is Ljung's (1999 eq 9.39) for a predictor that is not the optimal one;
+    L = ⌊4 (N/100)^{2/9}⌋ (Newey & West 1994), N/(N − P) for the degrees of freedom.
+
+    Parameters
+    ----------
+    r : numpy.ndarray
+        Weighted innovations, shape ``(N, m)``.
+    J : numpy.ndarray
+        Their Jacobian, shape ``(N, m, P)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Covariance of the unknowns, P × P.
+    """
+    N, _, P = J.shape
+    A = np.linalg.pinv(J.reshape(-1, P).T @ J.reshape(-1, P))
+    s = np.einsum("kcp,kc->kp", J, r)
+    omega = s.T @ s
+    lags = int(4.0 * (N / 100.0) ** (2.0 / 9.0))
+    for t in range(1, min(lags, N - 1) + 1):
+        G = s[:-t].T @ s[t:]
+        omega += (1.0 - t / (lags + 1.0)) * (G + G.T)
+    return A @ omega @ A * (N / max(N - P, 1))
 
 
 def _least_squares(problem: Problem, p0: np.ndarray, max_iterations: int) -> np.ndarray:

@@ -30,12 +30,12 @@ def test_predictor_simulates_as_the_plant_does():
 
 @pytest.mark.slow
 def test_intervals_cover_the_truth_over_40_seeds():
-    """95 % intervals of 3 parameters over 40 seeds (5 s each) cover the truth in >= 90 %.
+    """95 % intervals of 3 parameters over 40 seeds (5 s each) cover the truth in 90-99 %.
 
-    Measured on the first 20 of these seeds (60 intervals): 100 % covered, the errors over
-    the standard errors have a spread of 0.81 (mean -0.01): the intervals are some 20 %
-    wide of calibrated (docs/identification.md), so the issue's upper bound of 99 % is not
-    asserted.
+    Measured (Newey-West covariance, docs/identification.md): 96.7 % of the 120 intervals,
+    the errors over the standard errors have a spread of 0.90 (mean 0.09).  The three z of
+    one seed are strongly correlated (the scale direction), so 40 seeds are fewer than 120
+    independent draws: the bounds are the issue's, not tighter.
     """
     hits, z = [], []
     for seed in range(40):
@@ -46,5 +46,5 @@ def test_intervals_cover_the_truth_over_40_seeds():
             hits.append(lo <= t <= hi)
             z.append((np.ravel(r['estimates'][name])[0] - t) / np.ravel(r['std_errors'][name])[0])
     coverage = np.mean(hits)
-    assert coverage >= 0.90, (coverage, np.round(z, 2))
-    assert 0.6 < np.std(z) < 1.2 and abs(np.mean(z)) < 0.3, np.round(z, 2)
+    assert 0.90 <= coverage <= 0.99, (coverage, np.round(z, 2))
+    assert 0.8 < np.std(z) < 1.25 and abs(np.mean(z)) < 0.3, (np.std(z), np.round(z, 2))
