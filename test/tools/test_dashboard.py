@@ -440,8 +440,11 @@ def test_reset_restores_the_initial_state(live, page):
     page.number('t')
     page.page.click('[data-action="reset"]')
     page.wait_text('last_result', 'reset: ok')
+    # The probe is not spun while other tests drive the page: its reader can hold a backlog of
+    # up to 10 000 lockstep states (record_qos), which it drains before the reset's own
+    # states — at a few hundred a second on a loaded machine, so wait long enough for that.
     assert loop.spin_until(lambda: any(abs(r[2] - 0.1) < 0.005 for r in loop.states[n:]),
-                           30.0), 'no state near θ = 0.1 rad after the reset'
+                           120.0), 'no state near θ = 0.1 rad after the reset'
 
 
 def test_pause_and_resume_drive_the_lifecycle(live, page):
