@@ -116,11 +116,12 @@ def _restart(run, name, spare, lockstep):
     return report
 
 
-# Lockstep: in a fresh-clone CI run (2026-12-21) the loop answered the restarted controller's
-# first force and then stalled (no 5 s of stamps within 180 s); not reproduced or explained
-# yet (issue 19 stays open): the case runs and reports, but its failure does not fail CI.
-LOCKSTEP_STALL = pytest.mark.xfail(strict=False, reason='issue 19: a lockstep controller '
-                                   'restart stalled once after resuming (not explained yet)')
+# Lockstep: on main after this phase's merges (2026-12-21; fresh-clone CI and a quiet rerun)
+# the loop answers the restarted controller's first force and then stalls (no 5 s of stamps
+# within 180 s); it passed on the restart branch before the merges; not explained yet (issue
+# 19 stays open): the case runs and reports, but its failure does not fail CI.
+LOCKSTEP_STALL = pytest.mark.xfail(strict=False, reason='issue 19: after a lockstep controller '
+                                   'restart the loop stalls (since the merges; not explained)')
 
 
 @pytest.mark.parametrize('mode', (pytest.param('lockstep', marks=LOCKSTEP_STALL), 'realtime'))
