@@ -19,23 +19,10 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from support.loops import assert_clean_exit, LoopRun, record_qos
-from support.nodes import CONFIG, lockstep_layer, NODES
+from support.nodes import CONFIG, lockstep_layer, NODES, SLOW_POLE
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 FULL = CONFIG / 'single_full_state.yaml'
-# Starting at rest upright, without process noise and with little sensor noise, a 5 m pole
-# (unstable pole at 1.5/s, not 2.4/s) is still recoverable after the outage of a kill and
-# restart (several seconds at zero force on a heavily loaded machine).
-SLOW = """/**:
-  ros__parameters:
-    link_lengths: [5.0]
-    link_com: [5.0]
-/**/plant:
-  ros__parameters:
-    initial_state: [0.0, 0.0, 0.0, 0.0]
-    Vd: [0.0, 0.0, 0.0, 0.0]
-    Vn: [1.0e-10, 1.0e-10, 1.0e-10, 1.0e-10]
-"""
 PERIOD = 0.01
 WATCHDOG = 0.2   # watchdog_timeout in single_full_state.yaml
 BALANCED = 0.05  # rad, over the last 0.5 s
@@ -108,7 +95,7 @@ def _outage(run, t_kill, timeout=30.0):
 def _stall_kill_restart(name, tmp_path):
     """One realtime run: SIGKILL and restart ``name``, then stall it 0.3 s; return a report."""
     names = ('plant', 'estimator', 'controller') + (('monitor',) if name == 'controller' else ())
-    run = LoopRun([FULL, _layer(tmp_path, 'slow', SLOW)], tmp_path, 'realtime', names=names,
+    run = LoopRun([FULL, _layer(tmp_path, 'slow', SLOW_POLE)], tmp_path, 'realtime', names=names,
                   args={'monitor': ('--plain',)})
     estimates = []
     run.node.create_subscription(

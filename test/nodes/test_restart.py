@@ -21,25 +21,13 @@ import numpy as np
 import pytest
 
 from support.loops import assert_clean_exit, LoopRun
-from support.nodes import CONFIG, lockstep_layer, NODES
+from support.nodes import CONFIG, lockstep_layer, NODES, SLOW_POLE
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 FULL = CONFIG / 'single_full_state.yaml'
 PERIOD = 0.01
 BALANCED = 0.05   # rad, over the last 0.5 s of stamps
 SPARE_DELAY = 0.3  # s between the kill and the spare's release
-# realtime: as test_nodes_faults.py, a 5 m pole at rest, so that the zero-force outage of a
-# dead controller or estimator (seconds on a loaded machine) is recoverable
-SLOW = """/**:
-  ros__parameters:
-    link_lengths: [5.0]
-    link_com: [5.0]
-/**/plant:
-  ros__parameters:
-    initial_state: [0.0, 0.0, 0.0, 0.0]
-    Vd: [0.0, 0.0, 0.0, 0.0]
-    Vn: [1.0e-10, 1.0e-10, 1.0e-10, 1.0e-10]
-"""
 ORDER = ('controller', 'estimator', 'plant')
 FALL_ANGLE = 1.0   # single_full_state.yaml, fall_policy stop
 
@@ -128,7 +116,7 @@ LOCKSTEP_STALL = pytest.mark.xfail(strict=False, reason='issue 19: after a locks
 def test_every_single_node_restart_resumes_the_loop(tmp_path, mode):
     lockstep = mode == 'lockstep'
     slow = tmp_path / 'slow.yaml'
-    slow.write_text(SLOW)
+    slow.write_text(SLOW_POLE)
     params = [FULL, lockstep_layer(tmp_path)] if lockstep else [FULL, slow]
     run = LoopRun(params, tmp_path, mode, names=NODES + ('monitor',),
                   args={'monitor': ('--plain',)})

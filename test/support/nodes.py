@@ -281,3 +281,19 @@ class Probe:
 def _named(name, value):
     from rcl_interfaces.msg import Parameter as ParameterMsg
     return ParameterMsg(name=name, value=value)
+
+
+#: The realtime layer of the kill-and-restart tests.  Starting at rest upright, without
+#: process noise and with little sensor noise, a 5 m pole (unstable pole at 1.5/s, not
+#: 2.4/s) is still recoverable after the outage of a kill and restart (several seconds at
+#: zero force on a heavily loaded machine).
+SLOW_POLE = """/**:
+  ros__parameters:
+    link_lengths: [5.0]
+    link_com: [5.0]
+/**/plant:
+  ros__parameters:
+    initial_state: [0.0, 0.0, 0.0, 0.0]
+    Vd: [0.0, 0.0, 0.0, 0.0]
+    Vn: [1.0e-10, 1.0e-10, 1.0e-10, 1.0e-10]
+"""
