@@ -5,24 +5,10 @@ The batched loops themselves: test_batch.py; the ``roa`` tool: test/tools/test_r
 
 import numpy as np
 
-from invpend_ros.params.settings import controller_from_params
-from invpend_ros.design.lqr import design_controller
 from invpend_ros.physics.model import default_double, default_single
 from invpend_ros.analysis.attraction import largest_angles, sweep_plane
-from invpend_ros.analysis.batch import ClosedLoop, Criteria
-
-T = 0.01
-
-
-def loop_for(model, force_limit=0.0, integral="none", estimator=None):
-    d = design_controller(model, controller_from_params(model, {"integral": integral}), T)
-    return ClosedLoop(model, d, force_limit=force_limit, estimator=estimator)
-
-
-def pic_states(thetas):
-    x0 = np.zeros((len(thetas), 4))
-    x0[:, 1] = thetas
-    return x0
+from invpend_ros.analysis.batch import Criteria
+from support.closed_loops import loop_for
 
 
 def test_stronger_force_limit_gives_larger_region():

@@ -2,24 +2,11 @@
 
 import numpy as np
 
-from invpend_ros.analysis.batch import BatchKalman, ClosedLoop, Criteria, simulate_batch
-from invpend_ros.design.lqr import design_controller
+from invpend_ros.analysis.batch import BatchKalman, Criteria, simulate_batch
 from invpend_ros.estimation.filters import KalmanEstimator
-from invpend_ros.params.settings import controller_from_params, estimator_from_params
+from invpend_ros.params.settings import estimator_from_params
 from invpend_ros.physics.model import default_single
-
-T = 0.01
-
-
-def loop_for(model, force_limit=0.0, integral="none", estimator=None):
-    d = design_controller(model, controller_from_params(model, {"integral": integral}), T)
-    return ClosedLoop(model, d, force_limit=force_limit, estimator=estimator)
-
-
-def pic_states(thetas):
-    x0 = np.zeros((len(thetas), 4))
-    x0[:, 1] = thetas
-    return x0
+from support.closed_loops import loop_for, pic_states, T
 
 
 def test_pic_region_contains_small_and_excludes_large_angle_with_force_limit():
