@@ -219,8 +219,10 @@ def test_realtime_time_is_seconds_since_the_loop_started(tmp_path, browser):
 
     The stamps are wall-clock (the plant's clock: sample j at t0 + j·T).  The dashboard is
     started seconds after the loop, so "since the dashboard first heard a stamp" would read
-    low: the page must show now − t0 (t0 the first stamp the probe recorded), within 1.5 s.
-    Runs first, with a loop of its own, before the module's lockstep loop starts.
+    low: the page must show a stamp − t0 (t0 the first stamp the probe recorded) of a sample
+    published after the dashboard started (it hears no older one) and before the page was
+    read — no bound on how far the page lags behind, which is the machine's load, not the
+    page's arithmetic.  Runs first, with a loop of its own, before the module's lockstep loop.
     """
     loop = LoopRun([CONFIG / 'single_full_state.yaml'], tmp_path, 'realtime')
     dash = page = None
@@ -228,14 +230,16 @@ def test_realtime_time_is_seconds_since_the_loop_started(tmp_path, browser):
         loop.wait_started()
         t0 = loop.states[0][0]
         loop.spin_for(max(0.0, 4.0 - (time.time() - t0)))
+        started = time.time() - t0         # the dashboard hears no stamp older than this
+        assert started > 4.0
         dash = DashboardProcess(loop.ns, tmp_path)
         page = Page(browser, dash.url)
         page.number('t', timeout=60.0)
         view = drawn(page)
         since = time.time() - t0
         check_time_axes(view, 'realtime, since the loop started')
-        assert view['t'] == pytest.approx(since, abs=1.5), (view['t'], since)
-        assert since > 4.0
+        # shown with one decimal; one period (10 ms) of stamp granularity besides
+        assert started - 0.1 <= view['t'] <= since + 0.1, (started, view['t'], since)
         assert 'since start' in page.page.locator('dd[data-key="sim_time_s"]').inner_text()
         check_margins(loop, page)
     finally:
