@@ -15,7 +15,7 @@ rc=0
 # BLAS single-threaded: its threads only fight the node processes for the cores.
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 export MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
-python -m pytest test -q -p randomly -n "${INVPEND_TEST_WORKERS:-0}" --dist loadfile "$@" \
+python -m pytest test -q -p randomly --durations=25 -n "${INVPEND_TEST_WORKERS:-0}" --dist loadfile "$@" \
   || rc=$?
 if [ "$rc" -eq 5 ]; then
   echo "[test] pytest collected no tests: treating as failure" >&2

@@ -57,14 +57,18 @@ def _restart(run, name, spare, lockstep):
             return next((f for f in after if f[0] > t_kill), None)
         return next((f for f in after if f[0] > last_force), None)
     assert run.spin_until(lambda: back() is not None, 60.0), \
-        f'{name}: the loop did not resume (exited: {run.exited()}, plant: {run.diag.get("plant")})'
+        f'{name}: the loop did not resume (exited: {run.exited()}, diagnostics: {run.diag})'
     first = back()
     report = {'outage_s': (first[0] - t_kill) if not lockstep else (first[2] - wall_kill)}
 
-    def since():   # from the answered sample on, in arrival order (the dead plant's last
-        x = run.x(wall_kill)   # samples may still arrive after the kill)
+    def since():   # from the answered sample on, in arrival order.  Lockstep: the first
+        # force may answer the sample the plant published just before the kill (the old
+        # controller's last force stepped it; the new one is handed the estimator's last
+        # estimate), which the probe received before wall_kill: look 1 s further back (a
+        # stamp is unique there: the plant's new run starts at 0 long after its old one did)
+        x = run.x(wall_kill - 1.0)
         hit = np.flatnonzero(x[:, 0] == first[0]) if len(x) else []
-        return x[hit[0]:] if len(hit) else x[:0]
+        return x[hit[-1]:] if len(hit) else x[:0]
 
     def settled():   # 5 s of stamps after the outage (a restarted plant: from 0.1 rad), and
         x = since()      # then balanced, fallen, or 30 s of stamps
@@ -75,7 +79,8 @@ def _restart(run, name, spare, lockstep):
 
     def five_seconds():
         assert run.spin_until(settled, 180.0), \
-            f'{name}: the loop stopped after resuming (exited: {run.exited()})'
+            f'{name}: the loop stopped after resuming (exited: {run.exited()}, answered ' \
+            f'{first}, states since: {len(since())}, last: {run.states[-1]})'
         return since()
     x = five_seconds()
     report['fell'] = bool(np.abs(x[:, 2]).max() >= FALL_ANGLE)
@@ -104,15 +109,7 @@ def _restart(run, name, spare, lockstep):
     return report
 
 
-# Lockstep: on main after this phase's merges (2026-12-21; fresh-clone CI and a quiet rerun)
-# the loop answers the restarted controller's first force and then stalls (no 5 s of stamps
-# within 180 s); it passed on the restart branch before the merges; not explained yet (issue
-# 19 stays open): the case runs and reports, but its failure does not fail CI.
-LOCKSTEP_STALL = pytest.mark.xfail(strict=False, reason='issue 19: after a lockstep controller '
-                                   'restart the loop stalls (since the merges; not explained)')
-
-
-@pytest.mark.parametrize('mode', (pytest.param('lockstep', marks=LOCKSTEP_STALL), 'realtime'))
+@pytest.mark.parametrize('mode', ('lockstep', 'realtime'))
 def test_every_single_node_restart_resumes_the_loop(tmp_path, mode):
     lockstep = mode == 'lockstep'
     slow = tmp_path / 'slow.yaml'
