@@ -29,8 +29,11 @@ NODES = ('plant', 'estimator', 'controller')
 #: wait for something that must happen, generous because a node's start-up (imports, DDS
 #: participant) takes 10-30 s on the loaded 2-core machine; a passing test never waits it out.
 DISCOVERY = 60.0
-#: How long a node may take to exit after its stop signal before it counts as hung.
-STOP_TIMEOUT = 20.0
+#: How long a node may take to exit after its stop signal before it counts as hung.  Not a
+#: timing check: Fast DDS's participant deletion can busy-wait for tens of seconds while a
+#: discovery callback is in flight (peers exiting at the same moment; seen twice as a monitor
+#: in ``Node.destroy_node`` for > 20 s; docs/limits.md), which is slow, not hung.
+STOP_TIMEOUT = 60.0
 _counter = itertools.count(1)
 #: Ends the launcher's own arguments; what follows is the harness's node command.
 _COMMAND = '--invpend-test-command'
