@@ -107,15 +107,21 @@ def test_lockstep_inactive_estimator(tmp_path, start_loop):
     # 3 steps by the plant's timeout only: each holds the last force, open loop
     timeouts = int(run.wait_diag('plant', lambda *e: True, timeout=15.0)[2][ifc.TIMEOUTS])
     assert lcs['estimator'].set('deactivate')
-    n0 = len(run.states)
-    assert run.spin_until(lambda: len(run.states) >= n0 + 3, 20.0)
     assert run.wait_diag('estimator', lambda *e: e[2][ifc.LIFECYCLE_STATE] == 'inactive')
+    assert run.wait_diag('plant', lambda *e: int(e[2][ifc.TIMEOUTS]) >= timeouts + 3, 30.0)
     assert lcs['estimator'].set('activate')
-    skipped = {round(r[0] / T) for r in run.states[n0 + 1:n0 + 3]}
+    t_active = run.states[-1][0]
     assert run.spin_until(lambda: len(estimates) > 0 and estimates[-1] * 1e-9 >
-                          run.states[n0 + 2][0] + 3.0, 30.0)
-    assert not skipped & {round(s * 1e-9 / T) for s in estimates}, 'estimated while inactive'
-    assert run.wait_diag('plant', lambda *e: int(e[2][ifc.TIMEOUTS]) >= timeouts + 2)
+                          t_active + 3.0, 30.0)
+    # the samples the plant stepped by its timeout are those no force answers (the probe's
+    # readers are reliable and deep: it has every sample and every force), judged on the
+    # stamps, not on when the probe happened to receive them
+    answered = {round(f[0] / T) for f in run.forces}
+    skipped = {round(r[0] / T) for r in run.states} - answered
+    skipped = {k for k in skipped if k < max(answered)}   # not the newest, still to answer
+    assert len(skipped) >= 3, skipped
+    both = skipped & {round(s * 1e-9 / T) for s in estimates}
+    assert not both, ('estimated while inactive', both, sorted(skipped))
     codes = run.stop()
     theta = np.abs(run.x()[:, 2])   # pole1 angle; single.yaml starts at 0.1 rad
     assert theta.max() < 0.5 and theta[-20:].max() < 0.1, ('not balanced', theta[::25])

@@ -88,7 +88,7 @@ def test_a_known_delay_is_designed_for_by_the_nodes(tmp_path, start_loop, config
     dmargin, ms = float(v['delay_margin_s']), float(v['sensitivity_peak'])
     assert 0 < dmargin < math.inf and 1 <= ms < math.inf
     assert float(v['gain_margin_lower']) < 1 < float(v['gain_margin_upper'])
-    assert 'margins (design delay' in codes['controller'][1]
+    assert 'margins (design delay' in codes['loop' if 'loop' in codes else 'controller'][1]
 
 
 def _peak_is(want):

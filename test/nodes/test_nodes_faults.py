@@ -96,7 +96,7 @@ def _stall_kill_restart(name, tmp_path):
     """One realtime run: SIGKILL and restart ``name``, then stall it 0.3 s; return a report."""
     names = ('plant', 'estimator', 'controller') + (('monitor',) if name == 'controller' else ())
     run = LoopRun([FULL, _layer(tmp_path, 'slow', SLOW_POLE)], tmp_path, 'realtime', names=names,
-                  args={'monitor': ('--plain',)})
+                  args={'monitor': ('--plain',)}, compose=False)   # a node is killed
     estimates = []
     run.node.create_subscription(
         JointState, 'state_estimate',

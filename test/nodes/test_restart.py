@@ -68,7 +68,12 @@ def _restart(run, name, spare, lockstep):
         # stamp is unique there: the plant's new run starts at 0 long after its old one did)
         x = run.x(wall_kill - 1.0)
         hit = np.flatnonzero(x[:, 0] == first[0]) if len(x) else []
-        return x[hit[-1]:] if len(hit) else x[:0]
+        if len(hit):
+            return x[hit[-1]:]
+        # realtime: the probe reads best-effort, and a new plant's first samples can go out
+        # before the probe has matched it; judge from the samples it got, after that force
+        later = run.x(first[2]) if not lockstep else x[:0]
+        return later[later[:, 0] >= first[0]] if len(later) else later
 
     def settled():   # 5 s of stamps after the outage (a restarted plant: from 0.1 rad), and
         x = since()      # then balanced, fallen, or 30 s of stamps
@@ -116,7 +121,7 @@ def test_every_single_node_restart_resumes_the_loop(tmp_path, mode):
     slow.write_text(SLOW_POLE)
     params = [FULL, lockstep_layer(tmp_path)] if lockstep else [FULL, slow]
     run = LoopRun(params, tmp_path, mode, names=NODES + ('monitor',),
-                  args={'monitor': ('--plain',)})
+                  args={'monitor': ('--plain',)}, compose=False)   # each node is killed
     monitor_log = run.procs['monitor'].stdout_path
     reports = {}
     try:

@@ -28,21 +28,31 @@ def record_qos(mode):
 
 
 class LoopRun:
-    """Nodes as OS processes in a fresh namespace; the probe records true_state, force, diag.
+    """Nodes in a fresh namespace; the probe records true_state, force, diag.
 
+    The plant, estimator and controller run *composed* — one ``loop`` process, still three
+    nodes on the loop topics (issue 17: what the tests use where process separation is not
+    the subject) — unless ``compose=False``, some of the three are not started, or one of them
+    has its own arguments; then each is an OS process of its own.  Other nodes (``monitor``)
+    are always processes of their own.  ``procs`` is keyed by process (``loop`` when composed).
     ``states`` rows: (stamp s, x…, effort, wall); ``forces`` rows: (stamp s, u, wall);
     ``diag[node]`` = the latest (level, message, values) of ``<node>: loop``.  Stopped by
     :meth:`stop` (once; later calls return the same codes), by leaving a ``with`` block, or
     by the teardown of the ``start_loop`` fixture (support/fixtures.py) that started it.
     """
 
-    def __init__(self, params, log_dir, mode, names=NODES, ros_args=None, args=None):
+    def __init__(self, params, log_dir, mode, names=NODES, ros_args=None, args=None,
+                 compose=None):
         """Start the named nodes with the params files, the probe and its recordings."""
         self.ns = fresh_namespace()
         # the plant waits for the probe's true_state reader (a later layer may say otherwise)
         self.mode, self.log_dir = mode, log_dir
         self.params = [observer_layer(log_dir), *params]
         self.ros_args, self.args = dict(ros_args or {}), dict(args or {})
+        own = any(n in self.ros_args or n in self.args for n in NODES)
+        can = set(NODES) <= set(names) and not own
+        assert can or not compose, 'compose=True needs the three loop nodes, none with own args'
+        self.composed = can if compose is None else bool(compose)
         self.procs, self.old, self.codes = {}, [], None
         self.probe = Probe(self.ns)
         try:
@@ -57,7 +67,7 @@ class LoopRun:
         force = self.node.create_subscription(WrenchStamped, 'force', self._on_force,
                                               record_qos(mode))
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
-        for n in names:
+        for n in ('loop', *(n for n in names if n not in NODES)) if self.composed else names:
             self.start(n)
         # The plant waits for the probe's true_state reader (observers), not for its force
         # reader: that one must match the controller's writer before the first force, or a
@@ -163,7 +173,8 @@ class LoopRun:
         self.procs[name] = spare
 
     def kill(self, name, sig=signal.SIGKILL):
-        """Send ``sig`` to a node; with SIGKILL wait for it and keep its log."""
+        """Send ``sig`` to a node's process; with SIGKILL wait for it and keep its log."""
+        assert name in self.procs, f'{name}: no process of its own (LoopRun(compose=False))'
         p = self.procs[name]
         p.proc.send_signal(sig)
         if sig == signal.SIGKILL:
