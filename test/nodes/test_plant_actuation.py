@@ -48,7 +48,7 @@ def margins():
 
 def _harness(tmp_path, name, sets, duration=DURATION):
     sc = Scenario(params_file=FULL, duration=duration, time_mode='lockstep', sets=sets,
-                  plot=False, namespace=fresh_namespace(), out=tmp_path / name)
+                  plot=False, namespace=fresh_namespace(), out=tmp_path / name, compose=True)
     result = run(sc, log=lambda _msg: None)
     assert result.completed, result.error
     return result, read_csv(result.out / 'run.csv')

@@ -41,8 +41,8 @@ def run(tmp_path_factory):
     env = with_package_path(os.environ)
     p = subprocess.run([sys.executable, '-m', 'invpend_ros.tools.harness',
                         '--params-file', str(SWINGUP), '--duration', '20',
-                        '--time-mode', 'lockstep', '--out', str(out), '--no-plot', '--json'],
-                       capture_output=True, text=True, timeout=150, env=env, cwd=ROOT)
+                        '--time-mode', 'lockstep', '--compose', '--out', str(out), '--no-plot',
+                        '--json'], capture_output=True, text=True, timeout=150, env=env, cwd=ROOT)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
     summary = json.loads(p.stdout)
     table = run_table.read_csv(out / 'run.csv')

@@ -147,8 +147,8 @@ def test_lockstep_triple_balances_in_the_nodes(tmp_path):
     env = with_package_path(os.environ)
     p = subprocess.run([sys.executable, '-m', 'invpend_ros.tools.harness', '--params-file',
                         str(ROOT / 'config' / 'triple.yaml'), '--duration', '8',
-                        '--time-mode', 'lockstep', '--out', str(out), '--no-plot', '--json'],
-                       capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+                        '--time-mode', 'lockstep', '--compose', '--out', str(out), '--no-plot',
+                        '--json'], capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
     s = json.loads(p.stdout)
     assert s['completed'] and s['stabilised'], s['stabilised_reason']

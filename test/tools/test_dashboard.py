@@ -250,6 +250,43 @@ def test_realtime_time_is_seconds_since_the_loop_started(tmp_path, browser):
         assert code == 0 and 'Traceback' not in err, err[-3000:]
 
 
+def test_a_restarted_plant_is_a_new_run_on_the_page(tmp_path, browser):
+    """Lockstep, the plant SIGKILLed and replaced: the page's time starts again (issue 19).
+
+    The new plant's run starts at t = 0: the title's t falls back below the old run's, the
+    charts drop the old run's samples (none newer than the title's t) and the axes still read
+    seconds since the start; the dashboard stays up and exits cleanly.
+    """
+    loop = LoopRun([CONFIG / 'single_full_state.yaml', lockstep_layer(tmp_path)], tmp_path,
+                   'lockstep', compose=False)   # the plant is killed
+    dash = page = None
+    try:
+        spare = loop.start('plant', '_restarted', standby=True)
+        loop.wait_started()
+        dash = DashboardProcess(loop.ns, tmp_path)
+        page = Page(browser, dash.url)
+        page.page.wait_for_function(
+            '() => parseFloat(document.querySelector(\'[data-field="t"]\').textContent) > 3',
+            timeout=120_000)
+        before = drawn(page)['t']
+        loop.swap_in('plant', spare, delay=0.3)
+        page.page.wait_for_function(
+            'b => { const t = parseFloat(document.querySelector(\'[data-field="t"]\')'
+            '.textContent); return t < b - 1 && t > 0.5 && samples.length >= 2; }',
+            arg=before, timeout=120_000)
+        view = drawn(page)
+        check_time_axes(view, 'lockstep, simulated')
+        span = page.page.evaluate('() => [samples[0].t, samples[samples.length - 1].t]')
+        assert 0.0 <= span[0] <= span[1] <= view['t'] + 0.05 < before, (span, view['t'], before)
+        assert dash.proc.poll() is None, 'the dashboard died at the new run'
+    finally:
+        if page is not None:
+            page.close()
+        code, err = dash.stop() if dash else (0, '')
+        loop.stop()
+    assert code == 0 and 'Traceback' not in err, err[-3000:]
+
+
 # ------------------------------------------------------------------ the node's logic, no ROS
 def test_margins_view_colours_the_delay_margin_against_the_latency():
     """≥ 2× p99 green (ok), ≥ 1× amber (tight), below red (exceeded); inf: none; NaN: unknown."""

@@ -52,7 +52,7 @@ def identified(tmp_path_factory):
     """Record through the nodes, identify with the default set; (dir, result)."""
     out = tmp_path_factory.mktemp('sysid')
     p = _run('invpend_ros.tools.harness', '--params-file', FULL, '--time-mode', 'lockstep',
-             '--duration', '20', '--namespace', f'/sysid{os.getpid()}', '--no-plot',
+             '--compose', '--duration', '20', '--namespace', f'/sysid{os.getpid()}', '--no-plot',
              '--out', out / 'run', *_sets(TRUTH),
              *_sets({'excitation': 'prbs', 'excitation_amplitude': 2.0}, 'controller'))
     assert p.returncode == 0, p.stdout + p.stderr
@@ -130,7 +130,7 @@ def test_identified_belief_restores_the_margins_and_balances_single_yaml(identif
         yaml.safe_load(layer.read_text())['/**']['ros__parameters'])
     (out / 'single_identified.yaml').write_text(yaml.safe_dump(merged))
     p = _run('invpend_ros.tools.harness', '--params-file', out / 'single_identified.yaml',
-             '--time-mode', 'lockstep', '--duration', '10', '--no-plot', '--json',
+             '--time-mode', 'lockstep', '--compose', '--duration', '10', '--no-plot', '--json',
              '--namespace', f'/sysid{os.getpid()}b', '--out', out / 'balanced',
              '--require-stable', *_sets(TRUTH))
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
