@@ -163,7 +163,7 @@ def replay(plan: Plan, args: argparse.Namespace, verdicts: Sequence[dict],
         sets = [f"plant.{name}={json.dumps(value)}" for name, value in plan.cases[i].items()]
         sc = harness.Scenario(params_file=args.params_file, duration=args.duration,
                               time_mode=ifc.LOCKSTEP, sets=sets, plot=False, namespace=namespace,
-                              out=base / f"{i:04d}")
+                              out=base / f"{i:04d}", compose=args.compose)
         result = harness.run(sc, log=lambda _msg: None)
         if not result.completed:
             raise CampaignError(f"--nodes: replay {i} did not complete: {result.error}")
@@ -221,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, help="local cluster size (default: the cores)")
     ap.add_argument("--nodes", type=int, default=0, metavar="K",
                     help="replay the first K samples through the real nodes (lockstep)")
+    ap.add_argument("--compose", action="store_true",
+                    help="with --nodes: the three nodes in one process (the harness's "
+                         "--compose)")
     ap.add_argument("--json", action="store_true", help="print the JSON report")
     ap.add_argument("--out", type=Path, help="write campaign.json, cases.csv, success.png here")
     return ap

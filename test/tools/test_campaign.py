@@ -164,7 +164,7 @@ def test_replay_through_the_nodes_agrees(tmp_path, params, vary):
     args = campaign.build_parser().parse_args(
         ["--params-file", str(params), "--time-mode", "lockstep", "--duration", "4",
          *[a for v in vary for a in ("--vary", v)], "--samples", "3", "--seed", "5",
-         "--nodes", "3", "--out", str(tmp_path)])
+         "--nodes", "3", "--compose", "--out", str(tmp_path)])
     plan = campaign.make_plan(args)
     truths = [truth_from_params(plan.params["plant"], c) for c in plan.cases]
     batch = cs.simulate(plan.belief, truths, plan.steps)
