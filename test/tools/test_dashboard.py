@@ -253,8 +253,8 @@ def test_realtime_time_is_seconds_since_the_loop_started(tmp_path, browser):
 def test_a_restarted_plant_is_a_new_run_on_the_page(tmp_path, browser):
     """Lockstep, the plant SIGKILLed and replaced: the page's time starts again (issue 19).
 
-    The new plant's run starts at t = 0: the title's t falls back below the old run's, the
-    charts drop the old run's samples (none newer than the title's t) and the axes still read
+    The new plant's run starts at t = 0: the title's t falls back below the old run's (20 s
+    in), the charts drop the old run's samples (none newer than the title's t) and the axes read
     seconds since the start; the dashboard stays up and exits cleanly.
     """
     loop = LoopRun([CONFIG / 'single_full_state.yaml', lockstep_layer(tmp_path)], tmp_path,
@@ -265,19 +265,33 @@ def test_a_restarted_plant_is_a_new_run_on_the_page(tmp_path, browser):
         loop.wait_started()
         dash = DashboardProcess(loop.ns, tmp_path)
         page = Page(browser, dash.url)
-        page.page.wait_for_function(
-            '() => parseFloat(document.querySelector(\'[data-field="t"]\').textContent) > 3',
-            timeout=120_000)
+        # the probe is spun meanwhile: a lockstep plant does not outrun its reliable readers
+        shown = '() => parseFloat(document.querySelector(\'[data-field="t"]\').textContent)'
+        assert loop.spin_until(lambda: page.page.evaluate(shown) > 20, 180.0, every=0.5), \
+            'the page never showed t > 20 s'   # the dashboard hears the new run well before
         before = drawn(page)['t']
+        # every change of the title's t, as it happens (the new run passes any window a
+        # poll could wait for in a fraction of a second): the first fall of more than 1 s,
+        # with the charts' newest sample at that moment (the observer runs after the
+        # frame's handler has updated the samples)
+        page.page.evaluate(
+            '() => { const e = document.querySelector(\'[data-field="t"]\');'
+            ' window.__drop = null; let prev = parseFloat(e.textContent);'
+            ' new MutationObserver(() => { const t = parseFloat(e.textContent);'
+            ' if (window.__drop === null && t < prev - 1) window.__drop = [prev, t,'
+            ' samples.length, samples.length ? samples[samples.length - 1].t : null];'
+            ' prev = t; }).observe(e, {childList: true, characterData: true, subtree: true});'
+            ' }')
         loop.swap_in('plant', spare, delay=0.3)
-        page.page.wait_for_function(
-            'b => { const t = parseFloat(document.querySelector(\'[data-field="t"]\')'
-            '.textContent); return t < b - 1 && t > 0.5 && samples.length >= 2; }',
-            arg=before, timeout=120_000)
-        view = drawn(page)
-        check_time_axes(view, 'lockstep, simulated')
-        span = page.page.evaluate('() => [samples[0].t, samples[samples.length - 1].t]')
-        assert 0.0 <= span[0] <= span[1] <= view['t'] + 0.05 < before, (span, view['t'], before)
+        assert loop.spin_until(lambda: page.page.evaluate('() => window.__drop !== null'),
+                               120.0, every=0.5), ('the page time did not fall back',
+                                                   page.page.evaluate(shown), before)
+        old, t, n, newest = page.page.evaluate('() => window.__drop')
+        # the old run's time, then the new run's from its start; the charts hold only the
+        # new run's samples (a kept old one would be newer than t)
+        assert old >= before and n >= 1 and newest <= t + 1e-9, (old, t, n, newest)
+        page.page.wait_for_function('() => samples.length >= 2', timeout=60_000)
+        check_time_axes(drawn(page), 'lockstep, simulated')
         assert dash.proc.poll() is None, 'the dashboard died at the new run'
     finally:
         if page is not None:
