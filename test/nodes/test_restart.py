@@ -70,9 +70,11 @@ def _restart(run, name, spare, lockstep):
         hit = np.flatnonzero(x[:, 0] == first[0]) if len(x) else []
         if len(hit):
             return x[hit[-1]:]
-        # realtime: the probe reads best-effort, and a new plant's first samples can go out
-        # before the probe has matched it; judge from the samples it got, after that force
-        later = run.x(first[2]) if not lockstep else x[:0]
+        # the probe never got that sample: a new plant's first samples can go out before the
+        # probe has matched its writer (realtime: best effort; lockstep under load: the
+        # writer's 100-sample history had moved on — seen with two of these tests at once);
+        # judge from the samples it got after that force (the old plant was long dead)
+        later = run.x(first[2])
         return later[later[:, 0] >= first[0]] if len(later) else later
 
     def settled():   # 5 s of stamps after the outage (a restarted plant: from 0.1 rad), and
