@@ -84,7 +84,10 @@ def test_plant_only_gain_and_delay_against_the_margins(tmp_path, margins, name, 
     if stays:   # up: no fall, and |θ| < 0.05 rad over the last 2 s
         assert plant['failure'] == 'none' and np.abs(x[-200:, 1]).max() < 0.05
     else:
-        assert plant['failure'] == 'fell' and not s['stabilised'], s['stabilised_reason']
+        # judged on the recorded states (the harness's verdict): the plant's 1 Hz status may
+        # predate the fall when a short composed run ends (it is 'none' or 'fell' then)
+        assert not s['stabilised'] and 'fell' in s['stabilised_reason'], s['stabilised_reason']
+        assert np.abs(x[:, 1]).max() >= 1.0 and plant['failure'] in ('none', 'fell'), plant
     assert _agree(table, {name: value}) < 1e-9
 
 

@@ -609,11 +609,15 @@ def test_title_and_axes_read_seconds_since_the_start(live, page):
     view = drawn(page)
     check_time_axes(view, 'lockstep, simulated')
     # the plant's own clock as the page shows it (sim_time_s = k·T, its 1 Hz status; the
-    # probe's recording may trail the loop by many seconds on a loaded machine)
-    both = page.page.evaluate('() => [parseFloat(document.querySelector(\'[data-field="t"]\')'
-                              '.textContent), parseFloat(document.querySelector('
-                              '\'dd[data-key="sim_time_s"]\').textContent)]')
-    assert both[1] - 0.1 <= both[0] <= both[1] + 3.0, both
+    # probe's recording may trail the loop by many seconds on a loaded machine).  The status
+    # is up to a wall second or so old, i.e. real_time_factor (same status) × that in
+    # simulated time: 3 wall s of it allowed (composed, lockstep runs at 5-6x real time)
+    t, sim, rtf = page.page.evaluate(
+        '() => [\'[data-field="t"]\', \'dd[data-key="sim_time_s"]\','
+        ' \'dd[data-key="real_time_factor"]\'].map('
+        's => parseFloat(document.querySelector(s).textContent))')
+    assert math.isfinite(rtf) and rtf > 0, rtf
+    assert sim - 0.1 <= t <= sim + 3.0 * max(rtf, 1.0), (t, sim, rtf)
 
 
 def test_margins_panel_shows_the_controller_diagnostics(live, page):
