@@ -28,7 +28,8 @@ import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from support.loops import LoopRun
+from sensor_msgs.msg import JointState
+from support.loops import LoopRun, record_qos
 from support.nodes import CONFIG, DISCOVERY, lockstep_layer, node_env, ROOT
 
 playwright = pytest.importorskip('playwright.sync_api', reason='playwright is not installed '
@@ -491,15 +492,22 @@ def test_reset_restores_the_initial_state(live, page):
     loop = live[0]
     assert loop.spin_until(lambda: len(loop.states) > 10 and abs(loop.states[-1][2]) < 0.02,
                            90.0), 'the loop did not settle'
-    n = len(loop.states)
-    page.number('t')
-    page.page.click('[data-action="reset"]')
-    page.wait_text('last_result', 'reset: ok')
-    # The probe is not spun while other tests drive the page: its reader can hold a backlog of
-    # up to 10 000 lockstep states (record_qos), which it drains before the reset's own
-    # states — at a few hundred a second on a loaded machine, so wait long enough for that.
-    assert loop.spin_until(lambda: any(abs(r[2] - 0.1) < 0.005 for r in loop.states[n:]),
-                           120.0), 'no state near θ = 0.1 rad after the reset'
+    # A reader of its own, from just before the reset: the probe's recording reader can hold
+    # a backlog of 10 000 lockstep states from the tests that drove the page without spinning
+    # it, and a composed lockstep loop (5-6x real time) outruns its draining, so the reset's
+    # own states would be pushed out of that queue before the probe reached them.
+    theta = []
+    sub = loop.node.create_subscription(JointState, 'true_state',
+                                        lambda m: theta.append(m.position[1]),
+                                        record_qos('lockstep'))
+    try:
+        page.number('t')
+        page.page.click('[data-action="reset"]')
+        page.wait_text('last_result', 'reset: ok')
+        assert loop.spin_until(lambda: any(abs(th - 0.1) < 0.005 for th in theta), 120.0), \
+            'no state near θ = 0.1 rad after the reset'
+    finally:
+        loop.node.destroy_subscription(sub)
 
 
 def test_pause_and_resume_drive_the_lifecycle(live, page):
