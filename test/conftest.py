@@ -76,6 +76,8 @@ def pytest_configure(config):
     config.addinivalue_line('markers', 'flake8: flake8 check')
     config.addinivalue_line('markers', 'pep257: pep257 check')
     config.addinivalue_line('markers', 'slow: tests that take more than a few seconds')
+    config.addinivalue_line('markers', 'wallclock: a realtime loop judged against its deadlines; '
+                            'scripts/test.sh runs these one at a time, nothing beside them')
 
 
 def pytest_report_header(config):

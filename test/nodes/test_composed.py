@@ -65,6 +65,7 @@ def test_lockstep_composed_gives_the_three_process_trajectory(tmp_path):
           f"composed {composed.summary['real_time_factor']:.2f}")
 
 
+@pytest.mark.wallclock
 def test_realtime_composed_stays_up(tmp_path):
     res = _run(tmp_path, True, mode='realtime', duration=5.0)
     assert res.completed, res.error

@@ -160,6 +160,7 @@ def test_lockstep_pause_and_resume_is_transparent(tmp_path, start_loop):
     assert np.array_equal(run.x()[:samples, :-1], reference.x()[:samples, :-1])
 
 
+@pytest.mark.wallclock
 def test_realtime_inactive_controller_meets_the_watchdog(start_loop):
     # full state (delay margin 152 ms), not the cart-only single.yaml: its 7.8 ms delay margin is
     # below the realtime latency p99 of a busy box (13-16 ms measured in a CI run, where it fell)

@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from support.loops import assert_clean_exit, LoopRun, record_qos
 from support.nodes import CONFIG
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.wallclock]
 SECOND = 1_000_000_000
 REINIT_GAP_NS = round(default('reinit_gap') * SECOND)   # the configs leave it unset
 AT_REST = '/**/plant:\n  ros__parameters:\n    initial_state: [0.0, 0.0, 0.0, 0.0]\n'

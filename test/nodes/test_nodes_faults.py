@@ -179,6 +179,7 @@ def realtime_faults(tmp_path_factory):
     return results
 
 
+@pytest.mark.wallclock
 @pytest.mark.parametrize('name', SCENARIOS)
 def test_realtime_stall_then_kill_and_restart(realtime_faults, name):
     result = realtime_faults[name]
@@ -272,8 +273,12 @@ def test_lockstep_fall_stop_track_limit_continue_and_reset(tmp_path):
         t = _sim_now(run)
         run.spin_until(lambda: _sim_now(run) > t + 2.0, 10.0)
         going = _since(run, t)
-        assert np.ptp(going[:, 1]) > 0.05 and np.abs(going[:, 5]).max() > 0.0, \
-            'fall_policy continue froze the plant'
+        # not frozen (stop freezes the state exactly and zeroes the force): the state moves and
+        # the force acts.  No bound on how far the cart moves in these 2 s: the hit is heard on
+        # the 1 Hz diagnostics, by when a fast (composed) lockstep loop may have the cart at
+        # its 1 m setpoint already (measured ptp 0.039 m, settling)
+        assert len(going) > 50 and np.ptp(going[:, 1:5], axis=0).max() > 0.0 \
+            and np.abs(going[:, 5]).max() > 0.0, 'fall_policy continue froze the plant'
         report['cart_after_hit_m'] = float(going[-1, 1])
         assert report['cart_after_hit_m'] > 0.3, report  # on past the 0.3 m limit to x = 1
         # back to the start: the plant jumps 1.3 m, so the estimator and the controller

@@ -128,6 +128,7 @@ def _gain(rec):
     return values.get('K')
 
 
+@pytest.mark.wallclock
 def test_realtime_stays_up_and_live_q_change(tmp_path):
     results = {}
 

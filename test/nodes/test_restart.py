@@ -116,7 +116,8 @@ def _restart(run, name, spare, lockstep):
     return report
 
 
-@pytest.mark.parametrize('mode', ('lockstep', 'realtime'))
+@pytest.mark.parametrize('mode', ('lockstep',
+                                  pytest.param('realtime', marks=pytest.mark.wallclock)))
 def test_every_single_node_restart_resumes_the_loop(tmp_path, mode):
     lockstep = mode == 'lockstep'
     slow = tmp_path / 'slow.yaml'

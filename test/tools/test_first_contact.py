@@ -29,6 +29,7 @@ def _harness(args, cwd):
                           env=env, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.wallclock
 def test_the_no_argument_run_balances(tmp_path):
     """``harness`` alone: the full-state config in realtime for 10 s stabilises."""
     proc = _harness([], cwd=ROOT)

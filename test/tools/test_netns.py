@@ -61,6 +61,7 @@ def test_link_is_removed_even_when_the_run_fails():
 
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.wallclock
 @pytest.mark.usefixtures('available')
 def test_split_loop_balances_across_a_delayed_link(tmp_path):
     """Realtime single_full_state.yaml, 8 s, 2 ms each way: up, and the round trip shows it.
