@@ -80,6 +80,21 @@ def pytest_configure(config):
                             'scripts/test.sh runs these one at a time, nothing beside them')
 
 
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(session, config, items):
+    """On pytest-xdist workers, the modules with a ``slow`` test first, in their random order.
+
+    ``--dist loadfile`` hands out whole modules in collection order; a long module drawn last
+    (the bench smoke, ~80 s) leaves the other worker idle meanwhile.  Runs after
+    pytest-randomly's shuffle (trylast); a stable sort, so each group keeps that order, and
+    every worker sorts the same collection the same way (xdist requires it).
+    """
+    if not os.environ.get('PYTEST_XDIST_WORKER'):
+        return
+    slow = {item.nodeid.split('::')[0] for item in items if item.get_closest_marker('slow')}
+    items.sort(key=lambda item: item.nodeid.split('::')[0] not in slow)
+
+
 def pytest_report_header(config):
     """Name the DDS domain and the skip policy in the session header."""
     return [f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, "

@@ -15,9 +15,9 @@ import subprocess
 import sys
 import time
 
+from invpend_ros.nodes.ros.executor import make_executor
 from invpend_ros.tools.harness_parts import processes
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -221,12 +221,18 @@ class Probe:
     """A test-side rclpy node in its own context, spun on demand."""
 
     def __init__(self, namespace):
-        """Create node ``probe`` in namespace, in a context of its own."""
+        """Create node ``probe`` in namespace, in a context of its own.
+
+        Spun on the nodes' own executor (the harness's recorder's too): rclpy's
+        SingleThreadedExecutor runs one callback per ``spin_once`` and rebuilds its wait set
+        each time, which made the probe recording a fast lockstep loop the test's heaviest
+        CPU user.  Its parameter and service calls are answered at the executor's full waits
+        (at least every 20 ms).
+        """
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = Node('probe', namespace=namespace, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.executor = make_executor(self.node)
         self.closed = False
 
     def __enter__(self):

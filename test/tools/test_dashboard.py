@@ -244,11 +244,20 @@ def test_realtime_time_is_seconds_since_the_loop_started(tmp_path, browser):
         assert 'since start' in page.page.locator('dd[data-key="sim_time_s"]').inner_text()
         check_margins(loop, page)
     finally:
-        if page is not None:
-            page.close()
-        code, err = dash.stop() if dash else (0, '')
-        loop.stop()
-        assert code == 0 and 'Traceback' not in err, err[-3000:]
+        code, err = _close(page, dash, loop)
+    assert code == 0 and 'Traceback' not in err, err[-3000:]
+
+
+def _close(page, dash, loop):
+    """Close the page (if opened), stop the dashboard (if started), then the loop.
+
+    Returns the dashboard's (exit code, stderr); (0, '') when it never started.
+    """
+    if page is not None:
+        page.close()
+    code, err = dash.stop() if dash else (0, '')
+    loop.stop()
+    return code, err
 
 
 def test_a_restarted_plant_is_a_new_run_on_the_page(tmp_path, browser):
@@ -295,10 +304,7 @@ def test_a_restarted_plant_is_a_new_run_on_the_page(tmp_path, browser):
         check_time_axes(drawn(page), 'lockstep, simulated')
         assert dash.proc.poll() is None, 'the dashboard died at the new run'
     finally:
-        if page is not None:
-            page.close()
-        code, err = dash.stop() if dash else (0, '')
-        loop.stop()
+        code, err = _close(page, dash, loop)
     assert code == 0 and 'Traceback' not in err, err[-3000:]
 
 
