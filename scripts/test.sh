@@ -34,7 +34,10 @@ if [ "$workers" -eq 0 ]; then
 fi
 echo "[test] phase 1: the tests not marked wallclock, on $workers pytest-xdist workers"
 rc1=0
-pytest_run -n "$workers" --dist loadfile -m 'not wallclock' "$@" || rc1=$?
+# --no-loadscope-reorder: keep test/conftest.py's order (slow modules first), not xdist's
+# (most tests first, which drew the 1-test bench smoke, ~80 s, last)
+pytest_run -n "$workers" --dist loadfile --no-loadscope-reorder -m 'not wallclock' "$@" \
+  || rc1=$?
 echo "[test] phase 2: the wallclock tests, one at a time"
 rc2=0
 pytest_run -m wallclock "$@" || rc2=$?

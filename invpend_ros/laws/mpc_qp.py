@@ -28,6 +28,7 @@ duals) is already the optimum, and OSQP stops at its first check.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import signal
 
 import numpy as np
 import osqp
@@ -99,6 +100,14 @@ class _Osqp:
         self.solver.update(q=q, l=lo, u=hi)
         self.solver.warm_start(x=x, y=y)
         res = self.solver.solve(raise_error=False)
+        if res.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+            # OSQP installs a SIGINT handler of its own for the length of a solve (the solve
+            # returns "interrupted"; the process's handler never runs), so a Ctrl-C would be
+            # lost and the node spin on.  Deliver it again, now that the process's handler is
+            # back; this step's solve counts as failed (the fallback).  Not complete: a SIGINT
+            # after OSQP's last check (its polish step) sets only OSQP's flag and is lost
+            # (docs/limits.md).
+            signal.raise_signal(signal.SIGINT)
         return (res.info.status_val == osqp.SolverStatus.OSQP_SOLVED, res.x, res.y,
                 str(res.info.status), int(res.info.iter))
 

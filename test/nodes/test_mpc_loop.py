@@ -8,6 +8,8 @@ MPC 0.4900 m: its plan bound is track_limit - mpc_track_margin; 0-2 fallbacks of
 solves at OSQP's iteration limit, counted in /diagnostics).
 """
 
+import signal
+
 from geometry_msgs.msg import WrenchStamped
 from invpend_ros import interface as ifc
 from invpend_ros.nodes.ros.messages import set_stamp
@@ -44,7 +46,9 @@ def _pushed_run(tmp_path, law):
         assert plant is not None
         ctrl = loop.wait_diag('controller', lambda _l, _m, v: int(v['steps']) > 0, 20.0)
     finally:
-        loop.stop()
+        # SIGTERM: a SIGINT can be lost inside an OSQP solve (docs/limits.md), and the loop
+        # then spins on until the stop's timeout (seen: 60 s); this test is about the track
+        loop.stop(signal.SIGTERM)
     states = np.array([r[:-1] for r in loop.states])
     forces = np.array([r[1] for r in loop.forces])
     return states, forces, plant[2], ctrl[2]
