@@ -14,7 +14,7 @@ from geometry_msgs.msg import WrenchStamped
 from invpend_ros import interface as ifc
 from invpend_ros.nodes.ros.messages import set_stamp
 from invpend_ros.nodes.ros.qos import DEFAULT_QOS
-from support.loops import LoopRun, record_qos
+from support.loops import assert_clean_exit, LoopRun, record_qos
 from support.nodes import CONFIG, DISCOVERY, lockstep_layer
 import numpy as np
 import pytest
@@ -46,9 +46,12 @@ def _pushed_run(tmp_path, law):
         assert plant is not None
         ctrl = loop.wait_diag('controller', lambda _l, _m, v: int(v['steps']) > 0, 20.0)
     finally:
-        # SIGTERM: a SIGINT can be lost inside an OSQP solve (docs/limits.md), and the loop
-        # then spins on until the stop's timeout (seen: 60 s); this test is about the track
-        loop.stop(signal.SIGTERM)
+        # SIGINT, as Ctrl-C: OSQP installs a SIGINT handler of its own for each solve, and
+        # until the nodes blocked the signal in every thread (nodes/ros/shutdown.py) a
+        # SIGINT that landed in a solve was lost: the loop spun on until it was killed 60 s
+        # later (twice in full-suite runs); it must exit with 0 at once
+        codes = loop.stop(signal.SIGINT)
+    assert_clean_exit(codes)
     states = np.array([r[:-1] for r in loop.states])
     forces = np.array([r[1] for r in loop.forces])
     return states, forces, plant[2], ctrl[2]

@@ -16,6 +16,15 @@ attached (the executor's ``request_stop``: set a flag, trigger a guard condition
 thread then leaves its spin and tears everything down itself (context, executor, node — the
 order rclpy's own signal handling produced): no other thread touches rclpy meanwhile.
 
+Both signals are also *blocked* in the installing thread, so that every thread started after
+it (DDS's, the margins worker, …) inherits the block: a signal then stays pending until the
+watcher takes it with ``sigwait``, and no handler runs at all — not even one a library installs
+for the length of a call (OSQP holds SIGINT with a handler of its own during each solve, which
+lost a Ctrl-C to a node with ``law: mpc``; docs/limits.md).  A thread that existed before the
+install (a node module run directly, after its imports) may still take a signal: that one
+goes through the handler and the socket as above.  A child process inherits the block; the
+nodes start none.
+
 Before the main thread has :meth:`~SignalWatcher.arm`-ed the watcher (i.e. during the imports,
 which take a second or more), a signal ends the process at once with 0: nothing has been
 started that needs cleaning up.  After that and before a callback is attached (``rclpy.init``,
@@ -31,6 +40,7 @@ node modules are imported.
 from __future__ import annotations
 
 import os
+import queue
 import signal
 import socket
 import threading
@@ -62,6 +72,10 @@ class SignalWatcher:
         signal.set_wakeup_fd(tx.fileno(), warn_on_full_buffer=False)
         for sig in SIGNALS:
             signal.signal(sig, _noop)
+        signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)   # inherited by later threads
+        self._queue: queue.SimpleQueue[int] = queue.SimpleQueue()
+        for source in (self._from_sigwait, self._from_socket):
+            threading.Thread(target=source, name="invpend-signal-source", daemon=True).start()
         self._thread = threading.Thread(target=self._watch, name="invpend-signals",
                                         daemon=True)
         self._thread.start()
@@ -80,12 +94,21 @@ class SignalWatcher:
         if fire:
             callback()
 
-    def _next(self) -> int:
-        """Block until a watched signal arrives; return its number."""
+    def _from_sigwait(self) -> None:
+        """Take the blocked signals (pending in every thread started after the install)."""
+        while True:
+            self._queue.put(signal.sigwait(SIGNALS))
+
+    def _from_socket(self) -> None:
+        """Take the signals a thread older than the install ran the handler for."""
         while True:
             data = self._rx.recv(1)
             if data and data[0] in SIGNALS:
-                return data[0]
+                self._queue.put(data[0])
+
+    def _next(self) -> int:
+        """Block until a watched signal arrives; return its number."""
+        return int(self._queue.get())
 
     def _watch(self) -> None:
         sig = self._next()
