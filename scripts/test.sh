@@ -34,8 +34,8 @@ if [ "$workers" -eq 0 ]; then
 fi
 echo "[test] phase 1: the tests not marked wallclock, on $workers pytest-xdist workers"
 rc1=0
-# --no-loadscope-reorder: keep test/conftest.py's order (slow modules first), not xdist's
-# (most tests first, which drew the 1-test bench smoke, ~80 s, last)
+# --no-loadscope-reorder: keep test/conftest.py's order (the longest modules first, by
+# test/module_seconds.json), not xdist's (most tests first: the 1-test bench smoke went last)
 pytest_run -n "$workers" --dist loadfile --no-loadscope-reorder -m 'not wallclock' "$@" \
   || rc1=$?
 echo "[test] phase 2: the wallclock tests, one at a time"

@@ -12,7 +12,9 @@ rootdir conftest's directory), its fixtures are imported here.
 (root/iproute2, colcon, ament_index, rclpy) into failures: in CI a missing tool is an error.
 """
 
+import json
 import os
+from pathlib import Path
 import time
 import warnings
 
@@ -80,19 +82,36 @@ def pytest_configure(config):
                             'scripts/test.sh runs these one at a time, nothing beside them')
 
 
+#: Measured wall seconds per test module (``test/module_seconds.json``, written by
+#: ``scripts/module_seconds.py`` from a junit XML): only the order in which the xdist
+#: workers get the modules; a stale or missing entry costs time, never a result.
+MODULE_SECONDS = Path(__file__).with_name('module_seconds.json')
+#: What a module with a ``slow`` test but no measurement counts as (a new module).
+UNMEASURED_SLOW_S = 10.0
+
+
 @pytest.hookimpl(trylast=True)
 def pytest_collection_modifyitems(session, config, items):
-    """On pytest-xdist workers, the modules with a ``slow`` test first, in their random order.
+    """On pytest-xdist workers, the longest modules first (longest-processing-time order).
 
-    ``--dist loadfile`` hands out whole modules in collection order; a long module drawn last
-    (the bench smoke, ~80 s) leaves the other worker idle meanwhile.  Runs after
-    pytest-randomly's shuffle (trylast); a stable sort, so each group keeps that order, and
-    every worker sorts the same collection the same way (xdist requires it).
+    ``--dist loadfile --no-loadscope-reorder`` (scripts/test.sh) hands out whole modules in
+    collection order; a long module drawn last (the bench smoke, ~80 s) leaves the other
+    worker idle meanwhile.  Runs after pytest-randomly's shuffle; a stable sort, so modules
+    of equal weight (the short ones) keep its order, and every worker sorts the same
+    collection the same way (xdist requires it).
     """
     if not os.environ.get('PYTEST_XDIST_WORKER'):
         return
+    try:
+        measured = json.loads(MODULE_SECONDS.read_text())
+    except (OSError, ValueError):
+        measured = {}
     slow = {item.nodeid.split('::')[0] for item in items if item.get_closest_marker('slow')}
-    items.sort(key=lambda item: item.nodeid.split('::')[0] not in slow)
+
+    def weight(item):
+        module = item.nodeid.split('::')[0]
+        return measured.get(module, UNMEASURED_SLOW_S if module in slow else 0.0)
+    items.sort(key=lambda item: -weight(item))
 
 
 def pytest_report_header(config):
