@@ -29,7 +29,8 @@ from invpend_ros.tools.harness_parts.evaluate import analyse, node_status
 from invpend_ros.tools.harness_parts.processes import (NodeProcess, child_env, cpu_percent,
                                                        cpu_snapshot, node_command, stop_all)
 from invpend_ros.tools.harness_parts.run_files import write_files
-from invpend_ros.tools.harness_parts.scenario import HarnessError, Scenario, override_yaml
+from invpend_ros.tools.harness_parts.scenario import (HarnessError, NODES, Scenario,
+                                                      override_yaml)
 
 
 @dataclass
@@ -127,7 +128,8 @@ class Recording:
     new_run: str | None = None   # why the record ended early (a new run of the plant)
 
 
-#: How long a finished run waits for the controller's first margins analysis (wall s).
+#: How long a finished run waits for the nodes' statuses and the controller's first margins
+#: analysis (wall s).
 MARGINS_WAIT_S = 60.0
 
 
@@ -135,6 +137,17 @@ def margins_analysed(rec: Any, namespace: str) -> bool:
     """Whether the controller has reported the margins of its design (``delay_warning``)."""
     statuses = node_status(rec.samples[ifc.DIAGNOSTICS], namespace, "controller")
     return bool(statuses) and statuses[-1].get(ifc.MARGINS_NOISE) != NOT_ANALYSED
+
+
+def reported(rec: Any, namespace: str) -> bool:
+    """Whether each loop node has published a status (1 Hz, wall) and the controller its margins.
+
+    A short lockstep run can be over before the first: 3 simulated s of a composed loop take
+    ~0.2 s, and the summary's ``last_diagnostics`` (truth_differs, the counters) would be empty.
+    """
+    diag = rec.samples[ifc.DIAGNOSTICS]
+    return (all(node_status(diag, namespace, n) for n in NODES)
+            and margins_analysed(rec, namespace))
 
 
 def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recording:
@@ -185,9 +198,9 @@ def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recordin
         if cpu_start is not None:
             cpu = cpu_percent(cpu_start, cpu_snapshot(procs))
         if failure is None:  # the last step's estimate and force are still on their way,
-            # and a short run on a loaded machine can end before the controller's margins
+            # and a short run can end before a node's first status or the controller's margins
             until, analysed_by = time.monotonic() + 0.3, time.monotonic() + MARGINS_WAIT_S
-            while time.monotonic() < until or (not margins_analysed(rec, sc.namespace)
+            while time.monotonic() < until or (not reported(rec, sc.namespace)
                                                and time.monotonic() < analysed_by):
                 executor.spin_once(timeout_sec=0.01)
     except KeyboardInterrupt:
