@@ -24,24 +24,21 @@ workers="${INVPEND_TEST_WORKERS:-$(( cores < 2 ? 0 : (cores > 4 ? 4 : cores) ))}
 pytest_run() { python -m pytest test -q -p randomly --durations=15 "$@"; }
 start=$SECONDS
 if [ "$workers" -eq 0 ]; then
-  rc=0
-  pytest_run "$@" || rc=$?
-  if [ "$rc" -eq 5 ]; then
-    echo "[test] pytest collected no tests: treating as failure" >&2
-    exit 1
-  fi
-  exit "$rc"
+  rc1=0
+  pytest_run "$@" || rc1=$?
+  rc2=5                     # no second phase
+else
+  echo "[test] phase 1: the tests not marked wallclock, on $workers pytest-xdist workers"
+  rc1=0
+  # --no-loadscope-reorder: keep test/conftest.py's order (the longest modules first, by
+  # test/module_seconds.json), not xdist's (most tests first: the 1-test bench smoke went last)
+  pytest_run -n "$workers" --dist loadfile --no-loadscope-reorder -m 'not wallclock' "$@" \
+    || rc1=$?
+  echo "[test] phase 2: the wallclock tests, one at a time"
+  rc2=0
+  pytest_run -m wallclock "$@" || rc2=$?
+  echo "[test] phase 1 exit $rc1, phase 2 exit $rc2; $(( SECONDS - start )) s for both"
 fi
-echo "[test] phase 1: the tests not marked wallclock, on $workers pytest-xdist workers"
-rc1=0
-# --no-loadscope-reorder: keep test/conftest.py's order (the longest modules first, by
-# test/module_seconds.json), not xdist's (most tests first: the 1-test bench smoke went last)
-pytest_run -n "$workers" --dist loadfile --no-loadscope-reorder -m 'not wallclock' "$@" \
-  || rc1=$?
-echo "[test] phase 2: the wallclock tests, one at a time"
-rc2=0
-pytest_run -m wallclock "$@" || rc2=$?
-echo "[test] phase 1 exit $rc1, phase 2 exit $rc2; $(( SECONDS - start )) s for both"
 if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then
   echo "[test] pytest collected no tests: treating as failure" >&2
   exit 1

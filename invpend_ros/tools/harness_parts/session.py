@@ -133,21 +133,17 @@ class Recording:
 MARGINS_WAIT_S = 60.0
 
 
-def margins_analysed(rec: Any, namespace: str) -> bool:
-    """Whether the controller has reported the margins of its design (``delay_warning``)."""
-    statuses = node_status(rec.samples[ifc.DIAGNOSTICS], namespace, "controller")
-    return bool(statuses) and statuses[-1].get(ifc.MARGINS_NOISE) != NOT_ANALYSED
-
-
 def reported(rec: Any, namespace: str) -> bool:
     """Whether each loop node has published a status (1 Hz, wall) and the controller its margins.
 
     A short lockstep run can be over before the first: 3 simulated s of a composed loop take
-    ~0.2 s, and the summary's ``last_diagnostics`` (truth_differs, the counters) would be empty.
+    ~0.2 s, and the summary's ``last_diagnostics`` (truth_differs, the counters) would be
+    empty; the controller's first statuses precede its margins analysis (``delay_warning``).
     """
     diag = rec.samples[ifc.DIAGNOSTICS]
-    return (all(node_status(diag, namespace, n) for n in NODES)
-            and margins_analysed(rec, namespace))
+    statuses = {n: node_status(diag, namespace, n) for n in NODES}
+    return (all(statuses.values())
+            and statuses["controller"][-1].get(ifc.MARGINS_NOISE) != NOT_ANALYSED)
 
 
 def record_run(sc: Scenario, mode: str, out: Path, log: Any = print) -> Recording:
